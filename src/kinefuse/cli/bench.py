@@ -1,0 +1,40 @@
+"""`kinefuse bench generate|model|train|track`: speed and memory benchmarks (not tests).
+
+Each benchmark is a function `bench(preset: str, args) -> dict` living beside the code it measures; this module
+only dispatches. Adding a benchmark is one line in BENCHES.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+
+# name -> "module:function"
+BENCHES: dict[str, str] = {}
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("bench", help="speed and memory benchmarks", description=__doc__)
+    p.add_argument("what", help="which benchmark: " + ", ".join(BENCHES) if BENCHES else "which benchmark")
+    p.add_argument("--preset", default="cpu", help="model preset (smoke, cpu, paper); default cpu")
+    p.add_argument("--json", action="store_true", help="machine-readable figures on stdout")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from kinefuse.errors import InputError
+
+    if args.what not in BENCHES:
+        raise InputError(f"bench {args.what!r}: unknown benchmark (choose from {', '.join(BENCHES) or 'none'})")
+    module, func = BENCHES[args.what].split(":")
+    result = getattr(importlib.import_module(module), func)(args.preset, args)
+    if args.json:
+        json.dump(result, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        for key, value in result.items():
+            print(f"{key:>32}: {value}", file=sys.stderr)
+    return 0

@@ -1,0 +1,52 @@
+"""`kinefuse` console script: parses arguments and dispatches to one module per subcommand.
+
+Each subcommand module defines `add_parser(subparsers)` and `run(args) -> int`. Bad input raises
+`kinefuse.errors.InputError`; it is printed as one line and the process exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> module under kinefuse.cli; adding a subcommand is one module and one line here.
+SUBCOMMANDS: dict[str, str] = {
+    "hand": "kinefuse.cli.hand",
+    "bench": "kinefuse.cli.bench",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="kinefuse", description="Visuo-haptic 6D pose tracking of tools held by multi-fingered hands."
+    )
+    from kinefuse import __version__
+
+    parser.add_argument("--version", action="version", version=f"kinefuse {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, module in SUBCOMMANDS.items():
+        mod = importlib.import_module(module)
+        p = mod.add_parser(sub)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from kinefuse.errors import InputError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except InputError as exc:
+        print(f"kinefuse {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"kinefuse {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
