@@ -1,0 +1,187 @@
+"""Training losses of the paper (section III-E):
+
+    L = L_pose + λ_ADD · L_ADD + λ_attr · L_attr + λ_pen · L_pen
+
+All distances are expressed in units of the translation normaliser n (1 cm by default), so the four terms are
+of comparable size and the λ defaults are simple.
+
+- L_pose: MSE on the egocentric deltas that take the hypothesis T̃ to the ground truth T*: translation
+  (divided by n) and the 6D rotation.
+- L_ADD: mean distance between model points under the predicted and ground-truth poses.
+- L_attr: fingertips in contact should touch the object surface under the predicted pose: the signed distance
+  from each contacting fingertip centre to the surface should equal the fingertip radius (hinge with a
+  tolerance, zero inside it).
+- L_pen: hand collision points (with their radius) should not be inside the object under the predicted pose
+  (hinge with the same tolerance, the depth MuJoCo's soft contacts allow).
+
+The surface is represented by dense surface samples with outward normals; the signed distance of a point is
+its offset from the nearest sample along that sample's normal (exact on flat faces, differentiable in the
+pose).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+
+from kinefuse.geometry.rotations import matrix_to_rot6d
+from kinefuse.geometry.se3 import egocentric_delta, se3_inverse, transform_points
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """Loss weights and scales.
+
+    Attributes:
+        lambda_add: weight of L_ADD.
+        lambda_attr: weight of L_attr.
+        lambda_pen: weight of L_pen.
+        trans_norm_m: translation normaliser n (m), the unit of every distance term.
+        contact_tol_m: tolerance of the contact and penetration hinges (m).
+    """
+
+    lambda_add: float = 1.0
+    lambda_attr: float = 0.1
+    lambda_pen: float = 0.1
+    trans_norm_m: float = 0.01
+    contact_tol_m: float = 0.002
+
+    def __post_init__(self) -> None:
+        for name in ("lambda_add", "lambda_attr", "lambda_pen", "contact_tol_m"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"LossConfig.{name} must be >= 0")
+        if self.trans_norm_m <= 0:
+            raise ValueError("LossConfig.trans_norm_m must be > 0")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def signed_distance(p_obj: torch.Tensor, surf_pts: torch.Tensor, surf_normals: torch.Tensor) -> torch.Tensor:
+    """Signed distance (m, positive outside) of points to a surface given by samples and outward normals.
+
+    Args:
+        p_obj: B,P,3 points in the object frame.
+        surf_pts: M,3 surface samples; surf_normals: M,3 outward unit normals.
+
+    Returns:
+        B,P signed distances.
+    """
+    d = torch.cdist(p_obj, surf_pts.expand(p_obj.shape[0], -1, -1).to(p_obj))  # B,P,M
+    idx = d.argmin(dim=-1)  # B,P
+    nearest = surf_pts.to(p_obj)[idx]  # B,P,3
+    normal = surf_normals.to(p_obj)[idx]
+    return ((p_obj - nearest) * normal).sum(-1)
+
+
+def pose_loss(
+    dt_pred: torch.Tensor,
+    dr6d_pred: torch.Tensor,
+    T_hyp: torch.Tensor,
+    T_gt: torch.Tensor,
+    trans_norm_m: float,
+) -> torch.Tensor:
+    """MSE on the egocentric deltas. dt_pred: B,3 (m); dr6d_pred: B,6; T_hyp, T_gt: B,4,4."""
+    dt_gt, dR_gt = egocentric_delta(T_hyp, T_gt)
+    lt = ((dt_pred - dt_gt) / trans_norm_m).pow(2).mean(-1)
+    lr = (dr6d_pred - matrix_to_rot6d(dR_gt)).pow(2).mean(-1)
+    return (lt + lr).mean()
+
+
+def add_loss(
+    T_pred: torch.Tensor, T_gt: torch.Tensor, model_pts: torch.Tensor, trans_norm_m: float
+) -> torch.Tensor:
+    """Mean model-point distance, in units of trans_norm_m. model_pts: N,3 or B,N,3 (object frame, m)."""
+    pts = model_pts.to(T_pred).expand(T_pred.shape[0], -1, -1)
+    return (transform_points(T_pred, pts) - transform_points(T_gt, pts)).norm(dim=-1).mean() / trans_norm_m
+
+
+def attraction_loss(
+    T_pred: torch.Tensor,
+    tips_cam: torch.Tensor,
+    tip_contact: torch.Tensor,
+    tip_radius_m: torch.Tensor,
+    surf_pts: torch.Tensor,
+    surf_normals: torch.Tensor,
+    cfg: LossConfig,
+) -> torch.Tensor:
+    """Contacting fingertips touch the surface.
+
+    tips_cam: B,F,3 fingertip centres; tip_contact: B,F in {0,1}; tip_radius_m: F.
+    """
+    sd = signed_distance(transform_points(se3_inverse(T_pred), tips_cam), surf_pts, surf_normals)  # B,F
+    gap = (sd - tip_radius_m.to(sd)).abs() - cfg.contact_tol_m
+    err = torch.relu(gap / cfg.trans_norm_m).pow(2) * tip_contact.to(sd)
+    return err.sum() / tip_contact.to(sd).sum().clamp_min(1.0)
+
+
+def penetration_loss(
+    T_pred: torch.Tensor,
+    hand_pts_cam: torch.Tensor,
+    hand_pt_radius_m: torch.Tensor,
+    surf_pts: torch.Tensor,
+    surf_normals: torch.Tensor,
+    cfg: LossConfig,
+) -> torch.Tensor:
+    """Hand collision spheres (centres B,P,3 in the camera frame, radii P) may not sink into the object."""
+    sd = signed_distance(transform_points(se3_inverse(T_pred), hand_pts_cam), surf_pts, surf_normals)  # B,P
+    depth = hand_pt_radius_m.to(sd) - sd - cfg.contact_tol_m
+    return torch.relu(depth / cfg.trans_norm_m).pow(2).mean()
+
+
+def total_loss(
+    pred: dict[str, torch.Tensor],
+    batch: dict[str, torch.Tensor],
+    geom: dict[str, torch.Tensor],
+    cfg: LossConfig,
+) -> dict[str, torch.Tensor]:
+    """All four terms and their weighted sum, each logged on its own.
+
+    Args:
+        pred: model output with `dt` (B,3), `dr6d` (B,6), `T_new` (B,4,4).
+        batch: `T_hyp`, `T_gt` (B,4,4); optionally `tips_cam` (B,F,3), `tip_contact` (B,F),
+            `hand_pts_cam` (B,P,3).
+        geom: `model_pts` (N,3), `surf_pts`, `surf_normals` (M,3), `tip_radius` (F,), `hand_pt_radius` (P,).
+
+    Returns:
+        dict with `loss`, `pose`, `add`, `attr`, `pen` (scalar tensors).
+    """
+    n = cfg.trans_norm_m
+    out = {
+        "pose": pose_loss(pred["dt"], pred["dr6d"], batch["T_hyp"], batch["T_gt"], n),
+        "add": add_loss(pred["T_new"], batch["T_gt"], geom["model_pts"], n),
+    }
+    zero = out["pose"].new_zeros(())
+    out["attr"] = (
+        attraction_loss(
+            pred["T_new"],
+            batch["tips_cam"],
+            batch["tip_contact"],
+            geom["tip_radius"],
+            geom["surf_pts"],
+            geom["surf_normals"],
+            cfg,
+        )
+        if "tips_cam" in batch and cfg.lambda_attr > 0
+        else zero
+    )
+    out["pen"] = (
+        penetration_loss(
+            pred["T_new"],
+            batch["hand_pts_cam"],
+            geom["hand_pt_radius"],
+            geom["surf_pts"],
+            geom["surf_normals"],
+            cfg,
+        )
+        if "hand_pts_cam" in batch and cfg.lambda_pen > 0
+        else zero
+    )
+    out["loss"] = (
+        out["pose"]
+        + cfg.lambda_add * out["add"]
+        + cfg.lambda_attr * out["attr"]
+        + cfg.lambda_pen * out["pen"]
+    )
+    return out
