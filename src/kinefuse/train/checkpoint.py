@@ -1,0 +1,148 @@
+"""Run-folder files, written atomically and loaded without unpickling arbitrary objects.
+
+A run folder holds (DESIGN.md, "Files"):
+
+- `config.json`: the model and training configuration, git revision, data manifest hash.
+- `model.safetensors`: the weights, normaliser statistics included (they are buffers of the model).
+- `train_state.pt`: weights, optimizer, scheduler and RNG states for exact resume, in one file; plain tensors
+  and containers only, read back with `torch.load(weights_only=True)`.
+- `checkpoint.json`: written last; names the step of `train_state.pt`. A kill -9 at any moment leaves either
+  the previous complete checkpoint or the new one, never a mix.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from kinefuse.errors import InputError
+
+MODEL_FILE = "model.safetensors"
+CONFIG_FILE = "config.json"
+STATE_FILE = "train_state.pt"
+POINTER_FILE = "checkpoint.json"
+
+
+def atomic_write(path: Path, write: Any) -> None:
+    """Write a file through a temporary name in the same folder, fsync, then rename over `path`.
+
+    Args:
+        path: destination.
+        write: callable taking the temporary path and writing the content there.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def atomic_write_json(path: Path, obj: Any) -> None:
+    """Write `obj` as indented JSON atomically."""
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w") as f:
+            json.dump(obj, f, indent=2, sort_keys=True)
+            f.write("\n")
+
+    atomic_write(path, write)
+
+
+def git_revision() -> str:
+    """The git commit of the source tree (with '-dirty' when it has changes), or 'unknown'."""
+    root = Path(__file__).resolve().parents[3]
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5
+        )
+        if rev.returncode != 0:
+            return "unknown"
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain"], cwd=root, capture_output=True, text=True, timeout=5
+        )
+        return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def file_sha256(path: Path) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def save_model(run_dir: Path, model: torch.nn.Module, config: dict) -> None:
+    """Write `model.safetensors` and `config.json` (atomically, weights first)."""
+    state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    atomic_write(Path(run_dir) / MODEL_FILE, lambda tmp: save_file(state, tmp))
+    atomic_write_json(Path(run_dir) / CONFIG_FILE, config)
+
+
+def load_config(run_dir: Path) -> dict:
+    """Read `config.json` of a run folder, with a clear error when it is missing or broken."""
+    path = Path(run_dir) / CONFIG_FILE
+    if not path.is_file():
+        raise InputError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: broken JSON ({exc})") from exc
+
+
+def load_weights(run_dir: Path, model: torch.nn.Module, strict: bool = True) -> None:
+    """Load `model.safetensors` into `model` (safetensors: no code is unpickled)."""
+    path = Path(run_dir) / MODEL_FILE
+    if not path.is_file():
+        raise InputError(f"{run_dir}: no {MODEL_FILE}")
+    missing, unexpected = model.load_state_dict(load_file(path), strict=strict)
+    if strict and (missing or unexpected):  # pragma: no cover - load_state_dict raises first when strict
+        raise InputError(f"{path}: weights do not match the model")
+
+
+def rng_state() -> dict:
+    """The global torch RNG state (dropout, initialisation). Everything else draws from explicit generators
+    seeded by (seed, step), so it needs no saved state."""
+    return {"torch": torch.get_rng_state()}
+
+
+def set_rng_state(state: dict) -> None:
+    """Restore what `rng_state` returned."""
+    torch.set_rng_state(state["torch"])
+
+
+def save_train_state(run_dir: Path, step: int, state: dict) -> None:
+    """Write `train_state.pt` (tensors and containers only), then the pointer naming `step`."""
+    atomic_write(Path(run_dir) / STATE_FILE, lambda tmp: torch.save(state, tmp))
+    atomic_write_json(Path(run_dir) / POINTER_FILE, {"step": int(step), "files": [MODEL_FILE, STATE_FILE]})
+
+
+def load_train_state(run_dir: Path) -> dict | None:
+    """Read `train_state.pt` with `weights_only=True`; None when the run has no complete checkpoint yet."""
+    run_dir = Path(run_dir)
+    if not (run_dir / POINTER_FILE).is_file() or not (run_dir / STATE_FILE).is_file():
+        return None
+    state = torch.load(run_dir / STATE_FILE, map_location="cpu", weights_only=True)
+    pointer = json.loads((run_dir / POINTER_FILE).read_text())
+    if int(state.get("step", -1)) != int(pointer["step"]):
+        raise InputError(
+            f"{run_dir}: {STATE_FILE} is at step {state.get('step')}, pointer says {pointer['step']}"
+        )
+    return state
