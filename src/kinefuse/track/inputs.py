@@ -1,0 +1,201 @@
+"""Validated inputs of the streaming tracker: camera frames and the per-step haptic record.
+
+Every rule raises `TrackerInputError` (a `kinefuse.errors.InputError`) naming the input and the problem,
+except the documented graceful case: a haptic stream that stops (a step without a record, or a record older
+than `stale_after_s`) is replaced by zeros with `ft_available = 0` and a warning — the paper's sensor-failure
+case, which the models are trained for by force-channel dropout.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from kinefuse.errors import InputError
+
+# A depth map whose valid median is above this is taken to be in millimetres, not metres.
+MAX_PLAUSIBLE_DEPTH_M = 20.0  # (m)
+
+
+class TrackerInputError(InputError):
+    """An input to `Tracker.reset` or `Tracker.update` is malformed."""
+
+
+class HapticStreamWarning(UserWarning):
+    """The haptic stream stopped; zeros with ft_available = 0 are used until it resumes."""
+
+
+def _finite(name: str, a: np.ndarray) -> None:
+    if not np.all(np.isfinite(a)):
+        raise TrackerInputError(f"{name}: contains NaN or Inf")
+
+
+def check_rgb(rgb: np.ndarray, hw: tuple[int, int] | None = None) -> np.ndarray:
+    """An HxWx3 uint8 image (RGB order). `hw` pins the expected size."""
+    a = np.asarray(rgb)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise TrackerInputError(f"rgb: expected HxWx3, got shape {a.shape}")
+    if a.dtype != np.uint8:
+        raise TrackerInputError(f"rgb: expected dtype uint8, got {a.dtype}")
+    if hw is not None and a.shape[:2] != tuple(hw):
+        raise TrackerInputError(
+            f"rgb: expected {hw[0]}x{hw[1]} (the camera's size), got {a.shape[0]}x{a.shape[1]}"
+        )
+    return a
+
+
+def check_depth(depth_m: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
+    """An HxW float depth map in metres, 0 where invalid; millimetres are refused with a hint."""
+    a = np.asarray(depth_m)
+    if a.ndim != 2 or a.shape != tuple(hw):
+        raise TrackerInputError(f"depth: expected shape {tuple(hw)} (aligned to rgb), got {a.shape}")
+    if a.dtype.kind != "f":
+        raise TrackerInputError(
+            f"depth: expected float metres, got dtype {a.dtype} (millimetres? divide by 1000)"
+        )
+    _finite("depth", a)
+    if np.any(a < 0):
+        raise TrackerInputError("depth: negative values (use 0 for invalid pixels)")
+    valid = a[a > 0]
+    median = float(np.median(valid)) if valid.size else 0.0
+    if median > MAX_PLAUSIBLE_DEPTH_M:
+        raise TrackerInputError(
+            f"depth: median {median:.0f} looks like millimetres; pass metres (divide by 1000)"
+        )
+    return a.astype(np.float32, copy=False)
+
+
+def check_pose(name: str, T: np.ndarray, atol: float = 1e-4) -> np.ndarray:
+    """A 4x4 rigid transform with an orthonormal rotation (det +1) and last row 0 0 0 1."""
+    a = np.asarray(T, dtype=np.float64)
+    if a.shape != (4, 4):
+        raise TrackerInputError(f"{name}: expected a 4x4 pose, got shape {a.shape}")
+    _finite(name, a)
+    R = a[:3, :3]
+    if not (np.allclose(R @ R.T, np.eye(3), atol=atol) and np.isclose(np.linalg.det(R), 1.0, atol=atol)):
+        raise TrackerInputError(f"{name}: rotation part is not orthonormal with det +1")
+    if not np.allclose(a[3], [0, 0, 0, 1]):
+        raise TrackerInputError(f"{name}: last row must be 0 0 0 1")
+    return a
+
+
+def check_K(K: np.ndarray) -> np.ndarray:
+    """A 3x3 pinhole intrinsic matrix with positive focal lengths."""
+    a = np.asarray(K, dtype=np.float64)
+    if a.shape != (3, 3):
+        raise TrackerInputError(f"K: expected 3x3 intrinsics, got shape {a.shape}")
+    _finite("K", a)
+    if a[0, 0] <= 0 or a[1, 1] <= 0 or not np.allclose(a[2], [0, 0, 1]):
+        raise TrackerInputError("K: expected positive fx, fy and last row 0 0 1")
+    return a
+
+
+@dataclass(frozen=True)
+class HapticRecord:
+    """One step of the hand's sparse haptic signals (J joints, finger-major as the HandSpec orders them).
+
+    Attributes:
+        joint_pos: (J,) rad.
+        joint_vel: (J,) rad/s.
+        contact: (J,) 0/1 fingertip contact, on the joints that carry a contact sensor (0 elsewhere).
+        force: (J, 3) N, 3-axis force at the F/T joints (0 elsewhere).
+        ft_available: (J,) 1 where an F/T reading is present this step.
+    """
+
+    joint_pos: np.ndarray
+    joint_vel: np.ndarray
+    contact: np.ndarray
+    force: np.ndarray
+    ft_available: np.ndarray
+
+    def check(self, n_joints: int) -> HapticRecord:
+        """Validated float32 copy; raises TrackerInputError naming the field."""
+        shapes = {
+            "joint_pos": (n_joints,),
+            "joint_vel": (n_joints,),
+            "contact": (n_joints,),
+            "force": (n_joints, 3),
+            "ft_available": (n_joints,),
+        }
+        out = {}
+        for name, shape in shapes.items():
+            a = np.asarray(getattr(self, name))
+            if a.shape != shape:
+                raise TrackerInputError(f"haptics.{name}: expected shape {shape}, got {a.shape}")
+            if a.dtype.kind not in "biuf":
+                raise TrackerInputError(f"haptics.{name}: expected numbers, got dtype {a.dtype}")
+            a = a.astype(np.float32)
+            _finite(f"haptics.{name}", a)
+            out[name] = a
+        for name in ("contact", "ft_available"):
+            if not np.all((out[name] == 0) | (out[name] == 1)):
+                raise TrackerInputError(f"haptics.{name}: expected 0/1 values")
+        return HapticRecord(**out)
+
+    def as_channels(self) -> np.ndarray:
+        """(J, 7) per-joint channels [q, qdot, contact, fx, fy, fz, ft_available] (DESIGN.md)."""
+        force = self.force * self.ft_available[:, None]
+        return np.concatenate(
+            [
+                self.joint_pos[:, None],
+                self.joint_vel[:, None],
+                self.contact[:, None],
+                force,
+                self.ft_available[:, None],
+            ],
+            axis=1,
+        ).astype(np.float32)
+
+
+class HapticHistory:
+    """The last `tau` haptic steps at the camera rate, oldest first, as the models read them (J, tau, 7).
+
+    Before `tau` steps have arrived the first one is repeated (as the training data is padded). A missing
+    step, or a record older than `stale_after_s`, is replaced by zeros with `ft_available = 0`, with a
+    `HapticStreamWarning` (the paper's sensor-failure case).
+    """
+
+    def __init__(self, n_joints: int, tau: int = 4, stale_after_s: float = 0.1) -> None:
+        self.n_joints, self.tau, self.stale_after_s = n_joints, tau, stale_after_s
+        self._steps: deque[np.ndarray] = deque(maxlen=tau)
+
+    def reset(self) -> None:
+        self._steps.clear()
+
+    def push(self, record: HapticRecord | None, age_s: float = 0.0) -> np.ndarray:
+        """Add this step's record (None = nothing arrived) and return the (J, tau, 7) window."""
+        if record is not None and age_s <= self.stale_after_s:
+            step = record.check(self.n_joints).as_channels()
+        else:
+            why = "no haptic record" if record is None else f"haptic record {age_s:.3f} s old"
+            warnings.warn(
+                f"{why}: using zeros with ft_available = 0 (sensor failure)", HapticStreamWarning, 2
+            )
+            step = np.zeros((self.n_joints, 7), np.float32)
+        if not self._steps:
+            self._steps.extend([step] * self.tau)
+        else:
+            self._steps.append(step)
+        return np.stack(list(self._steps), axis=1)
+
+
+class TimestampCheck:
+    """Timestamps (s) must be finite and strictly increasing."""
+
+    def __init__(self) -> None:
+        self.last: float | None = None
+
+    def reset(self) -> None:
+        self.last = None
+
+    def __call__(self, timestamp: float) -> float:
+        t = float(timestamp)
+        if not np.isfinite(t):
+            raise TrackerInputError(f"timestamp: {timestamp!r} is not finite")
+        if self.last is not None and t <= self.last:
+            raise TrackerInputError(f"timestamp: {t:.6f} s is not after the previous {self.last:.6f} s")
+        self.last = t
+        return t
