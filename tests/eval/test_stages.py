@@ -1,0 +1,38 @@
+import json
+
+from kinefuse.eval.stages import STAGE_FILE, StageCache
+
+
+def test_stage_runs_once_and_reruns_when_inputs_change(tmp_path):
+    calls = []
+
+    def work(d):
+        calls.append(d.name)
+        (d / "out.txt").write_text("x")
+        return ["out.txt"]
+
+    cache = StageCache(tmp_path, log=lambda m: None)
+    rec = cache.run("train", {"lr": 1e-3}, work)
+    assert rec["wall_s"] >= 0 and rec["machine"]["cores"] >= 1 and "command" in rec
+    cache.run("train", {"lr": 1e-3}, work)
+    assert calls == ["train"]
+    cache.run("train", {"lr": 2e-3}, work)
+    assert calls == ["train", "train"]
+
+
+def test_stage_with_missing_output_or_broken_record_is_redone(tmp_path):
+    calls = []
+
+    def work(d):
+        calls.append(1)
+        (d / "out.txt").write_text("x")
+        return ["out.txt"]
+
+    cache = StageCache(tmp_path, log=lambda m: None)
+    cache.run("s", {}, work)
+    (tmp_path / "s" / "out.txt").unlink()
+    cache.run("s", {}, work)
+    (tmp_path / "s" / STAGE_FILE).write_text("{broken")
+    cache.run("s", {}, work)
+    assert len(calls) == 3
+    assert json.loads((tmp_path / "s" / STAGE_FILE).read_text())["name"] == "s"
