@@ -1,0 +1,69 @@
+"""`kinefuse hand [--urdf PATH] [--sensing PATH] [--json]`: print a hand's HandSpec.
+
+Shows the fingers, each finger's joints with limits, the sensing layout (F/T joints, contact sensors) and the
+finger-pair feature table. `--json` prints the same as JSON on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "hand", help="describe a hand (fingers, joints, sensing, pair features)", description=__doc__
+    )
+    p.add_argument("--urdf", default=None, help="hand URDF (default: the KineFuse hand)")
+    p.add_argument("--sensing", default=None, help="sensing layout JSON (default: <urdf stem>.sensing.json)")
+    p.add_argument("--json", action="store_true", help="machine-readable description on stdout")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from kinefuse.hand import load_hand
+
+    spec = load_hand(args.urdf, args.sensing)
+    if args.json:
+        json.dump(spec.to_dict(), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        sys.stdout.write(format_hand(spec))
+    return 0
+
+
+def format_hand(spec) -> str:
+    """Human-readable description of a HandSpec.
+
+    Args:
+        spec: a `kinefuse.hand.HandSpec`.
+
+    Returns:
+        Multi-line text.
+    """
+    lines = [
+        f"hand {spec.name}: {spec.n_fingers} fingers, {spec.n_joints} joints, palm link {spec.palm_link!r}",
+        f"  urdf:    {spec.urdf_path}",
+        f"  sensing: {spec.sensing_path or 'inferred (contact on every tip, no F/T)'}",
+    ]
+    for f in spec.fingers:
+        lines.append(
+            f"  finger {f.name}: base {f.base_link}, tip {f.tip_link} (r = {f.tip_radius * 1000:.1f} mm, "
+            f"contact {'yes' if f.contact else 'no'})"
+        )
+        for j in f.joints:
+            k = spec.joint_names.index(j)
+            marks = [m for m, on in (("F/T", spec.ft_mask[k]), ("contact", spec.contact_mask[k])) if on]
+            limits = f"[{spec.lower[k]:+.3f}, {spec.upper[k]:+.3f}] rad"
+            lines.append(f"    [{k:2d}] {j:<24} {limits}  {' '.join(marks)}".rstrip())
+    lines.append("  finger-pair features (row finger i, column finger j):")
+    names = spec.finger_names
+    width = max(8, *(len(n) for n in names)) + 1
+    for p, feature in enumerate(spec.pair_feature_names):
+        lines.append(f"    {feature}")
+        lines.append("      " + " " * width + "".join(f"{n:>{width}}" for n in names))
+        for i, n in enumerate(names):
+            row = "".join(f"{spec.pair_features[i, j, p]:>{width}.3f}" for j in range(len(names)))
+            lines.append(f"      {n:<{width}}{row}")
+    return "\n".join(lines) + "\n"
