@@ -1,7 +1,7 @@
 """`kinefuse bench generate|model|train|track`: speed and memory benchmarks (not tests).
 
-Each benchmark is a function `bench(preset: str, args) -> dict` living beside the code it measures; this module
-only dispatches. Adding a benchmark is one line in BENCHES.
+Each benchmark is a function `bench(preset: str, args) -> dict` living beside the code it measures; this
+module only dispatches. Adding a benchmark is one line in BENCHES.
 """
 
 from __future__ import annotations
@@ -12,7 +12,10 @@ import json
 import sys
 
 # name -> "module:function"
-BENCHES: dict[str, str] = {}
+BENCHES: dict[str, str] = {
+    "generate": "kinefuse.data.bench:bench_generate",
+    "model": "kinefuse.models.bench:bench_model",
+}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -28,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
     from kinefuse.errors import InputError
 
     if args.what not in BENCHES:
-        raise InputError(f"bench {args.what!r}: unknown benchmark (choose from {', '.join(BENCHES) or 'none'})")
+        known = ", ".join(BENCHES) or "none"
+        raise InputError(f"bench {args.what!r}: unknown benchmark (choose from {known})")
     module, func = BENCHES[args.what].split(":")
     result = getattr(importlib.import_module(module), func)(args.preset, args)
     if args.json:

@@ -14,6 +14,9 @@ import sys
 SUBCOMMANDS: dict[str, str] = {
     "hand": "kinefuse.cli.hand",
     "bench": "kinefuse.cli.bench",
+    "generate": "kinefuse.cli.generate",
+    "data": "kinefuse.cli.data",
+    "train": "kinefuse.cli.train",
 }
 
 
@@ -26,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"kinefuse {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, module in SUBCOMMANDS.items():
+    for module in SUBCOMMANDS.values():
         mod = importlib.import_module(module)
         p = mod.add_parser(sub)
         p.set_defaults(_run=mod.run)
