@@ -1,3 +1,10 @@
 """KineFuse: visuo-haptic 6D pose tracking of tools held by multi-fingered hands."""
 
+import os as _os
+
+# MuJoCo picks its OpenGL backend when it is first imported. KineFuse renders off-screen, so default to EGL;
+# set MUJOCO_GL=osmesa (software) or glfw (a window) before importing to choose another.
+_os.environ.setdefault("MUJOCO_GL", "egl")
+_os.environ.setdefault("PYOPENGL_PLATFORM", _os.environ["MUJOCO_GL"])
+
 __version__ = "0.1.0"

@@ -5,7 +5,7 @@ import trimesh
 
 from kinefuse.geometry.rotations import matrix_to_rot6d
 from kinefuse.geometry.se3 import egocentric_delta, perturb_pose
-from kinefuse.train.losses import LossConfig, signed_distance, total_loss
+from kinefuse.train.losses import LossConfig, SurfaceSDF, total_loss
 
 CFG = LossConfig()
 
@@ -16,8 +16,7 @@ def box_geom():
     pts, faces = trimesh.sample.sample_surface_even(mesh, 4000, seed=0)
     return {
         "model_pts": torch.as_tensor(pts[:500], dtype=torch.float64),
-        "surf_pts": torch.as_tensor(pts, dtype=torch.float64),
-        "surf_normals": torch.as_tensor(mesh.face_normals[faces], dtype=torch.float64),
+        "sdf": SurfaceSDF(torch.as_tensor(pts), torch.as_tensor(mesh.face_normals[faces])),
         "tip_radius": torch.full((2,), 0.012, dtype=torch.float64),
         "hand_pt_radius": torch.full((3,), 0.005, dtype=torch.float64),
     }
@@ -47,7 +46,7 @@ def _pred_for(T_hyp, T_target):
 
 def test_signed_distance_sign_and_value(box_geom):
     p = torch.tensor([[[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.0, 0.06]]], dtype=torch.float64)
-    sd = signed_distance(p, box_geom["surf_pts"], box_geom["surf_normals"])[0]
+    sd = box_geom["sdf"](p)[0]
     assert sd[0] < 0 and sd[1] > 0 and sd[2] > 0
     assert abs(sd[0] + 0.01) < 1e-3 and abs(sd[1] - 0.01) < 1e-6 and abs(sd[2] - 0.01) < 1e-6
 

@@ -58,21 +58,28 @@ class LossConfig:
         return asdict(self)
 
 
-def signed_distance(p_obj: torch.Tensor, surf_pts: torch.Tensor, surf_normals: torch.Tensor) -> torch.Tensor:
-    """Signed distance (m, positive outside) of points to a surface given by samples and outward normals.
+class SurfaceSDF:
+    """Signed distance (m, positive outside) to a surface given by samples and their outward normals.
+
+    The nearest sample is found with a KD-tree on detached points (the choice of sample carries no gradient
+    anyway); the offset along that sample's normal is computed in torch, so gradients reach the points.
 
     Args:
-        p_obj: B,P,3 points in the object frame.
-        surf_pts: M,3 surface samples; surf_normals: M,3 outward unit normals.
-
-    Returns:
-        B,P signed distances.
+        surf_pts: M,3 surface samples (object frame, m); surf_normals: M,3 outward unit normals.
     """
-    d = torch.cdist(p_obj, surf_pts.expand(p_obj.shape[0], -1, -1).to(p_obj))  # B,P,M
-    idx = d.argmin(dim=-1)  # B,P
-    nearest = surf_pts.to(p_obj)[idx]  # B,P,3
-    normal = surf_normals.to(p_obj)[idx]
-    return ((p_obj - nearest) * normal).sum(-1)
+
+    def __init__(self, surf_pts: torch.Tensor, surf_normals: torch.Tensor) -> None:
+        from scipy.spatial import cKDTree
+
+        self.pts, self.normals = surf_pts, surf_normals
+        self.tree = cKDTree(surf_pts.detach().cpu().numpy())
+
+    def __call__(self, p_obj: torch.Tensor) -> torch.Tensor:
+        """p_obj: ...,3 points in the object frame -> ... signed distances."""
+        _, idx = self.tree.query(p_obj.detach().float().cpu().numpy().reshape(-1, 3))
+        idx = torch.as_tensor(idx, device=p_obj.device).reshape(p_obj.shape[:-1])
+        nearest, normal = self.pts.to(p_obj)[idx], self.normals.to(p_obj)[idx]
+        return ((p_obj - nearest) * normal).sum(-1)
 
 
 def pose_loss(
@@ -102,15 +109,14 @@ def attraction_loss(
     tips_cam: torch.Tensor,
     tip_contact: torch.Tensor,
     tip_radius_m: torch.Tensor,
-    surf_pts: torch.Tensor,
-    surf_normals: torch.Tensor,
+    sdf: SurfaceSDF,
     cfg: LossConfig,
 ) -> torch.Tensor:
     """Contacting fingertips touch the surface.
 
     tips_cam: B,F,3 fingertip centres; tip_contact: B,F in {0,1}; tip_radius_m: F.
     """
-    sd = signed_distance(transform_points(se3_inverse(T_pred), tips_cam), surf_pts, surf_normals)  # B,F
+    sd = sdf(transform_points(se3_inverse(T_pred), tips_cam))  # B,F
     gap = (sd - tip_radius_m.to(sd)).abs() - cfg.contact_tol_m
     err = torch.relu(gap / cfg.trans_norm_m).pow(2) * tip_contact.to(sd)
     return err.sum() / tip_contact.to(sd).sum().clamp_min(1.0)
@@ -120,12 +126,11 @@ def penetration_loss(
     T_pred: torch.Tensor,
     hand_pts_cam: torch.Tensor,
     hand_pt_radius_m: torch.Tensor,
-    surf_pts: torch.Tensor,
-    surf_normals: torch.Tensor,
+    sdf: SurfaceSDF,
     cfg: LossConfig,
 ) -> torch.Tensor:
     """Hand collision spheres (centres B,P,3 in the camera frame, radii P) may not sink into the object."""
-    sd = signed_distance(transform_points(se3_inverse(T_pred), hand_pts_cam), surf_pts, surf_normals)  # B,P
+    sd = sdf(transform_points(se3_inverse(T_pred), hand_pts_cam))  # B,P
     depth = hand_pt_radius_m.to(sd) - sd - cfg.contact_tol_m
     return torch.relu(depth / cfg.trans_norm_m).pow(2).mean()
 
@@ -142,7 +147,7 @@ def total_loss(
         pred: model output with `dt` (B,3), `dr6d` (B,6), `T_new` (B,4,4).
         batch: `T_hyp`, `T_gt` (B,4,4); optionally `tips_cam` (B,F,3), `tip_contact` (B,F),
             `hand_pts_cam` (B,P,3).
-        geom: `model_pts` (N,3), `surf_pts`, `surf_normals` (M,3), `tip_radius` (F,), `hand_pt_radius` (P,).
+        geom: `model_pts` (N,3), `sdf` (SurfaceSDF), `tip_radius` (F,), `hand_pt_radius` (P,).
 
     Returns:
         dict with `loss`, `pose`, `add`, `attr`, `pen` (scalar tensors).
@@ -159,8 +164,7 @@ def total_loss(
             batch["tips_cam"],
             batch["tip_contact"],
             geom["tip_radius"],
-            geom["surf_pts"],
-            geom["surf_normals"],
+            geom["sdf"],
             cfg,
         )
         if "tips_cam" in batch and cfg.lambda_attr > 0
@@ -171,8 +175,7 @@ def total_loss(
             pred["T_new"],
             batch["hand_pts_cam"],
             geom["hand_pt_radius"],
-            geom["surf_pts"],
-            geom["surf_normals"],
+            geom["sdf"],
             cfg,
         )
         if "hand_pts_cam" in batch and cfg.lambda_pen > 0

@@ -1,0 +1,90 @@
+"""`kinefuse train --encoder E --preset P --data DIR --out RUN [--seed S] [--steps N|--epochs N] [--resume]`.
+
+Also runs under `torchrun --nproc_per_node N -m kinefuse.cli.main train ...` (DistributedDataParallel, one
+process per GPU; every rank draws its own slice of each global batch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    from kinefuse.train.trainer import STAGES
+
+    p = sub.add_parser(
+        "train", help="train one refiner (one stage of the two-stage schedule)", description=__doc__
+    )
+    p.add_argument("--encoder", required=True, help="vonly, naive, finger_mlp, joint16 or kinefuse")
+    p.add_argument("--preset", required=True, help="smoke, cpu or paper")
+    p.add_argument("--data", required=True, help="dataset folder from `kinefuse generate`")
+    p.add_argument("--out", required=True, help="run folder")
+    p.add_argument("--seed", type=int, default=0)
+    length = p.add_mutually_exclusive_group(required=True)
+    length.add_argument("--steps", type=int, help="optimisation steps")
+    length.add_argument("--epochs", type=float, help="epochs over the training split")
+    p.add_argument(
+        "--stage", default="auto", choices=STAGES, help="default: finetune with --init, else pretrain"
+    )
+    p.add_argument("--init", help="V-only pretrain run whose backbone and heads start stage 2")
+    p.add_argument("--haptic-init", help="stage-1 (haptic) run whose encoder starts stage 2")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--workers", type=int, default=1, help="DataLoader processes rendering pairs (default 1)")
+    p.add_argument("--val-every", type=int, default=200)
+    p.add_argument("--ckpt-every", type=int, default=100)
+    p.add_argument("--no-bf16", action="store_true", help="train in fp32 even where bf16 is available")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
+    p.add_argument("--json", action="store_true", help="print the training summary as JSON on stdout")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from kinefuse.config import get_preset
+    from kinefuse.errors import InputError
+    from kinefuse.train.trainer import TrainConfig, train
+
+    get_preset(args.preset)
+    cfg = TrainConfig(
+        encoder=args.encoder,
+        preset=args.preset,
+        data=args.data,
+        out=args.out,
+        seed=args.seed,
+        stage=args.stage,
+        steps=args.steps,
+        epochs=args.epochs,
+        init=args.init,
+        haptic_init=args.haptic_init,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        workers=args.workers,
+        val_every=args.val_every,
+        ckpt_every=args.ckpt_every,
+        bf16=False if args.no_bf16 else None,
+    )
+    if args.resume:
+        from kinefuse.train.checkpoint import load_config
+
+        try:
+            saved = TrainConfig.from_dict(load_config(args.out)["train"])
+        except InputError:
+            saved = None
+        if saved is not None and saved != cfg:
+            raise InputError(
+                f"--resume: the arguments differ from the run in {args.out}; resume with the same ones"
+            )
+    summary = train(cfg, resume=args.resume)
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        last = summary["last"]
+        rate = summary["pairs_per_s_this_call"]
+        msg = f"{summary['steps']} steps, {rate} pairs/s, loss {last.get('loss', 0):.4f}"
+        if "val_add_cm" in last:
+            msg += f", val ADD {last['val_add_cm']:.3f} cm"
+        print(f"kinefuse train: {args.out}: {msg}", file=sys.stderr)
+    return 0

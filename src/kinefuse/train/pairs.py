@@ -1,0 +1,140 @@
+"""Training pairs, FoundationPose protocol (paper section III-E, "Training pairs").
+
+For a frame with ground truth T*, the hypothesis T̃ is T* perturbed by egocentric noise (rotation angle
+uniform in [1°, 10°] about a random axis, translation norm uniform in [2 mm, 10 mm] in a random direction).
+The object is rendered at T̃ into the crop window around T̃'s projection (A), the observed RGB-D — with
+synthetic rectangular occlusion of the object region, ratio uniform in [0, 0.9] — is warped into the same
+window (B), and the frame's haptic tensor gets force-channel domain randomisation. The target is the delta
+that takes T̃ to T*.
+
+All randomness of one pair comes from the sample seed the sampler hands out with the index, so pairs are the
+same whichever worker renders them and after a resume.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+
+from kinefuse.data.augment import ForceAugment, occlude_frame
+from kinefuse.geometry.se3 import perturb_pose
+
+HAND_POINTS = 256  # points on the hand's collision surfaces for the penetration loss
+
+
+@dataclass(frozen=True)
+class PairConfig:
+    """How training pairs are drawn.
+
+    Attributes:
+        rot_deg: range of the hypothesis rotation error (deg).
+        trans_m: range of the hypothesis translation error (m).
+        occlusion_max: synthetic occlusion ratio is uniform in [0, occlusion_max].
+        rgb_noise: std of Gaussian noise on the observed crop's RGB (in [0, 1] units).
+        depth_noise_m: std of Gaussian noise on the observed depth (m), applied to the XYZ channels.
+        force: force-channel domain randomisation.
+        render: build crops (False for the haptic-only stage, which needs none).
+    """
+
+    rot_deg: tuple[float, float] = (1.0, 10.0)
+    trans_m: tuple[float, float] = (0.002, 0.010)
+    occlusion_max: float = 0.9
+    rgb_noise: float = 4.0 / 255.0
+    depth_noise_m: float = 0.001
+    force: ForceAugment = field(default_factory=ForceAugment)
+    render: bool = True
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.rot_deg[0] <= self.rot_deg[1]) or not (0 <= self.trans_m[0] <= self.trans_m[1]):
+            raise ValueError("PairConfig: rot_deg and trans_m must be ranges lo <= hi, lo >= 0")
+        if not 0 <= self.occlusion_max < 1:
+            raise ValueError("PairConfig.occlusion_max must be in [0, 1)")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class PairDataset(torch.utils.data.Dataset):
+    """Training pairs over a FrameDataset; items are indexed by (frame index, sample seed).
+
+    Args:
+        frames: a `kinefuse.data.dataset.FrameDataset`.
+        tool: the `kinefuse.objects.Tool` of the episodes.
+        hand: the `kinefuse.hand.HandSpec` (fingertips for the attraction loss).
+        crop_px, crop_ratio: the model's crop size and ratio.
+        cfg: PairConfig.
+
+    Items: A, B (6,S,S) float32 crops (absent when cfg.render is False); haptics (J,TAU,7) float32;
+    T_hyp, T_gt (4,4) float64; T_palm_obj (4,4) float64 (haptic-only target); tips_cam (F,3) float64;
+    tip_contact (F,) float32; hand_pts_cam (P,3) float64 points on the hand's collision surfaces.
+    """
+
+    def __init__(self, frames, tool, hand, crop_px: int, crop_ratio: float, cfg: PairConfig) -> None:
+        self.frames, self.tool, self.hand = frames, tool, hand
+        self.crop_px, self.crop_ratio, self.cfg = crop_px, crop_ratio, cfg
+        self._tip_joint = np.array(
+            [
+                int(np.nonzero((hand.joint_finger == f) & hand.contact_mask)[0][0])
+                for f in range(hand.n_fingers)
+            ]
+        )
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, key: tuple[int, int]) -> dict:
+        index, seed = key
+        rng = np.random.default_rng(seed)
+        fr = self.frames[index]
+        T_gt = fr["T_cam_obj"].to(torch.float64)
+        T_hyp = perturb_pose(
+            T_gt, self.cfg.rot_deg, self.cfg.trans_m, torch.Generator().manual_seed(int(rng.integers(2**62)))
+        )
+        h = self.cfg.force(fr["haptics"].numpy(), rng)
+        T_cam_palm = fr["T_cam_palm"].to(torch.float64)
+        q = fr["joint_pos"].numpy().astype(np.float64)
+        R, t = T_cam_palm[:3, :3].numpy(), T_cam_palm[:3, 3].numpy()
+        tips_cam = np.asarray(self.hand.tip_positions(q), dtype=np.float64) @ R.T + t  # F,3
+        hand_cam = np.asarray(self.hand.collision_points(q, n_points=HAND_POINTS, seed=0)) @ R.T + t  # P,3
+        item = {
+            "haptics": torch.from_numpy(h),
+            "T_hyp": T_hyp,
+            "T_gt": T_gt,
+            "T_palm_obj": torch.linalg.inv(T_cam_palm) @ T_gt,
+            "tips_cam": torch.from_numpy(tips_cam),
+            "tip_contact": fr["haptics"][self._tip_joint, -1, 2].clone(),
+            "hand_pts_cam": torch.from_numpy(hand_cam),
+        }
+        if self.cfg.render:
+            item.update(self._crops(fr, T_hyp, rng))
+        return item
+
+    def _crops(self, fr: dict, T_hyp: torch.Tensor, rng: np.random.Generator) -> dict:
+        from kinefuse.models.crops import make_crops
+
+        rgb, depth = fr["rgb"].numpy(), fr["depth"].numpy()
+        ratio = float(rng.uniform(0.0, self.cfg.occlusion_max))
+        rgb, depth, _ = occlude_frame(rgb, depth, fr["mask"].numpy(), ratio, rng)
+        A, B, _ = make_crops(
+            rgb,
+            depth,
+            fr["K"].numpy().astype(np.float64),
+            T_hyp[None],
+            self.tool,
+            self.crop_px,
+            crop_ratio=self.crop_ratio,
+        )
+        A, B = A[0].float(), B[0].float().clone()
+        valid = (B[3:].abs().sum(0, keepdim=True) > 0).float()
+        g = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        B[:3] = (B[:3] + self.cfg.rgb_noise * torch.randn(B[:3].shape, generator=g)).clamp(0, 1)
+        xyz_std = self.cfg.depth_noise_m / float(self.tool.radius)
+        B[3:] = B[3:] + valid * xyz_std * torch.randn(B[3:].shape, generator=g)
+        return {"A": A, "B": B}
+
+
+def collate(items: list[dict]) -> dict:
+    """Stack a list of pair items into a batch."""
+    return {k: torch.stack([it[k] for it in items]) for k in items[0]}

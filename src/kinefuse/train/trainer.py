@@ -1,0 +1,511 @@
+"""`kinefuse train`: one model, one stage of the paper's two-stage schedule (section III-E).
+
+Stages:
+- `pretrain`: the whole refiner from scratch (the V-only run that plays FoundationPose's pretrained role).
+- `haptic`: stage 1, the haptic encoder with a haptic-only pose head that predicts the tool's pose in the
+  palm frame from the haptic tensor alone (no rendering, fast).
+- `finetune`: stage 2, the visual backbone and heads from a `pretrain` run (`--init`) and the haptic encoder
+  from a `haptic` run (`--haptic-init`); the backbone is frozen for the first `frozen_epochs` epochs, then
+  everything trains with the haptic branch at `haptic_lr_mult` (2.5x) the visual learning rate. V-only gets
+  the identical schedule without a haptic branch.
+
+Every stage writes a run folder (config.json, model.safetensors, train_state.pt, metrics.jsonl, TensorBoard
+events in tb/, summary.json) and resumes exactly after a kill -9 with `--resume`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from kinefuse.errors import InputError
+from kinefuse.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
+from kinefuse.geometry.se3 import make_T, perturb_pose, transform_points
+from kinefuse.train import checkpoint as ck
+from kinefuse.train.losses import LossConfig, SurfaceSDF, total_loss
+from kinefuse.train.pairs import HAND_POINTS, PairConfig, PairDataset, collate
+from kinefuse.train.schedule import ResumableBatchSampler, apply_schedule, param_groups
+
+STAGES = ("auto", "pretrain", "haptic", "finetune")
+METRICS_FILE = "metrics.jsonl"
+SUMMARY_FILE = "summary.json"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run. Saved in the run folder's config.json.
+
+    Attributes:
+        encoder: "vonly", "naive", "finger_mlp", "joint16" or "kinefuse".
+        preset: model preset ("smoke", "cpu", "paper").
+        data: dataset folder (kinefuse generate output).
+        out: run folder.
+        seed: seeds the model initialisation, sample order and every augmentation.
+        stage: "pretrain", "haptic", "finetune" or "auto" (finetune when `init` is given, else pretrain).
+        steps / epochs: length of the run (one of them; epochs over the training split).
+        batch_size: pairs per step (per process under torchrun).
+        lr: base (visual) learning rate of AdamW; weight_decay its decay.
+        haptic_lr_mult: haptic-branch learning rate over the visual one (stage 2).
+        frozen_epochs: stage-2 epochs with the visual backbone frozen.
+        warmup_steps: linear learning-rate warm-up.
+        init: run folder of a V-only `pretrain` run (backbone and heads for stage 2).
+        haptic_init: run folder of a `haptic` run (haptic encoder and normaliser for stage 2).
+        val_every, ckpt_every: steps between validations / checkpoints.
+        val_frames: held-out frames in each validation (fixed hypotheses, identical for every model).
+        workers: DataLoader worker processes rendering pairs (0 = in the training process).
+        bf16: bfloat16 autocast (None = on where the hardware has it: CUDA, or a CPU with AMX/AVX512-BF16).
+        grad_clip: gradient-norm clip.
+    """
+
+    encoder: str
+    preset: str
+    data: str
+    out: str
+    seed: int = 0
+    stage: str = "auto"
+    steps: int | None = None
+    epochs: float | None = None
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    haptic_lr_mult: float = 2.5
+    frozen_epochs: float = 3.0
+    warmup_steps: int = 50
+    init: str | None = None
+    haptic_init: str | None = None
+    val_every: int = 200
+    val_frames: int = 64
+    ckpt_every: int = 100
+    workers: int = 1
+    bf16: bool | None = None
+    grad_clip: float = 1.0
+    loss: LossConfig = field(default_factory=LossConfig)
+    pairs: PairConfig = field(default_factory=PairConfig)
+
+    def __post_init__(self) -> None:
+        if self.stage not in STAGES:
+            raise InputError(f"--stage {self.stage!r}: choose from {', '.join(STAGES)}")
+        if (self.steps is None) == (self.epochs is None):
+            raise InputError("give exactly one of --steps and --epochs")
+        if self.steps is not None and self.steps <= 0:
+            raise InputError(f"--steps {self.steps}: must be > 0")
+        if self.epochs is not None and self.epochs <= 0:
+            raise InputError(f"--epochs {self.epochs}: must be > 0")
+        if self.batch_size <= 0 or self.lr <= 0 or self.workers < 0:
+            raise InputError("--batch-size and --lr must be > 0, --workers >= 0")
+        if self.resolved_stage == "finetune" and self.init is None:
+            raise InputError("--stage finetune needs --init RUN (a V-only pretrain run)")
+        if self.resolved_stage == "haptic" and self.encoder == "vonly":
+            raise InputError("--stage haptic: the V-only model has no haptic encoder")
+        if self.haptic_init is not None and self.encoder == "vonly":
+            raise InputError("--haptic-init: the V-only model has no haptic encoder")
+
+    @property
+    def resolved_stage(self) -> str:
+        if self.stage != "auto":
+            return self.stage
+        return "finetune" if self.init is not None else "pretrain"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> TrainConfig:
+        """Rebuild from `to_dict()` output (JSON turns tuples into lists)."""
+        from kinefuse.data.augment import ForceAugment
+
+        def tup(x: dict) -> dict:
+            return {k: tuple(v) if isinstance(v, list) else v for k, v in x.items()}
+
+        d = dict(d)
+        pairs = tup(dict(d.pop("pairs", {})))
+        if "force" in pairs:
+            pairs["force"] = ForceAugment(**tup(pairs["force"]))
+        loss = LossConfig(**d.pop("loss", {}))
+        return TrainConfig(**d, loss=loss, pairs=PairConfig(**pairs))
+
+
+# ---- the haptic-only head of stage 1 -----------------------------------------------------------------------
+class HapticPoseHead(nn.Module):
+    """Stage-1 head: mean-pooled haptic tokens -> the tool's pose in the palm frame (translation about the
+    training set's mean, in units of the 1 cm normaliser, and the 6D rotation)."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.mlp = nn.Sequential(nn.LayerNorm(dim), nn.Linear(dim, dim), nn.GELU(), nn.Linear(dim, 9))
+        self.register_buffer("t_mean", torch.zeros(3))
+
+    def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.mlp(tokens.float().mean(1))
+        offset = torch.tensor([1.0, 0, 0, 0, 1.0, 0], device=out.device)
+        return out[:, :3], out[:, 3:] + offset
+
+
+class HapticOnly(nn.Module):
+    """The refiner's normaliser and haptic encoder with the stage-1 head; saved as a stage-1 run."""
+
+    def __init__(self, refiner: nn.Module) -> None:
+        super().__init__()
+        self.normalizer = refiner.normalizer
+        self.haptic = refiner.haptic
+        self.head = HapticPoseHead(refiner.cfg.dim)
+        self._refiner = [refiner]  # not a submodule: only the haptic pieces are trained and saved
+
+    def forward(self, haptics: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.head(self._refiner[0].haptic_tokens(haptics))
+
+
+def haptic_stage_loss(head_out, batch: dict, model_pts: torch.Tensor, t_mean: torch.Tensor, n: float) -> dict:
+    """Stage-1 loss: MSE on translation (units of n) and 6D rotation of T_palm_obj, plus palm-frame ADD."""
+    t_pred, r_pred = head_out
+    T = batch["T_palm_obj"].to(t_pred)
+    lt = (t_pred - (T[:, :3, 3] - t_mean) / n).pow(2).mean()
+    lr = (r_pred - matrix_to_rot6d(T[:, :3, :3])).pow(2).mean()
+    T_pred = make_T(rot6d_to_matrix(r_pred), t_pred * n + t_mean)
+    pts = model_pts.to(T).expand(T.shape[0], -1, -1)
+    add = (transform_points(T_pred, pts) - transform_points(T, pts)).norm(dim=-1).mean() / n
+    return {"pose": lt + lr, "add": add, "loss": lt + lr + add}
+
+
+# ---- helpers -----------------------------------------------------------------------------------------------
+def _dist_info() -> tuple[int, int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0")), world
+
+
+def _device(local_rank: int) -> torch.device:
+    return torch.device(f"cuda:{local_rank}") if torch.cuda.is_available() else torch.device("cpu")
+
+
+def cpu_has_bf16() -> bool:
+    """True on CPUs with native bfloat16 matrix units (AMX or AVX512-BF16)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def _single_tool(frames) -> str:
+    names = sorted({e["object"] for e in frames.episodes})
+    if len(names) != 1:
+        raise InputError(
+            f"--data: episodes hold several tools ({', '.join(names)}); train one tool per dataset"
+        )
+    return names[0]
+
+
+def fit_normalizer(model: nn.Module, frames) -> None:
+    """Fit the haptic normaliser on every frame of the training split (small arrays only, no images)."""
+    from kinefuse.data.haptics import haptic_tensors
+    from kinefuse.data.io import EpisodeReader
+
+    tensors = []
+    for e in frames.episodes:
+        with EpisodeReader(e["path"]) as r:
+            tensors.append(haptic_tensors(r.lowdim(), tau=frames.tau))
+    model.normalizer.fit(torch.from_numpy(np.concatenate(tensors)))
+
+
+def _append_metrics(run_dir: Path, row: dict) -> None:
+    with open(run_dir / METRICS_FILE, "a") as f:
+        f.write(json.dumps(row) + "\n")
+
+
+def _trim_metrics(run_dir: Path, step: int) -> None:
+    """After a resume, drop log rows written past the checkpoint (they will be written again)."""
+    path = run_dir / METRICS_FILE
+    if path.is_file():
+        rows = [r for r in path.read_text().splitlines() if r and json.loads(r)["step"] <= step]
+        ck.atomic_write(path, lambda tmp: Path(tmp).write_text("".join(r + "\n" for r in rows)))
+
+
+@torch.no_grad()
+def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> dict:
+    """Per-frame ADD (cm) on `n_frames` held-out frames from fixed perturbed hypotheses, two iterations."""
+    from kinefuse.eval.metrics import add_cm
+
+    idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
+    g = torch.Generator().manual_seed(seed)
+    errs = {1: [], 2: []}
+    for i in idx:
+        fr = frames[int(i)]
+        T_gt = fr["T_cam_obj"].to(torch.float64)
+        T0 = perturb_pose(T_gt, (1.0, 10.0), (0.002, 0.010), g)
+        poses = model.refine(
+            fr["rgb"].numpy(),
+            fr["depth"].numpy(),
+            fr["K"].numpy().astype(np.float64),
+            T0.numpy(),
+            fr["haptics"].numpy() if model.uses_haptics else None,
+            tool,
+            iterations=2,
+            autocast=bf16,
+        )
+        for k, T in enumerate(poses, start=1):
+            errs[k].append(add_cm(T, T_gt.numpy(), tool.model_points))
+    return {"val_add_cm_it1": float(np.mean(errs[1])), "val_add_cm": float(np.mean(errs[2]))}
+
+
+def _load_init(model: nn.Module, cfg: TrainConfig) -> dict:
+    """Stage 2: backbone and heads from the V-only run, haptic encoder and normaliser from the stage-1 run."""
+    from safetensors.torch import load_file
+
+    loaded = {}
+    src = load_file(Path(cfg.init) / ck.MODEL_FILE)
+    own = model.state_dict()
+    take = {
+        k: v
+        for k, v in src.items()
+        if k in own and own[k].shape == v.shape and not k.startswith(("haptic.", "normalizer."))
+    }
+    model.load_state_dict(take, strict=False)
+    loaded["init"] = len(take)
+    if cfg.haptic_init is not None:
+        hs = load_file(Path(cfg.haptic_init) / ck.MODEL_FILE)
+        take = {k: v for k, v in hs.items() if k.startswith(("haptic.", "normalizer."))}
+        missing = [k for k in own if k.startswith(("haptic.", "normalizer.")) and k not in take]
+        if missing:
+            raise InputError(
+                f"--haptic-init {cfg.haptic_init}: no weights for {missing[0]} (another encoder?)"
+            )
+        model.load_state_dict(take, strict=False)
+        loaded["haptic_init"] = len(take)
+    return loaded
+
+
+def surface_samples(tool, n: int = 4000, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Evenly spread surface points (M,3, object frame, m) and their outward normals, for the losses."""
+    import trimesh
+
+    pts, faces = trimesh.sample.sample_surface_even(tool.mesh, n, seed=seed)
+    return torch.as_tensor(pts, dtype=torch.float64), torch.as_tensor(tool.mesh.face_normals[faces])
+
+
+# ---- the loop ----------------------------------------------------------------------------------------------
+def train(
+    cfg: TrainConfig, resume: bool = False, progress: bool = True, max_steps_this_call: int | None = None
+) -> dict:
+    """Run (or resume) one training stage; returns the summary that is also written to summary.json.
+
+    Args:
+        cfg: the run.
+        resume: continue from the run folder's last checkpoint exactly (weights, optimizer, RNG, sample
+            order); a run killed before its first checkpoint starts over.
+        progress: show a progress bar on stderr.
+        max_steps_this_call: stop after this many steps (tests use it to simulate an interruption).
+    """
+    from tqdm import tqdm
+
+    from kinefuse.data.dataset import FrameDataset
+    from kinefuse.hand import load_hand
+    from kinefuse.models import make_model
+    from kinefuse.objects import get_tool
+
+    rank, local_rank, world = _dist_info()
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    device = _device(local_rank)
+    bf16 = cfg.bf16 if cfg.bf16 is not None else (torch.cuda.is_available() or cpu_has_bf16())
+    stage = cfg.resolved_stage
+    run_dir = Path(cfg.out)
+    state = ck.load_train_state(run_dir) if resume else None
+    if not resume and (run_dir / ck.POINTER_FILE).exists():
+        raise InputError(f"--out {run_dir}: already holds a run; use --resume or another folder")
+
+    hand = load_hand()
+    frames = FrameDataset(cfg.data, split="train")
+    val_frames = FrameDataset(cfg.data, split="val")
+    tool = get_tool(_single_tool(frames))
+    torch.manual_seed(cfg.seed)
+    model = make_model(cfg.encoder, cfg.preset, hand, seed=cfg.seed)
+    module: nn.Module = HapticOnly(model) if stage == "haptic" else model
+
+    spe = len(frames) // (cfg.batch_size * world)
+    if spe == 0:
+        raise InputError(
+            f"--data {cfg.data}: {len(frames)} training frames, fewer than one batch of {cfg.batch_size}"
+        )
+    total = cfg.steps if cfg.steps is not None else max(1, math.ceil(cfg.epochs * spe))
+    frozen_until = int(round(cfg.frozen_epochs * spe)) if stage == "finetune" else 0
+    loaded: dict = {}
+    if state is None:
+        if model.normalizer is not None:
+            fit_normalizer(model, frames)
+        if stage == "finetune":
+            loaded = _load_init(model, cfg)
+        if stage == "haptic":
+            module.head.t_mean.copy_(_mean_palm_translation(frames))
+    module.to(device)
+    opt = torch.optim.AdamW(param_groups(module, cfg.lr, cfg.haptic_lr_mult, cfg.weight_decay))
+    step = 0
+    if state is not None:
+        module.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        ck.set_rng_state(state["rng"])
+        step = int(state["step"])
+        _trim_metrics(run_dir, step)
+    config = {
+        "train": cfg.to_dict(),
+        "stage": stage,
+        "model": model.cfg.to_dict(),
+        "hand": hand.name,
+        "tool": tool.name,
+        "git_revision": ck.git_revision(),
+        "data_manifest_sha256": ck.file_sha256(Path(cfg.data) / "manifest.json"),
+        "bf16": bool(bf16),
+        "world_size": world,
+        "loaded": loaded
+        or (json.loads((run_dir / ck.CONFIG_FILE).read_text()).get("loaded", {}) if state else {}),
+    }
+    if rank == 0:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        ck.atomic_write_json(run_dir / ck.CONFIG_FILE, config)
+
+    train_module = module
+    if world > 1:
+        train_module = nn.parallel.DistributedDataParallel(
+            module, device_ids=[local_rank] if device.type == "cuda" else None
+        )
+    surf_pts, surf_n = surface_samples(tool)
+    geom = {
+        "model_pts": torch.as_tensor(np.array(tool.model_points)),
+        "tip_radius": torch.as_tensor([f.tip_radius for f in hand.fingers], dtype=torch.float64),
+        "hand_pt_radius": torch.zeros(HAND_POINTS, dtype=torch.float64),  # points lie on the surface
+    }
+    geom = {k: v.to(device) for k, v in geom.items()}
+    geom["sdf"] = SurfaceSDF(surf_pts.to(device), surf_n.to(device))
+    pair_cfg = replace(cfg.pairs, render=stage != "haptic")
+    pairs = PairDataset(frames, tool, hand, model.cfg.crop_px, model.cfg.crop_ratio, pair_cfg)
+    sampler = ResumableBatchSampler(
+        len(frames), cfg.batch_size, cfg.seed, start_step=step, rank=rank, world_size=world
+    )
+    loader = torch.utils.data.DataLoader(
+        pairs,
+        batch_sampler=sampler,
+        num_workers=cfg.workers,
+        collate_fn=collate,
+        multiprocessing_context="spawn" if cfg.workers > 0 else None,
+        persistent_workers=cfg.workers > 0,
+        prefetch_factor=4 if cfg.workers > 0 else None,
+    )
+    writer = None
+    if rank == 0:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(run_dir / "tb"), purge_step=step if step else None)
+
+    t_start, wait_s, pairs_done = time.time(), 0.0, 0
+    last: dict = {}
+    stop_at = total if max_steps_this_call is None else min(total, step + max_steps_this_call)
+    bar = tqdm(
+        total=total,
+        initial=step,
+        desc=f"train {cfg.encoder}/{stage}",
+        disable=not progress or rank != 0,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+    it = iter(loader)
+    module.train()
+    while step < stop_at:
+        t0 = time.time()
+        batch = next(it)
+        wait_s += time.time() - t0
+        batch = {k: v.to(device) for k, v in batch.items()}
+        apply_schedule(
+            opt, model if stage != "haptic" else module, step, total, cfg.warmup_steps, frozen_until
+        )
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bool(bf16)):
+            if stage == "haptic":
+                losses = haptic_stage_loss(
+                    train_module(batch["haptics"]),
+                    batch,
+                    geom["model_pts"],
+                    module.head.t_mean,
+                    cfg.loss.trans_norm_m,
+                )
+            else:
+                pred = train_module(batch["A"], batch["B"], batch.get("haptics"), batch["T_hyp"])
+                losses = total_loss(pred, batch, geom, cfg.loss)
+        opt.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        gnorm = torch.nn.utils.clip_grad_norm_(module.parameters(), cfg.grad_clip)
+        if not torch.isfinite(gnorm):
+            raise FloatingPointError(f"non-finite gradient at step {step}; lower --lr")
+        opt.step()
+        step += 1
+        pairs_done += cfg.batch_size * world
+        bar.update(1)
+        row = {
+            "step": step,
+            **{k: float(v.detach()) for k, v in losses.items()},
+            "lr": opt.param_groups[0]["lr"],
+        }
+        elapsed = time.time() - t_start
+        row["pairs_per_s"] = pairs_done / max(elapsed, 1e-9)
+        bar.set_postfix(loss=f"{row['loss']:.4f}", pairs_s=f"{row['pairs_per_s']:.0f}")
+        if rank == 0:
+            for k, v in row.items():
+                if k != "step":
+                    writer.add_scalar(f"train/{k}", v, step)
+            if stage != "haptic" and (step % cfg.val_every == 0 or step == total):
+                row.update(validate(model, val_frames, tool, cfg.val_frames, bool(bf16)))
+                module.train()
+                for k in ("val_add_cm", "val_add_cm_it1"):
+                    writer.add_scalar(f"val/{k}", row[k], step)
+                v1, v2 = row["val_add_cm_it1"], row["val_add_cm"]
+                bar.write(f"step {step}: val ADD {v2:.3f} cm (after 1 iteration: {v1:.3f})")
+            _append_metrics(run_dir, row)
+            if step % cfg.ckpt_every == 0 or step == stop_at:
+                ck.save_model(run_dir, module if stage == "haptic" else model, config)
+                ck.save_train_state(
+                    run_dir,
+                    step,
+                    {
+                        "step": step,
+                        "model": module.state_dict(),
+                        "optimizer": opt.state_dict(),
+                        "rng": ck.rng_state(),
+                    },
+                )
+        last = row
+    bar.close()
+    if writer is not None:
+        writer.close()
+    summary = {
+        "encoder": cfg.encoder,
+        "stage": stage,
+        "steps": step,
+        "total_steps": total,
+        "steps_per_epoch": spe,
+        "wall_s_this_call": round(time.time() - t_start, 2),
+        "pairs_per_s_this_call": round(pairs_done / max(time.time() - t_start, 1e-9), 1),
+        "data_wait_share": round(wait_s / max(time.time() - t_start, 1e-9), 3),
+        "last": last,
+        "finished": step >= total,
+    }
+    if rank == 0:
+        ck.atomic_write_json(run_dir / SUMMARY_FILE, summary)
+    return summary
+
+
+def _mean_palm_translation(frames) -> torch.Tensor:
+    """Mean tool position in the palm frame over the training split (m), the stage-1 head's offset."""
+    from kinefuse.data import schema as S
+    from kinefuse.data.io import EpisodeReader
+
+    ts = []
+    for e in frames.episodes:
+        with EpisodeReader(e["path"]) as r:
+            ts.append((np.linalg.inv(r.T_cam_palm) @ r.lowdim()[S.T_CAM_OBJ])[:, :3, 3])
+    return torch.as_tensor(np.concatenate(ts).mean(0), dtype=torch.float32)

@@ -1,0 +1,139 @@
+import json
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from kinefuse.cli.main import main
+from kinefuse.errors import InputError
+from kinefuse.hand import load_hand
+from kinefuse.models import make_model
+from kinefuse.objects import get_tool
+from kinefuse.train.checkpoint import MODEL_FILE, load_config
+from kinefuse.train.losses import LossConfig, SurfaceSDF, total_loss
+from kinefuse.train.pairs import PairConfig, PairDataset, collate
+from kinefuse.train.trainer import TrainConfig, surface_samples, train
+
+
+def _cfg(data, out, **kw):
+    base = dict(
+        encoder="kinefuse",
+        preset="smoke",
+        data=str(data),
+        out=str(out),
+        steps=4,
+        batch_size=4,
+        workers=0,
+        val_every=1000,
+        val_frames=2,
+        ckpt_every=2,
+        warmup_steps=1,
+        bf16=False,
+    )
+    return TrainConfig(**(base | kw))
+
+
+def test_a_few_steps_lower_the_loss_on_a_fixed_batch(tiny_data):
+    from kinefuse.data.dataset import FrameDataset
+
+    torch.manual_seed(0)
+    hand, tool = load_hand(), get_tool("pencil")
+    model = make_model("kinefuse", "smoke", hand)
+    pairs = PairDataset(FrameDataset(tiny_data), tool, hand, model.cfg.crop_px, 1.2, PairConfig())
+    batch = collate([pairs[(i, i)] for i in range(6)])
+    pts, normals = surface_samples(tool, 1000)
+    geom = {
+        "model_pts": torch.as_tensor(tool.model_points.copy()),
+        "sdf": SurfaceSDF(pts, normals),
+        "tip_radius": torch.full((4,), 0.012, dtype=torch.float64),
+        "hand_pt_radius": torch.zeros(256),
+    }
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    losses = []
+    for _ in range(15):
+        out = total_loss(
+            model(batch["A"], batch["B"], batch["haptics"], batch["T_hyp"]), batch, geom, LossConfig()
+        )
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+        losses.append(out["loss"].item())
+    assert losses[-1] < 0.7 * losses[0]
+
+
+def test_interrupted_and_resumed_run_matches_uninterrupted(tiny_data, tmp_path):
+    straight = train(_cfg(tiny_data, tmp_path / "a"), progress=False)
+    assert straight["finished"] and straight["steps"] == 4
+    cut = train(_cfg(tiny_data, tmp_path / "b"), progress=False, max_steps_this_call=2)
+    assert not cut["finished"]
+    train(_cfg(tiny_data, tmp_path / "b"), resume=True, progress=False)
+    a, b = load_file(tmp_path / "a" / MODEL_FILE), load_file(tmp_path / "b" / MODEL_FILE)
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    rows = [json.loads(r) for r in (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [1, 2, 3, 4]
+    cfg = load_config(tmp_path / "a")
+    assert cfg["data_manifest_sha256"] and cfg["git_revision"] and cfg["model"]["encoder"] == "kinefuse"
+
+
+def test_stage_two_loads_both_stages_and_freezes_the_backbone(tiny_data, tmp_path):
+    train(_cfg(tiny_data, tmp_path / "v", encoder="vonly", steps=2), progress=False)
+    train(_cfg(tiny_data, tmp_path / "h", stage="haptic", steps=2), progress=False)
+    ft = _cfg(
+        tiny_data,
+        tmp_path / "f",
+        steps=2,
+        init=str(tmp_path / "v"),
+        haptic_init=str(tmp_path / "h"),
+        frozen_epochs=100.0,
+    )
+    train(ft, progress=False)
+    v, h, f = (load_file(tmp_path / d / MODEL_FILE) for d in ("v", "h", "f"))
+    visual = [k for k in f if k.startswith("visual.")]
+    assert visual and all(torch.equal(f[k], v[k]) for k in visual)  # frozen for the whole (short) run
+    assert any(not torch.equal(f[k], v[k]) for k in f if k.startswith("trans_head."))
+    assert load_config(tmp_path / "f")["loaded"]["haptic_init"] > 0
+    hap = [k for k in f if k.startswith(("haptic.", "normalizer."))]
+    assert "normalizer.mean" in hap and all(
+        torch.equal(f[k], h[k]) for k in hap if k.startswith("normalizer.")
+    )
+
+
+def test_bad_arguments_are_one_line_errors(tiny_data, tmp_path, capsys):
+    with pytest.raises(InputError, match="exactly one"):
+        TrainConfig(encoder="vonly", preset="smoke", data=".", out=".")
+    with pytest.raises(InputError, match="needs --init"):
+        _cfg(tiny_data, tmp_path, stage="finetune")
+    rc = main(
+        [
+            "train",
+            "--encoder",
+            "nope",
+            "--preset",
+            "smoke",
+            "--data",
+            str(tiny_data),
+            "--out",
+            str(tmp_path / "r"),
+            "--steps",
+            "1",
+        ]
+    )
+    assert rc == 2 and "unknown encoder" in capsys.readouterr().err
+    rc = main(
+        [
+            "train",
+            "--encoder",
+            "vonly",
+            "--preset",
+            "smoke",
+            "--data",
+            str(tmp_path / "none"),
+            "--out",
+            str(tmp_path / "r"),
+            "--steps",
+            "1",
+        ]
+    )
+    assert rc == 2
