@@ -15,6 +15,7 @@ import sys
 BENCHES: dict[str, str] = {
     "generate": "kinefuse.data.bench:bench_generate",
     "model": "kinefuse.models.bench:bench_model",
+    "train": "kinefuse.train.bench:bench_train",
 }
 
 

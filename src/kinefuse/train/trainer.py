@@ -420,7 +420,8 @@ def train(
     while step < stop_at:
         t0 = time.time()
         batch = next(it)
-        wait_s += time.time() - t0
+        t_wait = time.time() - t0
+        wait_s += t_wait
         batch = {k: v.to(device) for k, v in batch.items()}
         apply_schedule(
             opt, model if stage != "haptic" else module, step, total, cfg.warmup_steps, frozen_until
@@ -453,6 +454,7 @@ def train(
         }
         elapsed = time.time() - t_start
         row["pairs_per_s"] = pairs_done / max(elapsed, 1e-9)
+        row["step_s"], row["wait_s"] = time.time() - t0, t_wait
         bar.set_postfix(loss=f"{row['loss']:.4f}", pairs_s=f"{row['pairs_per_s']:.0f}")
         if rank == 0:
             for k, v in row.items():
