@@ -9,3 +9,26 @@ from hypothesis import settings  # noqa: E402
 
 settings.register_profile("ci", max_examples=50, deadline=None, derandomize=True)
 settings.load_profile("ci")
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory):
+    """A tiny simulated dataset (2 train, 1 val, 1 test episode; 8 frames, 96x72), made once per session."""
+    from kinefuse.data.generate import generate
+
+    out = tmp_path_factory.mktemp("tiny_data") / "ds"
+    generate(
+        out,
+        episodes=2,
+        frames=8,
+        val_episodes=1,
+        test_episodes=1,
+        width=96,
+        height=72,
+        seed=3,
+        progress=False,
+    )
+    return out

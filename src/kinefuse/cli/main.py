@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, str] = {
     "generate": "kinefuse.cli.generate",
     "data": "kinefuse.cli.data",
     "train": "kinefuse.cli.train",
+    "evaluate": "kinefuse.cli.evaluate",
 }
 
 

@@ -1,0 +1,188 @@
+"""Evaluation of one trained model (paper section IV-B): per-frame refinement and sequential tracking.
+
+- Per-frame: held-out frames, each refined (two iterations) from a hypothesis perturbed as in training,
+  drawn from a fixed seed so every model is scored on the same hypotheses; per occlusion ratio.
+- Sequential: held-out episodes tracked open loop from the ground truth on frame 0
+  (`kinefuse.eval.sequential`), with the same seeded synthetic occlusion for every model.
+
+Errors: position (cm), angular (deg, symmetry-aware), ADD and ADD-S (cm), ADD-S AUC (0-10 cm, %).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kinefuse.data.augment import eval_occlusion_rng, occlude_frame
+from kinefuse.errors import InputError
+from kinefuse.eval.metrics import add_auc, add_cm, adds_cm, angular_error_deg, position_error_cm
+from kinefuse.eval.sequential import occluded_frames, track_sequence
+from kinefuse.geometry.se3 import perturb_pose
+
+DEFAULT_OCCLUSION = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9)
+EVAL_SEED = 0  # hypotheses and occlusion masks: the same for every model
+
+
+def load_run(run_dir: str | Path):
+    """Rebuild a trained refiner from its run folder (config.json, model.safetensors): (model, config)."""
+    from kinefuse.models import RefinerConfig, model_from_config
+    from kinefuse.train.checkpoint import load_config, load_weights
+
+    config = load_config(run_dir)
+    if "model" not in config:
+        raise InputError(f"--run {run_dir}: config.json has no model section (a stage-1 haptic run?)")
+    if config.get("stage") == "haptic":
+        raise InputError(f"--run {run_dir}: a stage-1 (haptic-only) run cannot refine poses")
+    model = model_from_config(RefinerConfig.from_dict(config["model"]))
+    load_weights(run_dir, model)
+    model.eval()
+    return model, config
+
+
+def _summary(pos, ang, add, adds) -> dict:
+    pos, ang, add, adds = (np.asarray(x, dtype=np.float64) for x in (pos, ang, add, adds))
+    return {
+        "pos_cm": float(pos.mean()),
+        "ang_deg": float(ang.mean()),
+        "add_cm": float(add.mean()),
+        "adds_cm": float(adds.mean()),
+        "adds_auc": float(add_auc(adds)),
+        "n": int(pos.size),
+    }
+
+
+def _step_fn(model, tool, zero_modalities=(), bf16: bool = False):
+    def step(frame: dict, T_hyp: np.ndarray) -> np.ndarray:
+        haptics = frame["haptics"] if model.uses_haptics else None
+        poses = model.refine(
+            frame["rgb"],
+            frame["depth"],
+            frame["K"],
+            T_hyp,
+            haptics,
+            tool,
+            iterations=2,
+            zero_modalities=zero_modalities,
+            autocast=bf16,
+        )
+        return poses[-1]
+
+    return step
+
+
+def perframe(
+    model,
+    frames,
+    tool,
+    ratios=DEFAULT_OCCLUSION,
+    n_frames: int = 200,
+    zero_modalities=(),
+    bf16: bool = False,
+    progress: bool = False,
+) -> dict:
+    """Per-frame refinement errors per occlusion ratio on up to `n_frames` frames of a FrameDataset."""
+    from tqdm import tqdm
+
+    idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
+    step = _step_fn(model, tool, zero_modalities, bf16)
+    out = {}
+    for ratio in ratios:
+        g = torch.Generator().manual_seed(EVAL_SEED)
+        est, gt = [], []
+        for i in tqdm(idx, desc=f"per-frame {ratio:.0%}", disable=not progress, leave=False):
+            fr = {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in frames[int(i)].items()}
+            T_gt = fr["T_cam_obj"].astype(np.float64)
+            T0 = perturb_pose(torch.as_tensor(T_gt), (1.0, 10.0), (0.002, 0.010), g).numpy()
+            rng = eval_occlusion_rng(EVAL_SEED, int(fr["episode_index"]), int(fr["frame"]), ratio)
+            fr["rgb"], fr["depth"], _ = occlude_frame(fr["rgb"], fr["depth"], fr["mask"], ratio, rng)
+            est.append(step(fr, T0))
+            gt.append(T_gt)
+        E, G = np.stack(est), np.stack(gt)
+        out[f"{ratio:.1f}"] = _summary(
+            position_error_cm(E, G),
+            angular_error_deg(E, G, tool.symmetry, tool.axis),
+            add_cm(E, G, tool.model_points),
+            adds_cm(E, G, tool.model_points),
+        )
+    return out
+
+
+def episode_frames(path: Path, tau: int = 4):
+    """Frames of one episode file as numpy dicts (rgb, depth, mask, K, T_cam_obj, haptics), read lazily."""
+    from kinefuse.data import schema as S
+    from kinefuse.data.haptics import haptic_tensors
+    from kinefuse.data.io import EpisodeReader
+
+    with EpisodeReader(path) as r:
+        low = r.lowdim()
+        haptics = haptic_tensors(low, tau=tau)
+        for t in range(r.n_frames):
+            yield {
+                "rgb": r.image(S.RGB, t),
+                "depth": r.image(S.DEPTH, t),
+                "mask": r.image(S.MASK, t),
+                "K": r.K,
+                "T_cam_obj": low[S.T_CAM_OBJ][t],
+                "haptics": haptics[t],
+                "frame": t,
+            }
+
+
+def sequential(
+    model,
+    episodes: list[dict],
+    tool,
+    ratios=DEFAULT_OCCLUSION,
+    zero_modalities=(),
+    bf16: bool = False,
+    progress: bool = False,
+    max_frames: int | None = None,
+) -> dict:
+    """Open-loop tracking of every episode per occlusion ratio; errors averaged over frames and episodes.
+
+    Args:
+        episodes: manifest records (dicts with `path`) of the held-out episodes.
+        max_frames: track only the first frames of each episode (tests).
+
+    Returns:
+        {ratio: {pos_cm, ang_deg, add_cm, adds_cm, adds_auc, n, diverged_share, diverged_at (list, None =
+        never), curve_pos_cm, curve_ang_deg (mean error per step)}}.
+    """
+    from itertools import islice
+
+    from tqdm import tqdm
+
+    step = _step_fn(model, tool, zero_modalities, bf16)
+    out = {}
+    for ratio in ratios:
+        results = []
+        for k, ep in enumerate(
+            tqdm(episodes, desc=f"sequential {ratio:.0%}", disable=not progress, leave=False)
+        ):
+            frames = islice(episode_frames(Path(ep["path"])), max_frames)
+            res = track_sequence(
+                step,
+                occluded_frames(frames, ratio, EVAL_SEED, k),
+                tool.model_points,
+                tool.symmetry,
+                tool.axis,
+            )
+            results.append(res)
+        T = min(len(r.pos_cm) for r in results)
+        summary = _summary(
+            *(
+                np.concatenate([getattr(r, a) for r in results])
+                for a in ("pos_cm", "ang_deg", "add_cm", "adds_cm")
+            )
+        )
+        diverged = [r.diverged_at for r in results]
+        summary.update(
+            diverged_share=float(np.mean([d is not None for d in diverged])),
+            diverged_at=diverged,
+            curve_pos_cm=np.mean([r.pos_cm[:T] for r in results], axis=0).round(4).tolist(),
+            curve_ang_deg=np.mean([r.ang_deg[:T] for r in results], axis=0).round(3).tolist(),
+        )
+        out[f"{ratio:.1f}"] = summary
+    return out
