@@ -1,0 +1,252 @@
+"""`simulate_episode(config, seed) -> (arrays, attrs)`: one in-hand manipulation episode, episode schema.
+
+Sequence: build the scene (randomised from the seed), put the fingers open, close them on the tool for
+SETTLE_TIME_S while the guide holds it (not recorded), then record `frames` camera frames, `substeps` physics
+steps apart. Each frame is captured after `mj_forward`, so poses, sensors and images belong to the same state.
+
+Random streams: `np.random.SeedSequence(seed).spawn(4)` -> scene randomisation, motion, depth noise, force
+noise; each stream is drawn in a fixed order, so the same config and seed give bitwise the same arrays.
+
+Drop: the episode ends early (arrays have T' < frames frames, attrs["dropped"] = 1, attrs["drop_frame"]) when
+the tool centre is farther than DROP_DISTANCE_M from its initial position or no hand-tool contact exists for
+DROP_NO_CONTACT_FRAMES consecutive frames.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from functools import cache
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from kinefuse.data import schema as S
+from kinefuse.errors import InputError
+from kinefuse.geometry import T_world_cam_from_mujoco
+from kinefuse.sim import constants as C
+from kinefuse.sim.config import EpisodeConfig
+from kinefuse.sim.depth import apply_depth_model
+from kinefuse.sim.haptics import HapticReader, hand_tool_contacts
+from kinefuse.sim.motions import make_motion
+from kinefuse.sim.render import SceneRenderer
+from kinefuse.sim.scene import build_scene
+
+
+@cache
+def _load_hand(urdf: str | None):
+    from kinefuse.hand import load_hand
+
+    return load_hand(urdf)
+
+
+@cache
+def _sha256(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _inv(T: np.ndarray) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :3] = T[:3, :3].T
+    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return out
+
+
+def _body_T(data: mujoco.MjData, body: int) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = data.xmat[body].reshape(3, 3)
+    T[:3, 3] = data.xpos[body]
+    return T
+
+
+def simulate_episode(config: EpisodeConfig, seed: int) -> tuple[dict[str, np.ndarray], dict]:
+    """Simulate one episode.
+
+    Args:
+        config: the EpisodeConfig.
+        seed: int >= 0; same config + seed -> bitwise identical arrays.
+
+    Returns:
+        arrays: rgb (T,H,W,3) uint8; depth (T,H,W) float32 m (0 = invalid); mask (T,H,W) uint8;
+            visible_fraction (T,) float32; T_cam_obj (T,4,4) float64 (OpenCV camera); joint_pos (T,J) float64
+            rad; joint_vel (T,J) float64 rad/s; contact (T,J) uint8; force (T,J,3) float64 N (child-link
+            frame, noisy); ft_available (T,J) uint8; timestamps (T,) float64 s; penetration_m (T,) float32
+            (deepest hand-tool penetration since the previous frame, m); K (3,3) float64; T_cam_palm (4,4)
+            float64. T = config.frames unless the tool was dropped.
+        attrs: hand_name, hand_urdf_sha256, object_name, occluders (list of dicts), seed, fps, dropped (0/1),
+            drop_frame (-1 if none), frames, max_penetration_m, ft_noise_std_N, contact_threshold_N,
+            timestep_s, substeps, motion (dict), randomisation (dict), sim_seconds.
+    """
+    if not isinstance(config, EpisodeConfig):
+        raise InputError(f"config: expected an EpisodeConfig, got {type(config).__name__}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise InputError(f"seed: must be an int >= 0, got {seed!r}")
+    t_start = time.perf_counter()
+    rng_scene, rng_motion, rng_depth, rng_force = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(4)
+    )
+
+    from kinefuse.objects import get_tool
+
+    hand = _load_hand(config.hand_urdf)
+    tool = get_tool(config.tool)
+    width, height = config.image_size
+    dt = config.timestep_s
+    scene = build_scene(
+        hand, tool, rng_scene, occluders=config.occluders, width=width, height=height, timestep_s=dt
+    )
+    m = scene.model
+    d = mujoco.MjData(m)
+    d.qpos[scene.joint_qpos] = scene.axes.q_start
+    d.ctrl[scene.actuator_ids] = scene.axes.q_start
+    mujoco.mj_forward(m, d)
+
+    T = config.frames
+    duration = T / config.fps
+    motion = make_motion(config.motion, scene, duration)
+    motion.reset(rng_motion)
+    reader = HapticReader(m, hand)
+    ft_sigma = float(rng_force.uniform(*C.FT_NOISE_STD_RANGE_N))
+    hand_mask = np.zeros(m.ngeom, bool)
+    hand_mask[scene.hand_geoms] = True
+    tool_mask = np.zeros(m.ngeom, bool)
+    tool_mask[scene.tool_collision_geoms] = True
+    cam_id = m.camera(C.CAMERA).id
+
+    n_settle = int(round(C.SETTLE_TIME_S / dt))
+    for i in range(n_settle):
+        motion.step(m, d, (i - n_settle) * dt)
+        mujoco.mj_step(m, d)
+
+    J = hand.n_joints
+    out = {
+        "rgb": np.zeros((T, height, width, 3), np.uint8),
+        "depth": np.zeros((T, height, width), np.float32),
+        "mask": np.zeros((T, height, width), np.uint8),
+        "visible_fraction": np.zeros(T, np.float32),
+        "T_cam_obj": np.zeros((T, 4, 4)),
+        "joint_pos": np.zeros((T, J)),
+        "joint_vel": np.zeros((T, J)),
+        "contact": np.zeros((T, J), np.uint8),
+        "force": np.zeros((T, J, 3)),
+        "ft_available": np.zeros((T, J), np.uint8),
+        "timestamps": np.arange(T, dtype=np.float64) / float(config.fps),
+        "penetration_m": np.zeros(T, np.float32),
+    }
+    T_cam_palm = None
+    dropped, drop_frame, no_contact = 0, -1, 0
+    n_frames = T
+    with SceneRenderer(m, width, height, scene.tool_visual_geoms) as renderer:
+        for k in range(T):
+            pen = 0.0
+            if k > 0:
+                for s in range(config.substeps):
+                    motion.step(m, d, ((k - 1) * config.substeps + s) * dt)
+                    mujoco.mj_step(m, d)
+                    pen = max(pen, hand_tool_contacts(d, hand_mask, tool_mask)[0])
+            mujoco.mj_forward(m, d)
+            pen_now, n_contacts = hand_tool_contacts(d, hand_mask, tool_mask)
+            out["penetration_m"][k] = max(pen, pen_now)
+
+            T_world_cam = T_world_cam_from_mujoco(d.cam_xpos[cam_id].copy(), d.cam_xmat[cam_id].copy())
+            T_cam_world = _inv(np.asarray(T_world_cam, dtype=np.float64))
+            if T_cam_palm is None:
+                T_cam_palm = T_cam_world @ scene.T_world_palm
+            out["T_cam_obj"][k] = T_cam_world @ _body_T(d, scene.tool_body)
+
+            frame = renderer.render(d)
+            out["rgb"][k] = frame.rgb
+            out["mask"][k] = frame.mask
+            out["visible_fraction"][k] = frame.visible_fraction
+            out["depth"][k] = (
+                apply_depth_model(frame.depth_m, scene.K, rng_depth) if config.depth_noise else frame.depth_m
+            )
+
+            h = reader.read(d)
+            out["joint_pos"][k] = h.joint_pos
+            out["joint_vel"][k] = h.joint_vel
+            out["contact"][k] = h.contact
+            noise = rng_force.normal(0.0, ft_sigma, size=(J, 3))
+            out["force"][k] = np.where(h.ft_available[:, None] > 0, h.force_N + noise, 0.0)
+            out["ft_available"][k] = h.ft_available
+
+            no_contact = no_contact + 1 if n_contacts == 0 else 0
+            far = float(np.linalg.norm(d.xpos[scene.tool_body] - scene.T_world_tool0[:3, 3]))
+            if far > C.DROP_DISTANCE_M or no_contact >= C.DROP_NO_CONTACT_FRAMES:
+                dropped, drop_frame, n_frames = 1, k, k + 1
+                break
+
+    if n_frames < T:
+        out = {key: v[:n_frames] for key, v in out.items()}
+    for key in ("T_cam_obj", "joint_pos", "joint_vel", "force"):
+        if not np.all(np.isfinite(out[key])):
+            raise RuntimeError(f"simulate_episode: non-finite {key} (seed {seed}); the simulation diverged")
+    out["K"] = np.asarray(scene.K, dtype=np.float64)
+    out["T_cam_palm"] = T_cam_palm
+
+    attrs = {
+        S.ATTR_HAND_NAME: hand.name,
+        S.ATTR_HAND_URDF_SHA256: _sha256(str(hand.urdf_path)),
+        S.ATTR_OBJECT_NAME: tool.name,
+        S.ATTR_OCCLUDERS: scene.randomisation["occluders"],
+        S.ATTR_SEED: int(seed),
+        S.ATTR_FPS: float(config.fps),
+        S.ATTR_DROPPED: int(dropped),
+        "drop_frame": int(drop_frame),
+        "frames": int(n_frames),
+        "max_penetration_m": float(out["penetration_m"].max()),
+        "ft_noise_std_N": ft_sigma,
+        "contact_threshold_N": C.CONTACT_THRESHOLD_N,
+        "timestep_s": dt,
+        "substeps": config.substeps,
+        "motion": motion.describe(),
+        "randomisation": scene.randomisation,
+        "sim_seconds": time.perf_counter() - t_start,
+    }
+    return out, attrs
+
+
+def bench_simulate(
+    frames: int = 150,
+    episodes: int = 2,
+    occluders: str = "physical",
+    width: int = 640,
+    height: int = 480,
+    seed: int = 0,
+) -> dict:
+    """Frames/s of `simulate_episode` (physics + RGB-D render + depth model + haptics) in this process.
+
+    Args:
+        frames: frames per episode. episodes: episodes timed (after one untimed 2-frame warm-up).
+        occluders: "none" or "physical". width, height: image size, px. seed: first episode seed.
+
+    Returns:
+        dict: frames_per_s (wall clock), s_per_frame, frames_per_cpu_s (this process's CPU time, all threads:
+        less sensitive to other load on the machine), load_average_1min, frames, episodes, image, occluders,
+        mujoco_gl, max_penetration_mm.
+    """
+    import os
+
+    simulate_episode(EpisodeConfig(frames=2, width=width, height=height, occluders=occluders), seed)
+    n, pen, t0, c0 = 0, 0.0, time.perf_counter(), time.process_time()
+    for i in range(episodes):
+        arrays, attrs = simulate_episode(
+            EpisodeConfig(frames=frames, width=width, height=height, occluders=occluders), seed + i
+        )
+        n += len(arrays["timestamps"])
+        pen = max(pen, attrs["max_penetration_m"])
+    dt = time.perf_counter() - t0
+    cpu = time.process_time() - c0
+    return {
+        "frames_per_s": n / dt,
+        "s_per_frame": dt / n,
+        "frames_per_cpu_s": n / cpu,
+        "load_average_1min": os.getloadavg()[0],
+        "frames": n,
+        "episodes": episodes,
+        "image": f"{width}x{height}",
+        "occluders": occluders,
+        "mujoco_gl": os.environ.get("MUJOCO_GL", ""),
+        "max_penetration_mm": 1000.0 * pen,
+    }
