@@ -18,6 +18,7 @@ SUBCOMMANDS: dict[str, str] = {
     "data": "kinefuse.cli.data",
     "train": "kinefuse.cli.train",
     "evaluate": "kinefuse.cli.evaluate",
+    "experiment": "kinefuse.cli.experiment",
 }
 
 

@@ -1,0 +1,41 @@
+"""`kinefuse experiment --preset smoke|cpu|paper --out DIR [--seeds 3] [--encoders ...]`.
+
+Runs the whole comparison (generate, train every model for every seed, evaluate, ablate, report) with a stage
+cache: running the same command again skips what is done and valid, and resumes a killed training stage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    from kinefuse.eval.experiment import ENCODERS, PRESETS
+
+    p = sub.add_parser(
+        "experiment", help="the paper's experiments end to end, with a report", description=__doc__
+    )
+    p.add_argument("--preset", required=True, choices=tuple(PRESETS))
+    p.add_argument("--out", required=True, help="experiment folder (stage cache and report)")
+    p.add_argument("--seeds", type=int, default=3, help="training seeds per model (default 3)")
+    p.add_argument(
+        "--encoders", default=",".join(ENCODERS), help="comma-separated; V-only is always included"
+    )
+    p.add_argument("--with-manipulation", action="store_true", help="add the downstream manipulation table")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from kinefuse.errors import InputError
+    from kinefuse.eval.experiment import run_experiment
+
+    if args.with_manipulation:
+        raise InputError("--with-manipulation: the manipulation benchmark is not built yet (issue 8)")
+    encoders = tuple(e for e in args.encoders.split(",") if e)
+    report = run_experiment(args.preset, args.out, args.seeds, encoders)
+    print(
+        f"kinefuse experiment: report in {args.out}/report.md ({report['wall_s_total_this_call']:.0f} s)",
+        file=sys.stderr,
+    )
+    return 0

@@ -1,0 +1,416 @@
+"""`kinefuse experiment`: the paper's comparison in one command (section IV, Tables I and II).
+
+generate -> V-only pretrain (one, shared: our stand-in for FoundationPose's pretrained weights) -> for every
+seed and fused encoder a stage-1 haptic pretrain -> for every seed and model (V-only included) the identical
+stage-2 fine-tune -> per-frame and sequential evaluation under graded synthetic occlusion, the physically
+occluded episodes, haptic ablations, attention shares, qualitative strips -> DIR/report.md, report.json,
+plots/*.png.
+
+Every stage is cached in DIR (`kinefuse.eval.stages`): running the command again skips what is done and
+valid, and a training stage that was killed resumes from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kinefuse.errors import InputError
+from kinefuse.eval.stages import StageCache, machine_info
+
+ENCODERS = ("vonly", "naive", "finger_mlp", "joint16", "kinefuse")
+FUSED = tuple(e for e in ENCODERS if e != "vonly")
+# Inference-time haptic ablations: name -> modalities zeroed (the paper's structural-vs-informational test
+# is "all"; the others keep one or two modalities).
+ABLATIONS = {
+    "full": (),
+    "zero_all": ("all",),
+    "proprio_only": ("ft", "contact"),
+    "proprio_ft": ("contact",),
+    "proprio_contact": ("ft",),
+}
+
+
+@dataclass(frozen=True)
+class ExperimentPreset:
+    """Sizes and lengths of one experiment.
+
+    Attributes:
+        name: preset name.
+        model_preset: refiner size (kinefuse.config.PRESETS).
+        data: keyword arguments of `kinefuse.data.generate.generate`.
+        pretrain_epochs, haptic_epochs, finetune_epochs: stage lengths (epochs of the training split).
+        frozen_epochs: stage-2 epochs with the visual backbone frozen.
+        batch_size, workers: training batch and rendering workers.
+        ratios: synthetic occlusion ratios of the evaluations.
+        ablation_ratios: occlusion ratios of the haptic ablations.
+        perframe_frames: held-out frames in the per-frame evaluation.
+        seq_max_frames: frames tracked per held-out episode (None = all).
+        qualitative_steps: tracking steps shown in the qualitative strips.
+    """
+
+    name: str
+    model_preset: str
+    data: dict
+    pretrain_epochs: float
+    haptic_epochs: float
+    finetune_epochs: float
+    frozen_epochs: float
+    batch_size: int = 32
+    workers: int = 1
+    ratios: tuple[float, ...] = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9)
+    ablation_ratios: tuple[float, ...] = (0.0, 0.5, 0.9)
+    perframe_frames: int = 200
+    seq_max_frames: int | None = None
+    qualitative_steps: tuple[int, ...] = (0, 10, 20, 35)
+    val_every: int = 500
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+PRESETS: dict[str, ExperimentPreset] = {
+    "smoke": ExperimentPreset(
+        "smoke",
+        "smoke",
+        data=dict(
+            episodes=2,
+            frames=8,
+            val_episodes=1,
+            test_episodes=2,
+            occluders="mixed",
+            occluded_fraction=0.5,
+            width=96,
+            height=72,
+        ),
+        pretrain_epochs=2,
+        haptic_epochs=2,
+        finetune_epochs=2,
+        frozen_epochs=1,
+        batch_size=4,
+        workers=0,
+        perframe_frames=3,
+        qualitative_steps=(0, 2, 4, 6),
+        val_every=10**6,
+    ),
+    "cpu": ExperimentPreset(
+        "cpu",
+        "cpu",
+        data=dict(
+            episodes=21,
+            frames=150,
+            val_episodes=3,
+            test_episodes=6,
+            occluders="mixed",
+            width=640,
+            height=480,
+            workers=2,
+        ),
+        pretrain_epochs=40,
+        haptic_epochs=20,
+        finetune_epochs=8,
+        frozen_epochs=3,
+        batch_size=32,
+        workers=1,
+    ),
+    "paper": ExperimentPreset(
+        "paper",
+        "paper",
+        data=dict(
+            episodes=21,
+            frames=150,
+            val_episodes=3,
+            test_episodes=6,
+            occluders="mixed",
+            width=640,
+            height=480,
+            workers=2,
+        ),
+        pretrain_epochs=100,
+        haptic_epochs=40,
+        finetune_epochs=20,
+        frozen_epochs=3,
+        batch_size=32,
+        workers=4,
+    ),
+}
+
+
+@dataclass
+class Experiment:
+    """One experiment folder and its plan."""
+
+    preset: ExperimentPreset
+    out: Path
+    seeds: tuple[int, ...] = (0, 1, 2)
+    encoders: tuple[str, ...] = ENCODERS
+    progress: bool = True
+    records: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        bad = [e for e in self.encoders if e not in ENCODERS]
+        if bad:
+            raise InputError(f"--encoders: unknown {', '.join(bad)} (choose from {', '.join(ENCODERS)})")
+        if "vonly" not in self.encoders:
+            self.encoders = ("vonly", *self.encoders)  # every comparison is against V-only
+        if not self.seeds:
+            raise InputError("--seeds: need at least one seed")
+        self.out = Path(self.out)
+        self.cache = StageCache(self.out)
+
+    # ---- stages ------------------------------------------------------------------------------------------
+    def data_dir(self) -> Path:
+        return self.out / "data" / "ds"
+
+    def run_dir(self, name: str) -> Path:
+        return self.out / name / "run"
+
+    def _train(
+        self, name: str, encoder: str, seed: int, stage: str, epochs: float, upstream: dict, **kw
+    ) -> None:
+        from kinefuse.train.trainer import TrainConfig, train
+
+        p = self.preset
+        run = self.run_dir(name)
+        cfg = TrainConfig(
+            encoder=encoder,
+            preset=p.model_preset,
+            data=str(self.data_dir()),
+            out=str(run),
+            seed=seed,
+            stage=stage,
+            epochs=epochs,
+            batch_size=p.batch_size,
+            workers=p.workers,
+            val_every=p.val_every,
+            frozen_epochs=p.frozen_epochs,
+            **kw,
+        )
+        inputs = {"train": cfg.to_dict(), "upstream": upstream}
+
+        def work(d: Path) -> list[str]:
+            train(cfg, resume=(run / "checkpoint.json").exists(), progress=self.progress)
+            return ["run/model.safetensors", "run/summary.json"]
+
+        self.records[name] = self.cache.run(name, inputs, work)
+
+    def run(self) -> dict:
+        from kinefuse.data.generate import generate
+
+        p = self.preset
+        t0 = time.time()
+        data_inputs = {"data": p.data}
+        self.records["data"] = self.cache.run(
+            "data",
+            data_inputs,
+            lambda d: (
+                generate(self.data_dir(), resume=self.data_dir().exists(), progress=self.progress, **p.data),
+                ["ds/manifest.json"],
+            )[1],
+        )
+        key = lambda name: self.records[name]["key"]  # noqa: E731
+        self._train("vonly-pretrain", "vonly", 0, "pretrain", p.pretrain_epochs, {"data": key("data")})
+        for seed in self.seeds:
+            for enc in self.encoders:
+                up = {"data": key("data"), "pretrain": key("vonly-pretrain")}
+                extra = {}
+                if enc != "vonly":
+                    self._train(
+                        f"{enc}-s{seed}-haptic", enc, seed, "haptic", p.haptic_epochs, {"data": key("data")}
+                    )
+                    up["haptic"] = key(f"{enc}-s{seed}-haptic")
+                    extra["haptic_init"] = str(self.run_dir(f"{enc}-s{seed}-haptic"))
+                self._train(
+                    f"{enc}-s{seed}",
+                    enc,
+                    seed,
+                    "finetune",
+                    p.finetune_epochs,
+                    up,
+                    init=str(self.run_dir("vonly-pretrain")),
+                    **extra,
+                )
+        for seed in self.seeds:
+            for enc in self.encoders:
+                self._evaluate(enc, seed)
+            if "kinefuse" in self.encoders:
+                self._ablate("kinefuse", seed)
+        self._attention()
+        self._qualitative()
+        from kinefuse.eval.report import write_report
+
+        report = write_report(self)
+        report["wall_s_total_this_call"] = round(time.time() - t0, 1)
+        return report
+
+    def _eval_stage(self, name: str, upstream: str, inputs: dict, fn) -> None:
+        inputs = {"upstream": self.records[upstream]["key"], **inputs}
+
+        def work(d: Path) -> list[str]:
+            from kinefuse.data.io import atomic_write_json
+
+            atomic_write_json(d / "result.json", fn())
+            return ["result.json"]
+
+        self.records[name] = self.cache.run(name, inputs, work)
+
+    def result(self, name: str) -> dict:
+        return json.loads((self.out / name / "result.json").read_text())
+
+    def _load(self, name: str):
+        from kinefuse.data.dataset import FrameDataset
+        from kinefuse.eval.evaluate import load_run
+        from kinefuse.objects import get_tool
+
+        model, config = load_run(self.run_dir(name))
+        return model, get_tool(config["tool"]), FrameDataset(self.data_dir(), split="test")
+
+    def _evaluate(self, enc: str, seed: int) -> None:
+        from kinefuse.eval.evaluate import perframe, sequential
+
+        p = self.preset
+
+        def fn() -> dict:
+            model, tool, test = self._load(f"{enc}-s{seed}")
+            clean = [e for e in test.episodes if not e.get("occluded", False)]
+            phys = [e for e in test.episodes if e.get("occluded", False)]
+            if not clean and not phys:
+                raise InputError("no test episodes")
+            return {
+                "perframe": perframe(model, test, tool, p.ratios, p.perframe_frames, progress=self.progress),
+                "sequential": sequential(
+                    model, clean or phys, tool, p.ratios, progress=self.progress, max_frames=p.seq_max_frames
+                ),
+                "physical": sequential(
+                    model, phys, tool, (0.0,), progress=self.progress, max_frames=p.seq_max_frames
+                )
+                if phys
+                else None,
+            }
+
+        self._eval_stage(f"eval-{enc}-s{seed}", f"{enc}-s{seed}", {"ratios": p.ratios}, fn)
+
+    def _ablate(self, enc: str, seed: int) -> None:
+        from kinefuse.eval.evaluate import sequential
+
+        p = self.preset
+
+        def fn() -> dict:
+            model, tool, test = self._load(f"{enc}-s{seed}")
+            eps = [e for e in test.episodes if not e.get("occluded", False)] or test.episodes
+            return {
+                name: sequential(
+                    model,
+                    eps,
+                    tool,
+                    p.ablation_ratios,
+                    zero,
+                    progress=self.progress,
+                    max_frames=p.seq_max_frames,
+                )
+                for name, zero in ABLATIONS.items()
+            }
+
+        self._eval_stage(
+            f"ablation-{enc}-s{seed}",
+            f"{enc}-s{seed}",
+            {"ratios": p.ablation_ratios, "ablations": ABLATIONS},
+            fn,
+        )
+
+    def _attention(self) -> None:
+        p = self.preset
+        fused = [e for e in self.encoders if e != "vonly"]
+        for enc in fused:
+            for seed in self.seeds:
+                self._eval_stage(
+                    f"attention-{enc}-s{seed}",
+                    f"{enc}-s{seed}",
+                    {"ratios": p.ratios},
+                    lambda enc=enc, seed=seed: attention_by_occlusion(
+                        *self._load(f"{enc}-s{seed}"), p.ratios, p.perframe_frames
+                    ),
+                )
+
+    def _qualitative(self) -> None:
+        from kinefuse.eval.qualitative import qualitative_strips
+
+        if "kinefuse" not in self.encoders:
+            return
+        p = self.preset
+        seed = self.seeds[0]
+        inputs = {
+            "upstream": [self.records[f"{e}-s{seed}"]["key"] for e in ("vonly", "kinefuse")],
+            "steps": p.qualitative_steps,
+        }
+
+        def work(d: Path) -> list[str]:
+            qualitative_strips(
+                {e: self.run_dir(f"{e}-s{seed}") for e in ("vonly", "kinefuse")},
+                self.data_dir(),
+                d / "strips.png",
+                ratio=0.3,
+                steps=p.qualitative_steps,
+            )
+            return ["strips.png"]
+
+        self.records["qualitative"] = self.cache.run("qualitative", inputs, work)
+
+
+@torch.no_grad()
+def attention_by_occlusion(model, tool, frames, ratios, n_frames: int) -> dict:
+    """Mean share of attention on visual vs haptic tokens per head of the translation and rotation heads.
+
+    Returns {ratio: {"trans": H x [visual, haptic], "rot": ...}} averaged over up to `n_frames` test frames,
+    refined from the same seeded hypotheses and occlusion masks as the per-frame evaluation.
+    """
+    from kinefuse.data.augment import eval_occlusion_rng, occlude_frame
+    from kinefuse.eval.evaluate import EVAL_SEED
+    from kinefuse.geometry.se3 import perturb_pose
+    from kinefuse.models import make_crops
+
+    idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
+    out = {}
+    for ratio in ratios:
+        g = torch.Generator().manual_seed(EVAL_SEED)
+        acc = {"trans": [], "rot": []}
+        for i in idx:
+            fr = {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in frames[int(i)].items()}
+            T0 = perturb_pose(
+                torch.as_tensor(fr["T_cam_obj"], dtype=torch.float64), (1.0, 10.0), (0.002, 0.01), g
+            )
+            rng = eval_occlusion_rng(EVAL_SEED, int(fr["episode_index"]), int(fr["frame"]), ratio)
+            rgb, depth, _ = occlude_frame(fr["rgb"], fr["depth"], fr["mask"], ratio, rng)
+            A, B, _ = make_crops(
+                rgb,
+                depth,
+                fr["K"].astype(np.float64),
+                T0[None],
+                tool,
+                model.cfg.crop_px,
+                crop_ratio=model.cfg.crop_ratio,
+            )
+            h = torch.as_tensor(fr["haptics"])[None]
+            o = model(A, B, h, T0[None].float(), return_attention=True)
+            for k in acc:
+                acc[k].append(o["attn"][k][0].numpy())
+        out[f"{ratio:.1f}"] = {k: np.mean(v, axis=0).round(4).tolist() for k, v in acc.items()}
+    return out
+
+
+def run_experiment(
+    preset: str, out: str | Path, seeds: int = 3, encoders=ENCODERS, progress: bool = True
+) -> dict:
+    """Run (or continue) an experiment; returns the report dictionary also written to report.json."""
+    if preset not in PRESETS:
+        raise InputError(f"--preset {preset!r}: choose from {', '.join(PRESETS)}")
+    if seeds < 1:
+        raise InputError(f"--seeds {seeds}: need at least 1")
+    exp = Experiment(PRESETS[preset], Path(out), tuple(range(seeds)), tuple(encoders), progress)
+    exp.records["machine"] = machine_info()
+    return exp.run()

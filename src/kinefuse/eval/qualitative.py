@@ -1,0 +1,110 @@
+"""Qualitative strips (paper Fig. "Qualitative tracking comparison"): each model's contour and axes at its
+estimated pose drawn over the observed (occluded) image at a few tracking steps, one row per model."""
+
+from __future__ import annotations
+
+from itertools import islice
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from kinefuse.geometry.camera import project
+
+AXIS_LEN_M = 0.03  # (m) length of the drawn object axes
+COLOURS = {"truth": (255, 255, 255), "vonly": (255, 80, 80), "kinefuse": (60, 220, 60)}
+
+
+def draw_pose(
+    img: np.ndarray, K: np.ndarray, T_cam_obj: np.ndarray, tool, colour, thickness: int = 1
+) -> None:
+    """Draw the tool's silhouette contour and its x/y/z axes at T_cam_obj onto img (HxWx3 uint8, in place)."""
+    mesh = tool.mesh
+    v = np.asarray(mesh.vertices) @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3]
+    if np.any(v[:, 2] <= 1e-3):
+        return
+    uv = np.asarray(project(K, v))
+    sil = np.zeros(img.shape[:2], np.uint8)
+    tris = np.round(uv[np.asarray(mesh.faces)] * 4).astype(np.int32)  # 2 bits of sub-pixel precision
+    cv2.fillPoly(sil, list(tris), 1, lineType=cv2.LINE_8, shift=2)
+    contours, _ = cv2.findContours(sil, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(img, contours, -1, colour, thickness, cv2.LINE_AA)
+    axes = np.array([[0, 0, 0], [AXIS_LEN_M, 0, 0], [0, AXIS_LEN_M, 0], [0, 0, AXIS_LEN_M]])
+    a = np.asarray(project(K, axes @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3]))
+    o = tuple(int(x) for x in np.round(a[0]))
+    for k, c in zip(range(1, 4), ((0, 0, 255), (0, 255, 0), (255, 0, 0)), strict=True):
+        cv2.line(
+            img,
+            o,
+            tuple(int(x) for x in np.round(a[k])),
+            c if colour != COLOURS["truth"] else colour,
+            1,
+            cv2.LINE_AA,
+        )
+
+
+def qualitative_strips(
+    runs: dict[str, Path],
+    data: Path,
+    out_png: Path,
+    ratio: float = 0.3,
+    steps=(0, 10, 20, 35),
+    episode: int = 0,
+) -> dict:
+    """Track one held-out episode with each run at `ratio` synthetic occlusion and draw the strips.
+
+    Returns {model: {step: (pos_cm, ang_deg)}} for the drawn steps.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from kinefuse.data.dataset import FrameDataset
+    from kinefuse.eval.evaluate import EVAL_SEED, _step_fn, episode_frames, load_run
+    from kinefuse.eval.sequential import occluded_frames, track_sequence
+    from kinefuse.objects import get_tool
+
+    test = FrameDataset(data, split="test")
+    clean = [e for e in test.episodes if not e.get("occluded", False)] or test.episodes
+    ep = clean[min(episode, len(clean) - 1)]
+    n = max(steps) + 1
+    frames = list(
+        occluded_frames(
+            islice(episode_frames(Path(ep["path"])), n), ratio, EVAL_SEED, min(episode, len(clean) - 1)
+        )
+    )
+    steps = [s for s in steps if s < len(frames)]
+    results, errors = {}, {}
+    for name, run in runs.items():
+        model, config = load_run(run)
+        tool = get_tool(config["tool"])
+        res = track_sequence(_step_fn(model, tool), frames, tool.model_points, tool.symmetry, tool.axis)
+        results[name] = res
+        errors[name] = {
+            int(s): (round(float(res.pos_cm[s]), 2), round(float(res.ang_deg[s]), 1)) for s in steps
+        }
+    fig, axs = plt.subplots(len(runs), len(steps), figsize=(3.2 * len(steps), 2.6 * len(runs)), squeeze=False)
+    for r, (name, res) in enumerate(results.items()):
+        for c, s in enumerate(steps):
+            fr = frames[s]
+            img = fr["rgb"].copy()
+            draw_pose(img, fr["K"], res.T_gt[s], tool, COLOURS["truth"])
+            draw_pose(img, fr["K"], res.T_est[s], tool, COLOURS.get(name, (255, 200, 0)), 2)
+            box = np.argwhere(fr["mask"] > 0)
+            if box.size:  # zoom on the tool
+                (v0, u0), (v1, u1) = box.min(0), box.max(0)
+                pad = max(v1 - v0, u1 - u0) // 2 + 20
+                cv, cu = (v0 + v1) // 2, (u0 + u1) // 2
+                img = img[max(cv - pad, 0) : cv + pad, max(cu - pad, 0) : cu + pad]
+            ax = axs[r, c]
+            ax.imshow(img)
+            ax.set_xticks([]), ax.set_yticks([])
+            pos, ang = errors[name][s]
+            ax.set_title(f"{name} step {s}: {pos:.1f} cm, {ang:.0f}°", fontsize=8)
+    fig.suptitle(f"{ratio:.0%} synthetic occlusion; white = ground truth", fontsize=9)
+    fig.tight_layout()
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return errors

@@ -1,0 +1,51 @@
+"""The smoke experiment end to end: every stage, the report's schema, and the stage cache on a second run."""
+
+import json
+
+import pytest
+
+from kinefuse.cli.main import main
+from kinefuse.eval.experiment import run_experiment
+
+
+@pytest.fixture(scope="module")
+def smoke_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("exp") / "smoke"
+    report = run_experiment("smoke", out, seeds=1, encoders=("kinefuse",), progress=False)
+    return out, report
+
+
+def test_report_schema(smoke_report):
+    out, report = smoke_report
+    saved = json.loads((out / "report.json").read_text())
+    assert saved["encoders"] == ["vonly", "kinefuse"] and saved["seeds"] == [0]
+    res = saved["results"]
+    for mode in ("sequential", "perframe"):
+        assert set(res[mode]) == {"vonly", "kinefuse"}
+        assert set(res[mode]["kinefuse"]) == {"0.0", "0.1", "0.3", "0.5", "0.7", "0.9"}
+        for cell in res[mode]["kinefuse"]["0.3"].values():
+            assert set(cell) == {"mean", "std", "n"}
+    assert set(res["ablation"]) == {"full", "zero_all", "proprio_only", "proprio_ft", "proprio_contact"}
+    shares = res["attention"]["kinefuse"]["0.5"]
+    for head in ("trans", "rot"):
+        assert all(abs(sum(h) - 1.0) < 1e-3 for h in shares[head])
+    for p in ("plots/drift.png", "plots/error_vs_occlusion.png", "plots/qualitative.png"):
+        assert (out / p).stat().st_size > 1000
+    md = (out / "report.md").read_text()
+    assert "Table I" in md and "KineFuse" in md and "Best-to-worst" in md and "wall (s)" in md
+    assert all(s["wall_s"] >= 0 for s in saved["stages"].values())
+
+
+def test_second_run_skips_every_stage(smoke_report, capsys):
+    out, _ = smoke_report
+    assert (
+        main(["experiment", "--preset", "smoke", "--out", str(out), "--seeds", "1", "--encoders", "kinefuse"])
+        == 0
+    )
+    err = capsys.readouterr().err
+    assert "running" not in err and err.count("done, skipped") >= 8
+
+
+def test_bad_experiment_arguments(tmp_path, capsys):
+    assert main(["experiment", "--preset", "smoke", "--out", str(tmp_path), "--encoders", "nope"]) == 2
+    assert "unknown nope" in capsys.readouterr().err
