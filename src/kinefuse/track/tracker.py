@@ -1,0 +1,187 @@
+"""`kinefuse.Tracker`: the streaming API a robot program calls at camera rate.
+
+    tracker = Tracker.from_run("runs/kinefuse", K=K)          # or Tracker(model, tool, hand, K)
+    tracker.reset(T_cam_obj_initial)
+    out = tracker.update(rgb, depth_m, HapticRecord(...), timestamp_s)
+    out.T_cam_obj, out.iterations, out.timings_ms
+
+Every input is validated (`kinefuse.track.inputs`); a bad one raises `TrackerInputError` naming it. A haptic
+stream that stops degrades to zeros with ft_available = 0 and a warning. The tracker never returns a NaN pose:
+if a refinement produces a non-finite or implausible pose it keeps the previous estimate and says so in
+`TrackResult.status`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from kinefuse.track.inputs import (
+    HapticHistory,
+    HapticRecord,
+    TimestampCheck,
+    TrackerInputError,
+    check_depth,
+    check_K,
+    check_pose,
+    check_rgb,
+)
+
+# A refined pose that moved more than this in one frame is implausible at camera rate (a diverged step).
+MAX_STEP_M = 0.05  # (m)
+
+
+@dataclass
+class TrackResult:
+    """One update's output.
+
+    Attributes:
+        T_cam_obj: 4x4 float64 estimate after the last iteration.
+        iterations: the pose after each refinement iteration (2 by default).
+        timings_ms: wall time of the update and its parts (ms).
+        status: "ok", or why the previous estimate was kept.
+        attention: per-head [visual, haptic] shares of the translation and rotation heads (when requested).
+    """
+
+    T_cam_obj: np.ndarray
+    iterations: list[np.ndarray]
+    timings_ms: dict[str, float]
+    status: str = "ok"
+    attention: dict | None = field(default=None)
+
+
+class Tracker:
+    """Stateful render-and-compare tracker with sparse haptics.
+
+    Args:
+        model: a trained `kinefuse.models.Refiner`.
+        tool: the `kinefuse.objects.Tool` being tracked (or a built-in tool name).
+        hand: the `kinefuse.hand.HandSpec` whose joints the haptic records list (None: our hand).
+        K: 3x3 camera intrinsics (px) of the colour image (depth aligned to it).
+        image_hw: (H, W) of the images; None = taken from the principal point (2 cx + 1, 2 cy + 1).
+        iterations: refinement passes per frame (the paper: 2).
+        bf16: bfloat16 autocast of the network.
+    """
+
+    def __init__(
+        self, model, tool, hand=None, K=None, image_hw=None, iterations: int = 2, bf16: bool = False
+    ):
+        from kinefuse.hand import load_hand
+        from kinefuse.objects import get_tool
+
+        if K is None:
+            raise TrackerInputError("K: camera intrinsics are required")
+        self.model = model.eval()
+        self.tool = get_tool(tool) if isinstance(tool, str) else tool
+        self.hand = hand if hand is not None else load_hand()
+        self.K = check_K(K)
+        if image_hw is None:
+            image_hw = (int(round(2 * self.K[1, 2] + 1)), int(round(2 * self.K[0, 2] + 1)))
+        self.image_hw = tuple(int(v) for v in image_hw)
+        self.iterations = int(iterations)
+        self.bf16 = bool(bf16)
+        if model.uses_haptics and model.cfg.n_joints != self.hand.n_joints:
+            raise TrackerInputError(
+                f"hand: {self.hand.n_joints} joints, the model was trained for {model.cfg.n_joints}"
+            )
+        self.history = HapticHistory(self.hand.n_joints, tau=model.cfg.tau)
+        self.clock = TimestampCheck()
+        self.T: np.ndarray | None = None
+        self._last_haptic_t: float | None = None
+
+    @classmethod
+    def from_run(cls, run: str | Path, K, tool=None, hand=None, **kw) -> Tracker:
+        """Build from a run folder of `kinefuse train` (the tool defaults to the one it was trained on)."""
+        from kinefuse.eval.evaluate import load_run
+
+        model, config = load_run(run)
+        return cls(model, tool if tool is not None else config["tool"], hand, K, **kw)
+
+    def reset(self, T_cam_obj: np.ndarray) -> None:
+        """Start a new track at a known pose (4x4, the tool in the camera frame, m)."""
+        self.T = check_pose("T_cam_obj", T_cam_obj).copy()
+        self.history.reset()
+        self.clock.reset()
+        self._last_haptic_t = None
+
+    def update(
+        self,
+        rgb: np.ndarray,
+        depth_m: np.ndarray,
+        haptics: HapticRecord | None,
+        timestamp: float,
+        haptics_timestamp: float | None = None,
+        return_attention: bool = False,
+    ) -> TrackResult:
+        """Refine the pose for one camera frame.
+
+        Args:
+            rgb: HxWx3 uint8 colour image; depth_m: HxW float depth in metres aligned to it (0 = invalid).
+            haptics: this step's HapticRecord, or None when none arrived (sensor failure).
+            timestamp: the frame's time (s), strictly increasing.
+            haptics_timestamp: when the haptic record was measured (s); a record older than 0.1 s is stale.
+            return_attention: also return the attention shares of the heads.
+        """
+        if self.T is None:
+            raise TrackerInputError("update: call reset(T_cam_obj) first")
+        t0 = time.perf_counter()
+        t = self.clock(timestamp)
+        rgb = check_rgb(rgb, self.image_hw)
+        depth_m = check_depth(depth_m, self.image_hw)
+        age = 0.0 if haptics_timestamp is None else t - float(haptics_timestamp)
+        window = self.history.push(haptics, age)
+        t1 = time.perf_counter()
+        poses = self.model.refine(
+            rgb,
+            depth_m,
+            self.K,
+            self.T,
+            window if self.model.uses_haptics else None,
+            self.tool,
+            iterations=self.iterations,
+            autocast=self.bf16,
+        )
+        t2 = time.perf_counter()
+        T_new = np.asarray(poses[-1], dtype=np.float64)
+        status = "ok"
+        if not np.all(np.isfinite(T_new)):
+            status = "non-finite refinement: kept the previous pose"
+        elif np.linalg.norm(T_new[:3, 3] - self.T[:3, 3]) > MAX_STEP_M:
+            status = f"refinement moved more than {MAX_STEP_M * 100:.0f} cm: kept the previous pose"
+        if status == "ok":
+            self.T = T_new
+        attention = None
+        if return_attention:
+            attention = self._attention(rgb, depth_m, window)
+        timings = {
+            "validate": (t1 - t0) * 1e3,
+            "refine": (t2 - t1) * 1e3,
+            "total": (time.perf_counter() - t0) * 1e3,
+        }
+        return TrackResult(
+            self.T.copy(), [np.asarray(p, dtype=np.float64) for p in poses], timings, status, attention
+        )
+
+    def _attention(self, rgb, depth_m, window) -> dict:
+        import torch
+
+        from kinefuse.models import make_crops
+
+        A, B, _ = make_crops(
+            rgb,
+            depth_m,
+            self.K,
+            self.T,
+            self.tool,
+            self.model.cfg.crop_px,
+            crop_ratio=self.model.cfg.crop_ratio,
+        )
+        h = torch.as_tensor(window)[None] if self.model.uses_haptics else None
+        with torch.no_grad():
+            out = self.model(
+                A, B, h, torch.as_tensor(self.T, dtype=torch.float32)[None], return_attention=True
+            )
+        return {k: out["attn"][k][0].tolist() for k in ("trans", "rot")}

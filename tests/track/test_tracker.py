@@ -1,0 +1,79 @@
+import numpy as np
+import pytest
+
+from kinefuse.data.dataset import FrameDataset
+from kinefuse.eval.evaluate import episode_frames
+from kinefuse.track.inputs import HapticRecord, HapticStreamWarning, TrackerInputError
+from kinefuse.track.tracker import Tracker
+from kinefuse.train.trainer import TrainConfig, train
+
+
+@pytest.fixture(scope="module")
+def tracker_and_frames(tiny_data, tmp_path_factory):
+    out = tmp_path_factory.mktemp("trk") / "run"
+    cfg = TrainConfig(
+        encoder="kinefuse",
+        preset="smoke",
+        data=str(tiny_data),
+        out=str(out),
+        steps=2,
+        batch_size=4,
+        workers=0,
+        val_every=10**6,
+        val_frames=1,
+        bf16=False,
+    )
+    train(cfg, progress=False)
+    ep = FrameDataset(tiny_data, split="test").episodes[0]
+    frames = list(episode_frames(ep["path"]))
+    return Tracker.from_run(out, K=frames[0]["K"], image_hw=frames[0]["rgb"].shape[:2]), frames
+
+
+def _record(fr):
+    h = fr["haptics"][:, -1]  # J,7 newest step
+    return HapticRecord(h[:, 0], h[:, 1], h[:, 2], h[:, 3:6], h[:, 6])
+
+
+def test_tracks_a_recorded_episode_with_finite_poses(tracker_and_frames):
+    trk, frames = tracker_and_frames
+    trk.reset(frames[0]["T_cam_obj"])
+    for t, fr in enumerate(frames):
+        out = trk.update(fr["rgb"], fr["depth"], _record(fr), timestamp=t / 30)
+        assert out.T_cam_obj.shape == (4, 4) and np.all(np.isfinite(out.T_cam_obj))
+        assert len(out.iterations) == 2 and out.timings_ms["total"] > 0
+    shares = trk.update(frames[0]["rgb"], frames[0]["depth"], _record(frames[0]), 10.0, return_attention=True)
+    assert all(abs(sum(h) - 1) < 1e-4 for h in shares.attention["rot"])
+
+
+def test_bad_inputs_are_refused(tracker_and_frames):
+    trk, frames = tracker_and_frames
+    fr = frames[0]
+    trk.reset(fr["T_cam_obj"])
+    trk.update(fr["rgb"], fr["depth"], _record(fr), timestamp=1.0)
+    with pytest.raises(TrackerInputError, match="not after"):
+        trk.update(fr["rgb"], fr["depth"], _record(fr), timestamp=0.5)
+    with pytest.raises(TrackerInputError, match="millimetres"):
+        trk.update(fr["rgb"], fr["depth"] * 1000, _record(fr), timestamp=2.0)
+    with pytest.raises(TrackerInputError, match="rgb"):
+        trk.update(fr["rgb"][:-1], fr["depth"], _record(fr), timestamp=3.0)
+    with pytest.raises(TrackerInputError, match="haptics.force"):
+        bad = _record(fr)
+        trk.update(
+            fr["rgb"],
+            fr["depth"],
+            HapticRecord(bad.joint_pos, bad.joint_vel, bad.contact, bad.force[:, :2], bad.ft_available),
+            timestamp=4.0,
+        )
+    with pytest.raises(TrackerInputError, match="orthonormal"):
+        trk.reset(np.diag([2.0, 1, 1, 1]))
+
+
+def test_update_before_reset_and_stopped_haptics(tracker_and_frames):
+    trk, frames = tracker_and_frames
+    fresh = Tracker(trk.model, trk.tool, K=trk.K, image_hw=trk.image_hw)
+    with pytest.raises(TrackerInputError, match="reset"):
+        fresh.update(frames[0]["rgb"], frames[0]["depth"], None, 0.0)
+    fresh.reset(frames[0]["T_cam_obj"])
+    with pytest.warns(HapticStreamWarning):
+        out = fresh.update(frames[0]["rgb"], frames[0]["depth"], None, 0.0)
+    assert np.all(np.isfinite(out.T_cam_obj))
