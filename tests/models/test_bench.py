@@ -1,0 +1,24 @@
+"""`kinefuse bench model` runs and reports every figure (smoke preset, one encoder, quick)."""
+
+from argparse import Namespace
+
+from kinefuse.cli.bench import BENCHES
+from kinefuse.models.bench import bench_model
+
+
+def test_bench_model_reports_figures():
+    assert BENCHES["model"] == "kinefuse.models.bench:bench_model"
+    out = bench_model("smoke", Namespace(quick=True, encoders=["kinefuse"], batch=4))
+    assert out["preset"] == "smoke" and out["crops_per_s"] > 0
+    assert out["kinefuse/visual_tokens"] == 16 and out["kinefuse/haptic_tokens"] == 4
+    assert out["kinefuse/params"] > 10_000
+    for key in (
+        "fwd_fp32_pairs_per_s",
+        "fwd_bwd_fp32_pairs_per_s",
+        "fwd_bf16_pairs_per_s",
+        "fwd_bwd_bf16_pairs_per_s",
+        "refine2_fp32_ms",
+        "refine2_bf16_ms",
+    ):
+        assert out[f"kinefuse/{key}"] > 0
+    assert out["peak_rss_mb"] > 0
