@@ -75,14 +75,20 @@ def eval_occlusion_rng(seed: int, episode: int, frame: int, ratio: float) -> np.
 
 
 def occlude_frame(
-    rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, ratio: float, rng: np.random.Generator
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    mask: np.ndarray,
+    ratio: float,
+    rng: np.random.Generator,
+    box: tuple[int, int, int, int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, tuple[int, int, int, int] | None]:
     """Occlude `ratio` of the object region given by `mask` (HxW) with a grey rectangle.
 
     Returns (rgb, depth_m, rect); rect is None (inputs returned unchanged) when the ratio is 0
-    or the object is not visible.
+    or the object is not visible. `box` (u0, v0, u1, v1) is the mask's bounding box when already known
+    (u0 < 0 marks an invisible object).
     """
-    box = object_box(mask)
+    box = object_box(mask) if box is None else (None if box[0] < 0 else box)
     if ratio <= 0.0 or box is None:
         return rgb, depth_m, None
     rect = occlusion_rect(box, ratio, rng, rgb.shape[:2])

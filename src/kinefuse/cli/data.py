@@ -1,0 +1,72 @@
+"""`kinefuse data show|stats|check|index`: look at a dataset folder (docs/dataset.md).
+
+Examples:
+    kinefuse data show data/tiny --episode 0 --out sheet.png
+    kinefuse data show data/tiny --episode test_00001 --out episode.mp4
+    kinefuse data stats data/tiny --json
+    kinefuse data check data/tiny          # manifest checksums and full validation of every file
+    kinefuse data index data/merged        # rebuild manifest.json from the files (e.g. after merging shards)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from tqdm import tqdm
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "data",
+        help="show, summarise, check or index a dataset folder",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    cmds = p.add_subparsers(dest="data_command", metavar="ACTION")
+    cmds.required = True
+    s = cmds.add_parser("show", help="contact sheet (.png) or video (.mp4) of one episode")
+    s.add_argument("dir", help="dataset folder (or one episode file)")
+    s.add_argument("--episode", help="position in the manifest, episode id (train_00003) or file name")
+    s.add_argument("--out", required=True, help="FILE.png (contact sheet) or FILE.mp4 (video)")
+    s.add_argument("--frames", type=int, default=4, help="frames on the contact sheet (default 4)")
+    s = cmds.add_parser("stats", help="counts, motion ranges, visibility, contacts, forces, drops")
+    s.add_argument("dir", help="dataset folder")
+    s.add_argument("--verify", action="store_true", help="also check the manifest's checksums")
+    s.add_argument("--json", action="store_true", help="machine-readable figures on stdout")
+    s = cmds.add_parser("check", help="verify checksums and validate every episode file")
+    s.add_argument("dir", help="dataset folder")
+    s.add_argument("--json", action="store_true", help="machine-readable result on stdout")
+    s = cmds.add_parser("index", help="rebuild manifest.json by scanning the episode files")
+    s.add_argument("dir", help="dataset folder")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from kinefuse.data import io
+    from kinefuse.data.show import show_episode
+    from kinefuse.data.stats import dataset_stats, format_stats
+
+    if args.data_command == "show":
+        out = show_episode(args.dir, args.episode, args.out, n_frames=args.frames)
+        print(f"wrote {out}", file=sys.stderr)
+    elif args.data_command == "stats":
+        stats = dataset_stats(args.dir, verify=args.verify)
+        print(format_stats(stats), file=sys.stderr)
+        if args.json:
+            json.dump(stats, sys.stdout, indent=2)
+            sys.stdout.write("\n")
+    elif args.data_command == "check":
+        manifest = io.check_manifest(args.dir, checksums=True)
+        for e in tqdm(manifest["episodes"], desc="validate", unit="episode", file=sys.stderr):
+            io.verify_episode(f"{args.dir}/{e['file']}")
+        c = manifest["counts"]
+        print(f"{args.dir}: OK, {c['episodes']} episodes, {c['frames']} frames", file=sys.stderr)
+        if args.json:
+            json.dump({"ok": True, "counts": c}, sys.stdout, indent=2)
+            sys.stdout.write("\n")
+    elif args.data_command == "index":
+        m = io.write_manifest(args.dir)
+        print(f"{args.dir}: manifest of {m['counts']['episodes']} episodes written", file=sys.stderr)
+    return 0

@@ -1,0 +1,504 @@
+"""`generate`: simulate episodes in parallel and write a dataset folder (episode files + manifest.json).
+
+Seeds: episode i of split s gets the simulator seed `episode_seed(seed, s, i)`, drawn from
+`numpy.random.SeedSequence(seed, spawn_key=(stream(s), i))` with a separate stream per split (train 0, val 1,
+test 2). A test episode therefore never shares a seed, nor a random stream, with a training one, and the
+result does not depend on the number of workers or the order episodes finish in: the same arguments give the
+same episode files, byte for byte.
+
+Workers are fresh processes (multiprocessing "spawn"), so each creates its own GL context (EGL or OSMesa, from
+MUJOCO_GL, which is passed through). Episodes are written atomically (kinefuse.data.io); the manifest is
+rewritten after every finished episode with `"complete": false`, and it doubles as the journal of `resume`,
+which keeps every episode whose file matches its recorded checksum (or, lacking one, fully validates with the
+expected seed) and redoes the others. `shard=(k, n)` makes this process do only episodes j with j % n == k of
+the global plan, for spreading one dataset over machines (docs/dataset.md, "Sharding").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import errno
+import json
+import multiprocessing as mp
+import os
+import resource
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from kinefuse.data import io
+from kinefuse.data import schema as S
+from kinefuse.errors import InputError
+
+SPLIT_STREAMS = {"train": 0, "val": 1, "test": 2}
+OCCLUDER_CHOICES = ("none", "physical", "mixed")
+# Bytes per pixel and frame assumed by the free-space check: raw rgb 3 + depth 4 + mask 1 = 8 B/px; LZF on
+# simulated 640x480 frames measured 2.25 B/px (docs/benchmarks.md, "## generate"); this leaves a 1.8x margin.
+EST_BYTES_PER_PIXEL = 4.0
+DISK_MARGIN_BYTES = 64 << 20
+
+# Presets of whole datasets: flags they set (explicit arguments override them).
+DATA_PRESETS: dict[str, dict] = {
+    # The paper's dataset (section IV, "Simulation"): ~2,000 clean and ~1,000 occluded training frames in
+    # episodes of 150 frames (14 clean + 7 occluded = 2,100 + 1,050), plus a validation and a held-out test
+    # split from their own seed streams (3 and 6 episodes, a third of them occluded).
+    "paper-data": dict(
+        episodes=21, frames=150, occluders="mixed", objects=("pencil",), val_episodes=3, test_episodes=6
+    ),
+}
+
+
+def episode_seed(seed: int, split: str, index: int) -> int:
+    """Simulator seed (int in [0, 2**63)) of episode `index` of `split`, for the dataset seed `seed`."""
+    ss = np.random.SeedSequence(entropy=int(seed), spawn_key=(SPLIT_STREAMS[split], int(index)))
+    lo, hi = ss.generate_state(2, np.uint32)
+    return int((int(hi) << 32 | int(lo)) >> 1)
+
+
+def is_occluded_index(index: int, fraction: float) -> bool:
+    """For "mixed": whether episode `index` of a split is occluded; spreads round(n * fraction) evenly."""
+    return int(np.floor((index + 1) * fraction + 1e-9)) > int(np.floor(index * fraction + 1e-9))
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """Arguments of one `kinefuse generate` run.
+
+    Attributes:
+        out: dataset folder.
+        episodes: training episodes (>= 1). val_episodes, test_episodes: episodes of those splits (>= 0).
+        frames: frames per episode T (>= 1).
+        occluders: "none" (clean), "physical" (occluder primitives) or "mixed" (`occluded_fraction` of each
+            split's episodes physical, spread evenly).
+        objects: tool names, used in turn (episode i of a split gets objects[i % len(objects)]).
+        seed: dataset seed (>= 0); see `episode_seed`.
+        workers: processes (>= 1).
+        resume: continue an interrupted or partial run in `out`.
+        width, height: image size, px. fps: camera rate, Hz. motion: motion source. render_scale: see
+            kinefuse.sim.EpisodeConfig. depth_noise: apply the depth sensor model. hand_urdf: None = our hand.
+        shard: (k, n): do only the episodes j (global plan order) with j % n == k.
+    """
+
+    out: str
+    episodes: int
+    frames: int
+    occluders: str = "none"
+    objects: tuple[str, ...] = ("pencil",)
+    seed: int = 0
+    workers: int = 1
+    resume: bool = False
+    width: int = 640
+    height: int = 480
+    fps: float = 30.0
+    motion: str = "guided"
+    render_scale: float = 1.0
+    depth_noise: bool = True
+    hand_urdf: str | None = None
+    val_episodes: int = 0
+    test_episodes: int = 0
+    occluded_fraction: float = 1.0 / 3.0
+    shard: tuple[int, int] = (0, 1)
+
+    def __post_init__(self) -> None:
+        def posint(name: str, minimum: int) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < minimum:
+                raise InputError(f"--{name.replace('_', '-')}: must be an integer >= {minimum}, got {v!r}")
+
+        for name in ("episodes", "frames", "workers", "width", "height"):
+            posint(name, 1)
+        for name in ("seed", "val_episodes", "test_episodes"):
+            posint(name, 0)
+        if self.occluders not in OCCLUDER_CHOICES:
+            raise InputError(f"--occluders: {self.occluders!r} is not one of {', '.join(OCCLUDER_CHOICES)}")
+        if not 0.0 < self.occluded_fraction <= 1.0:
+            raise InputError(f"--occluded-fraction: must be in (0, 1], got {self.occluded_fraction}")
+        if not self.objects:
+            raise InputError("--objects: no tool name given")
+        from kinefuse.objects import TOOL_NAMES
+
+        for name in self.objects:
+            if name not in TOOL_NAMES:
+                raise InputError(f"--objects: unknown tool {name!r} (choose from {', '.join(TOOL_NAMES)})")
+        k, n = self.shard
+        if not (isinstance(k, int) and isinstance(n, int) and n >= 1 and 0 <= k < n):
+            raise InputError(f"--shard: must be k/n with 0 <= k < n, got {k}/{n}")
+        if self.hand_urdf is not None and not Path(self.hand_urdf).is_file():
+            raise InputError(f"--hand-urdf: no such file {self.hand_urdf!r}")
+
+    def generate_args(self) -> dict:
+        """What determines the episodes (stored in the manifest; `resume` must match it)."""
+        d = dataclasses.asdict(self)
+        for k in ("out", "workers", "resume"):
+            d.pop(k)
+        d["objects"] = list(self.objects)
+        d["shard"] = f"{self.shard[0]}/{self.shard[1]}"
+        return d
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One planned episode (picklable: sent to a worker)."""
+
+    split: str
+    index: int
+    seed: int
+    tool: str
+    occluders: str  # "none" | "physical"
+    path: str
+    sim_config: dict = field(default_factory=dict)
+
+    @property
+    def episode_id(self) -> str:
+        return f"{self.split}_{self.index:05d}"
+
+
+def plan_episodes(cfg: GenerateConfig) -> list[EpisodeTask]:
+    """Every episode of the dataset (all shards), in order train, val, test."""
+    out = Path(cfg.out)
+    tasks = []
+    for split, n in (("train", cfg.episodes), ("val", cfg.val_episodes), ("test", cfg.test_episodes)):
+        for i in range(n):
+            if cfg.occluders == "mixed":
+                occ = "physical" if is_occluded_index(i, cfg.occluded_fraction) else "none"
+            else:
+                occ = cfg.occluders
+            tool = cfg.objects[i % len(cfg.objects)]
+            sim_config = dict(
+                tool=tool,
+                frames=cfg.frames,
+                occluders=occ,
+                motion=cfg.motion,
+                width=cfg.width,
+                height=cfg.height,
+                fps=cfg.fps,
+                hand_urdf=cfg.hand_urdf,
+                depth_noise=cfg.depth_noise,
+                render_scale=cfg.render_scale,
+            )
+            path = out / f"{split}_{i:05d}{S.FILE_SUFFIX}"
+            tasks.append(
+                EpisodeTask(split, i, episode_seed(cfg.seed, split, i), tool, occ, str(path), sim_config)
+            )
+    return tasks
+
+
+def estimate_bytes(cfg: GenerateConfig, n_episodes: int) -> int:
+    """Disk estimate for `n_episodes` episodes (EST_BYTES_PER_PIXEL per pixel and frame, plus a margin)."""
+    w, h = max(1, round(cfg.width * cfg.render_scale)), max(1, round(cfg.height * cfg.render_scale))
+    return int(n_episodes * cfg.frames * w * h * EST_BYTES_PER_PIXEL) + DISK_MARGIN_BYTES
+
+
+# ---- worker side -------------------------------------------------------------------------------------------
+def _init_worker(env: dict[str, str]) -> None:
+    os.environ.update(env)
+
+
+def _hand_attrs(hand_urdf: str | None) -> dict:
+    """Hand name, URDF sha256 and the joint/finger layout, from kinefuse.hand."""
+    from kinefuse.hand import load_hand
+
+    hand = load_hand(hand_urdf)
+    return {
+        S.ATTR_HAND_NAME: str(hand.name),
+        S.ATTR_HAND_URDF_SHA256: io.file_sha256(hand.urdf_path),
+        S.ATTR_JOINT_NAMES: json.dumps(list(hand.joint_names)),
+        S.ATTR_FINGER_NAMES: json.dumps([f.name for f in hand.fingers]),
+        S.ATTR_JOINT_FINGER: json.dumps([int(x) for x in np.asarray(hand.joint_finger)]),
+    }
+
+
+def _jsonable(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+_TIMING_ATTRS = ("sim_seconds",)
+
+
+def episode_attrs(task: EpisodeTask, sim_attrs: dict, hand: dict) -> dict:
+    """The file attributes of an episode from the simulator's attributes, the task and the hand."""
+    sim_attrs = _jsonable(dict(sim_attrs))
+    occ = sim_attrs.pop(S.ATTR_OCCLUDERS, [])
+    if isinstance(occ, str):
+        occ = json.loads(occ)
+    if task.occluders == "physical" and not occ:
+        raise RuntimeError(
+            f"episode {task.episode_id}: the simulator placed no occluder in a physical episode"
+        )
+    attrs = dict(hand)
+    for key in (S.ATTR_HAND_NAME, S.ATTR_HAND_URDF_SHA256):
+        if isinstance(sim_attrs.get(key), str):
+            attrs[key] = sim_attrs.pop(key)
+    attrs.update(
+        {
+            S.ATTR_OBJECT_NAME: task.tool,
+            S.ATTR_OCCLUDERS: json.dumps(occ),
+            S.ATTR_SEED: int(task.seed),
+            S.ATTR_GENERATOR_VERSION: S.GENERATOR_VERSION,
+            S.ATTR_SCHEMA_VERSION: S.SCHEMA_VERSION,
+            S.ATTR_FPS: float(sim_attrs.pop(S.ATTR_FPS, task.sim_config["fps"])),
+            S.ATTR_DROPPED: int(bool(sim_attrs.pop(S.ATTR_DROPPED, 0))),
+            S.ATTR_SPLIT: task.split,
+            S.ATTR_EPISODE_ID: task.episode_id,
+            S.ATTR_EPISODE_INDEX: int(task.index),
+            S.ATTR_SIM_CONFIG: json.dumps(task.sim_config, sort_keys=True),
+        }
+    )
+    # wall-clock figures differ run to run: never stored, so that the same seed gives the same bytes
+    for key in (
+        S.ATTR_SEED,
+        S.ATTR_OBJECT_NAME,
+        "tool",
+        S.ATTR_SCHEMA_VERSION,
+        S.ATTR_GENERATOR_VERSION,
+        *_TIMING_ATTRS,
+    ):
+        sim_attrs.pop(key, None)
+    attrs[S.ATTR_SIM_ATTRS] = json.dumps(sim_attrs, sort_keys=True, default=str)
+    return attrs
+
+
+def run_episode(task: EpisodeTask) -> dict:
+    """Simulate and write one episode; returns its manifest record plus timings and the worker's peak RSS."""
+    from kinefuse.sim import EpisodeConfig, simulate_episode
+
+    path = Path(task.path)
+    t0 = time.perf_counter()
+    try:
+        arrays, sim_attrs = simulate_episode(EpisodeConfig(**task.sim_config), task.seed)
+    except InputError:
+        raise
+    except Exception as exc:  # name the episode: the traceback alone does not say which one failed
+        raise RuntimeError(
+            f"episode {task.episode_id} (seed {task.seed}): simulation failed: {exc!r}"
+        ) from exc
+    t1 = time.perf_counter()
+    attrs = episode_attrs(task, sim_attrs, _cached_hand_attrs(task.sim_config["hand_urdf"]))
+    try:
+        digest = io.write_episode(path, arrays, attrs)
+    except OSError as exc:
+        if exc.errno == errno.ENOSPC or "No space" in str(exc):
+            raise InputError(f"--out {path.parent}: disk full while writing {path.name}") from None
+        raise
+    t2 = time.perf_counter()
+    n = int(np.asarray(arrays[S.DEPTH]).shape[0])
+    record = io.episode_record(path, S.validate_attrs(attrs), n, digest)
+    return {
+        "record": record,
+        "sim_s": t1 - t0,
+        "write_s": t2 - t1,
+        "pid": os.getpid(),
+        "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    }
+
+
+_HAND_CACHE: dict = {}
+
+
+def _cached_hand_attrs(hand_urdf: str | None) -> dict:
+    if hand_urdf not in _HAND_CACHE:
+        _HAND_CACHE[hand_urdf] = _hand_attrs(hand_urdf)
+    return _HAND_CACHE[hand_urdf]
+
+
+# ---- driver side -------------------------------------------------------------------------------------------
+def _prepare_out(cfg: GenerateConfig) -> Path:
+    out = Path(cfg.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+    if any(out.iterdir()) and not cfg.resume:
+        raise InputError(f"--out {out}: folder is not empty; use --resume to continue it, or another folder")
+    try:
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        raise InputError(f"--out {out}: folder is not writable ({exc.strerror})") from None
+    return out
+
+
+def _check_space(cfg: GenerateConfig, out: Path, n_episodes: int) -> None:
+    need = estimate_bytes(cfg, n_episodes)
+    free = shutil.disk_usage(out).free
+    if free < need:
+        raise InputError(
+            f"--out {out}: about {need / 1e9:.2f} GB needed for {n_episodes} episodes, "
+            f"only {free / 1e9:.2f} GB free"
+        )
+
+
+def _existing_ok(task: EpisodeTask, known: dict | None) -> dict | None:
+    """The manifest record of an already written episode file if it is complete and the one planned."""
+    path = Path(task.path)
+    if not path.is_file():
+        return None
+    if known is not None and known.get("seed") == task.seed and known.get("bytes") == path.stat().st_size:
+        if io.file_sha256(path) == known.get("sha256"):
+            return known
+    try:
+        attrs = io.verify_episode(path)
+        with io.EpisodeReader(path) as r:
+            n = r.n_frames
+    except InputError:
+        return None
+    if attrs[S.ATTR_SEED] != task.seed or attrs[S.ATTR_OBJECT_NAME] != task.tool:
+        return None
+    if attrs.get(S.ATTR_SIM_CONFIG) != json.dumps(task.sim_config, sort_keys=True):
+        return None
+    return io.episode_record(path, attrs, n, io.file_sha256(path))
+
+
+def generate(
+    out: str | os.PathLike,
+    episodes: int,
+    frames: int,
+    occluders: str = "none",
+    objects: tuple[str, ...] | list[str] = ("pencil",),
+    seed: int = 0,
+    workers: int = 1,
+    resume: bool = False,
+    *,
+    in_process: bool | None = None,
+    progress: bool = True,
+    **options,
+) -> dict:
+    """Generate (or resume) a dataset folder; return a summary with the manifest and the timings.
+
+    Args:
+        out, episodes, frames, occluders, objects, seed, workers, resume: see GenerateConfig.
+        in_process: run episodes in this process (default: when workers == 1).
+        progress: show a tqdm bar (stderr).
+        **options: further GenerateConfig fields (width, height, fps, motion, render_scale, depth_noise,
+            hand_urdf, val_episodes, test_episodes, occluded_fraction, shard).
+
+    Returns:
+        {"manifest": the manifest, "generated": episodes simulated now, "reused": episodes kept by resume,
+         "frames_generated", "wall_s", "frames_per_s", "sim_s", "write_s" (summed over episodes),
+         "worker_max_rss_mb": peak RSS of the process(es) that simulated}.
+
+    Raises:
+        InputError: bad arguments, a non-empty `out` without `resume`, an unwritable or too full `out`, or a
+            `resume` whose arguments differ from the manifest's.
+    """
+    try:
+        cfg = GenerateConfig(
+            out=str(out),
+            episodes=episodes,
+            frames=frames,
+            occluders=occluders,
+            objects=tuple(objects),
+            seed=seed,
+            workers=workers,
+            resume=resume,
+            **options,
+        )
+    except TypeError as exc:
+        raise InputError(f"generate: {exc}") from None
+    plan = plan_episodes(cfg)
+    k, n = cfg.shard
+    mine = [t for j, t in enumerate(plan) if j % n == k]
+    if not mine:
+        raise InputError(f"--shard {k}/{n}: no episodes for this shard ({len(plan)} in all)")
+    out = _prepare_out(cfg)
+    args = cfg.generate_args()
+
+    known: dict[str, dict] = {}
+    if resume:
+        for p in out.iterdir():
+            if io.is_temp_file(p):
+                p.unlink(missing_ok=True)
+        if (out / io.MANIFEST_NAME).is_file():
+            old = io.read_manifest(out)
+            if old.get("generate_args") != args:
+                prev = old.get("generate_args") or {}
+                diff = sorted(a for a in set(args) | set(prev) if args.get(a) != prev.get(a))
+                raise InputError(
+                    f"--resume: {out} was generated with other arguments ({', '.join(diff)} differ); "
+                    "use the same arguments or another folder"
+                )
+            known = {e["file"]: e for e in old["episodes"]}
+        planned = {Path(t.path).name for t in mine} | {io.MANIFEST_NAME}
+        extra = sorted(p.name for p in out.iterdir() if p.name not in planned)
+        if extra:
+            raise InputError(
+                f"--resume: {out / extra[0]} is not part of this dataset; move it away or use another folder"
+            )
+
+    records: dict[str, dict] = {}
+    todo: list[EpisodeTask] = []
+    for t in mine:
+        rec = _existing_ok(t, known.get(Path(t.path).name)) if resume else None
+        if rec is not None:
+            records[rec["file"]] = rec
+        else:
+            Path(t.path).unlink(missing_ok=True)
+            todo.append(t)
+    reused = len(records)
+    _check_space(cfg, out, len(todo))
+    io.write_manifest(out, args, list(records.values()), complete=not todo)
+
+    stats = {"sim_s": 0.0, "write_s": 0.0, "rss": {}}
+    t_start = time.perf_counter()
+    bar = tqdm(
+        total=len(todo) * cfg.frames, unit="frame", desc="generate", file=sys.stderr, disable=not progress
+    )
+
+    def finish(result: dict) -> None:
+        rec = result["record"]
+        records[rec["file"]] = rec
+        stats["sim_s"] += result["sim_s"]
+        stats["write_s"] += result["write_s"]
+        stats["rss"][result["pid"]] = max(stats["rss"].get(result["pid"], 0.0), result["max_rss_mb"])
+        io.write_manifest(out, args, list(records.values()), complete=len(records) == len(mine))
+        bar.update(cfg.frames)
+
+    try:
+        if in_process if in_process is not None else cfg.workers == 1:
+            for t in todo:
+                finish(run_episode(t))
+        elif todo:
+            env = {
+                k: v
+                for k, v in os.environ.items()
+                if k in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "MUJOCO_EGL_DEVICE_ID")
+            }
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(min(cfg.workers, len(todo)), initializer=_init_worker, initargs=(env,)) as pool:
+                for result in pool.imap_unordered(run_episode, todo, chunksize=1):
+                    finish(result)
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t_start
+    manifest = io.write_manifest(out, args, list(records.values()), complete=True)
+    n_frames = sum(records[Path(t.path).name]["frames"] for t in todo)
+    return {
+        "manifest": manifest,
+        "generated": len(todo),
+        "reused": reused,
+        "frames_generated": n_frames,
+        "wall_s": wall,
+        "frames_per_s": n_frames / wall if wall > 0 and n_frames else 0.0,
+        "sim_s": stats["sim_s"],
+        "write_s": stats["write_s"],
+        "worker_max_rss_mb": max(stats["rss"].values(), default=0.0),
+        "worker_rss_mb": sorted(stats["rss"].values()),
+    }

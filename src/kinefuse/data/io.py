@@ -1,0 +1,450 @@
+"""Episode files (HDF5, one per episode) and the dataset manifest (`manifest.json`).
+
+Every write is atomic: the bytes go to a temporary name in the destination folder (a dot-file that no reader
+lists), are fsync'ed, and the file is renamed over the destination with `os.replace`. An interrupted or killed
+write therefore never leaves a file under the real name; at worst a `.NAME.tmp-*` file remains, which
+`kinefuse generate --resume` removes.
+
+Layout of an episode file (docs/dataset.md): every array of `kinefuse.data.schema.ARRAY_SPECS` is a dataset
+at the root; image stacks are chunked one frame per chunk and compressed (LZF) so that one
+frame can be read without touching the others; the small per-frame arrays are stored contiguous.
+Attributes sit on the root group.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import secrets
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from kinefuse.data import schema as S
+from kinefuse.errors import InputError
+
+MANIFEST_NAME = "manifest.json"
+MANIFEST_FORMAT = "kinefuse-dataset-manifest"
+TMP_MARK = ".tmp-"
+
+# Per-key HDF5 filter settings, measured on simulated 640x480 frames (docs/benchmarks.md, "## generate"):
+# LZF writes depth in 5.5 ms/frame at 0.63 MB, gzip-1 in 23 ms at 0.74 MB (with shuffle); byte shuffle makes
+# the quantised noisy depth both slower and larger under LZF, so it is off. rgb 0.05 MB, mask 0.005 MB.
+_COMPRESSION: dict[str, dict[str, Any]] = {
+    S.RGB: {"compression": "lzf"},
+    S.MASK: {"compression": "lzf"},
+    S.DEPTH: {"compression": "lzf"},
+}
+
+
+# ---- atomic writes -----------------------------------------------------------------------------------------
+def temp_path_for(path: Path) -> Path:
+    """A unique temporary name beside `path` (same folder, so the rename is atomic); keeps the suffix."""
+    return path.with_name(f".{path.name}{TMP_MARK}{os.getpid()}-{secrets.token_hex(4)}{path.suffix}")
+
+
+def is_temp_file(path: Path) -> bool:
+    """True for a leftover temporary file of an interrupted atomic write."""
+    return path.name.startswith(".") and TMP_MARK in path.name
+
+
+def _fsync_path(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path to write `path` through; on success fsync and rename it, on any error remove it.
+
+    Example:
+        with atomic_output("plot.png") as tmp:
+            fig.savefig(tmp)
+    """
+    path = Path(path)
+    tmp = temp_path_for(path)
+    try:
+        yield tmp
+        if not tmp.exists():
+            raise OSError(f"{path}: the writer produced no file")
+        _fsync_path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+    with contextlib.suppress(OSError):
+        _fsync_path(path.parent)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write `data` to `path` atomically (temporary name, fsync, rename)."""
+    with atomic_output(path) as tmp, open(tmp, "wb") as f:
+        f.write(data)
+
+
+def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Write `obj` as indented JSON to `path` atomically."""
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode("utf-8"))
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+# ---- episodes ----------------------------------------------------------------------------------------------
+def write_episode(path: str | os.PathLike, arrays: dict[str, np.ndarray], attrs: dict) -> str:
+    """Validate an episode and write it to `path` atomically; return the file's sha256.
+
+    Args:
+        path: destination, conventionally `<split>_<index:05d>.h5`.
+        arrays: the arrays of `kinefuse.data.schema.ARRAY_SPECS` (cast to the spec dtypes on write).
+        attrs: the attributes of `schema.REQUIRED_ATTRS` (and optionally `schema.OPTIONAL_ATTRS`).
+
+    Raises:
+        InputError: the episode does not match the schema (naming the key), or the folder does not exist.
+    """
+    path = Path(path)
+    attrs = S.validate_episode(arrays, attrs, where=str(path))
+    if not path.parent.is_dir():
+        raise InputError(f"{path}: folder {path.parent} does not exist")
+    with atomic_output(path) as tmp:
+        with h5py.File(tmp, "w", track_order=True) as f:
+            for key, spec in S.ARRAY_SPECS.items():
+                a = np.ascontiguousarray(arrays[key], dtype=spec.dtype)
+                if spec.image:
+                    f.create_dataset(
+                        key, data=a, chunks=(1, *a.shape[1:]), track_times=False, **_COMPRESSION[key]
+                    )
+                else:
+                    f.create_dataset(key, data=a, track_times=False)
+            for name, value in attrs.items():
+                f.attrs[name] = value
+        digest = file_sha256(tmp)
+    return digest
+
+
+def _open_h5(path: Path) -> h5py.File:
+    if not path.is_file():
+        raise InputError(f"{path}: episode file does not exist")
+    try:
+        return h5py.File(path, "r")
+    except OSError as exc:
+        raise InputError(f"{path}: not a readable HDF5 episode file ({exc})") from None
+
+
+def _check_layout(f: h5py.File, where: str) -> dict:
+    """Shallow check (metadata only, no data read): attributes, keys, dtypes and shapes. Returns the attrs."""
+    attrs = S.validate_attrs(dict(f.attrs), where)
+    dims: dict[str, int] = {}
+    for key, spec in S.ARRAY_SPECS.items():
+        if key not in f:
+            raise InputError(f"{where}: array {key!r} is missing")
+        ds = f[key]
+        if not isinstance(ds, h5py.Dataset) or ds.dtype != spec.dtype or len(ds.shape) != len(spec.shape):
+            raise InputError(f"{where}: array {key!r} is not a {spec.dtype} dataset of shape {spec.shape}")
+        for sym, n in zip(spec.shape, ds.shape, strict=True):
+            if (isinstance(sym, int) and n != sym) or (isinstance(sym, str) and dims.setdefault(sym, n) != n):
+                raise InputError(
+                    f"{where}: array {key!r} has shape {ds.shape}, inconsistent with {spec.shape}"
+                )
+    return attrs
+
+
+def read_episode(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
+    """Read and fully validate one episode file; returns (arrays, attrs) with every key of the schema.
+
+    Loads the whole episode into memory (about 2.4 MB per 640x480 frame); `EpisodeReader` reads frames.
+
+    Raises:
+        InputError: naming the file when it is missing, unreadable or does not match the schema.
+    """
+    path = Path(path)
+    with _open_h5(path) as f:
+        _check_layout(f, str(path))
+        try:
+            arrays = {key: f[key][()] for key in S.ARRAY_SPECS}
+        except OSError as exc:
+            raise InputError(f"{path}: corrupt episode data ({exc})") from None
+        attrs = dict(f.attrs)
+    attrs = S.validate_episode(arrays, attrs, where=str(path))
+    return arrays, attrs
+
+
+def verify_episode(path: str | os.PathLike) -> dict:
+    """Fully validate an episode file, reading the image stacks one frame at a time; returns its attributes.
+
+    Equivalent to `read_episode` in what it checks, with memory of about one frame.
+
+    Raises:
+        InputError: naming the file and the problem.
+    """
+    path = Path(path)
+    with EpisodeReader(path) as r:
+        where = str(path)
+        small = {**r.lowdim(), S.K: r.K, S.T_CAM_PALM: r.T_cam_palm}
+        dims: dict[str, int] = {}
+        for key, a in small.items():
+            S.validate_array(key, a, dims, where)
+        S.check_force_mask(small[S.FORCE], small[S.FT_AVAILABLE], where)
+        one = {**dims, "T": 1, "H": r.height, "W": r.width}
+        for t in range(r.n_frames):
+            for key in S.IMAGE_KEYS:
+                S.validate_array(key, r._read(key, slice(t, t + 1)), dict(one), f"{where} frame {t}")
+        return r.attrs
+
+
+class EpisodeReader:
+    """Lazy reader of one episode file: opens the file, reads frames on demand, never the whole file.
+
+    Use as a context manager (or call `close()`). Image frames are read chunk by chunk; the small per-frame
+    arrays (joint state, poses, contacts, forces, timestamps: a few hundred kB) are read whole on first use.
+
+    Attributes:
+        path: the file.
+        attrs: normalised root attributes (schema.REQUIRED_ATTRS and any OPTIONAL_ATTRS present).
+        n_frames: T. height, width: H, W. n_joints: J.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self.file = _open_h5(self.path)
+        try:
+            self.attrs = _check_layout(self.file, str(self.path))
+        except BaseException:
+            self.file.close()
+            raise
+        self.n_frames, self.height, self.width = self.file[S.DEPTH].shape
+        self.n_joints = self.file[S.JOINT_POS].shape[1]
+        self._lowdim: dict[str, np.ndarray] | None = None
+
+    def __enter__(self) -> EpisodeReader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the HDF5 file (idempotent)."""
+        if self.file.id.valid:
+            self.file.close()
+
+    def __len__(self) -> int:
+        return self.n_frames
+
+    def _read(self, key: str, index: Any) -> np.ndarray:
+        try:
+            return self.file[key][index]
+        except OSError as exc:
+            raise InputError(f"{self.path}: corrupt data in {key!r} ({exc})") from None
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) float64 intrinsics, pixels."""
+        return self._read(S.K, ())
+
+    @property
+    def T_cam_palm(self) -> np.ndarray:
+        """(4, 4) float64 palm pose in the camera frame, metres."""
+        return self._read(S.T_CAM_PALM, ())
+
+    def lowdim(self) -> dict[str, np.ndarray]:
+        """The small per-frame arrays (schema.LOWDIM_KEYS), each (T, ...), read once and cached."""
+        if self._lowdim is None:
+            self._lowdim = {k: self._read(k, ()) for k in S.LOWDIM_KEYS}
+        return self._lowdim
+
+    def image(self, key: str, t: int) -> np.ndarray:
+        """One frame of an image stack: rgb (H, W, 3) uint8, depth (H, W) float32 m, or mask (H, W) uint8."""
+        if key not in S.IMAGE_KEYS:
+            raise InputError(f"{self.path}: {key!r} is not an image key ({', '.join(S.IMAGE_KEYS)})")
+        return self._read(key, self._frame_index(t))
+
+    def _frame_index(self, t: int) -> int:
+        t = int(t)
+        if not -self.n_frames <= t < self.n_frames:
+            raise InputError(f"{self.path}: frame {t} out of range (episode has {self.n_frames} frames)")
+        return t % self.n_frames
+
+    def frame(self, t: int) -> dict[str, np.ndarray]:
+        """Every per-frame array at frame t (rgb, depth, mask and the rows of the low-dim arrays)."""
+        t = self._frame_index(t)
+        out = {k: self._read(k, t) for k in S.IMAGE_KEYS}
+        out.update({k: v[t] for k, v in self.lowdim().items()})
+        return out
+
+    def __getitem__(self, t: int) -> dict[str, np.ndarray]:
+        return self.frame(t)
+
+
+# ---- manifest ----------------------------------------------------------------------------------------------
+def episode_record(path: Path, attrs: dict, n_frames: int, sha256: str) -> dict:
+    """The manifest entry of one episode file (path relative to the dataset folder)."""
+    return {
+        "file": path.name,
+        "episode_id": attrs.get(S.ATTR_EPISODE_ID, path.stem),
+        "split": attrs.get(S.ATTR_SPLIT, "train"),
+        "index": attrs.get(S.ATTR_EPISODE_INDEX),
+        "seed": attrs[S.ATTR_SEED],
+        "object": attrs[S.ATTR_OBJECT_NAME],
+        "occluded": S.is_occluded(attrs),
+        "frames": int(n_frames),
+        "dropped": int(attrs[S.ATTR_DROPPED]),
+        "bytes": path.stat().st_size,
+        "sha256": sha256,
+    }
+
+
+def _counts(records: list[dict]) -> dict:
+    def count(rs: list[dict]) -> dict:
+        return {
+            "episodes": len(rs),
+            "frames": sum(r["frames"] for r in rs),
+            "clean_episodes": sum(not r["occluded"] for r in rs),
+            "occluded_episodes": sum(r["occluded"] for r in rs),
+            "clean_frames": sum(r["frames"] for r in rs if not r["occluded"]),
+            "occluded_frames": sum(r["frames"] for r in rs if r["occluded"]),
+            "dropped_episodes": sum(r["dropped"] for r in rs),
+            "bytes": sum(r["bytes"] for r in rs),
+        }
+
+    out = count(records)
+    out["by_split"] = {s: count([r for r in records if r["split"] == s]) for s in S.SPLITS}
+    return out
+
+
+def build_manifest(records: list[dict], generate_args: dict | None = None, complete: bool = True) -> dict:
+    """Assemble a manifest from episode records (see `episode_record`), sorted by split then index."""
+    order = {s: i for i, s in enumerate(S.SPLITS)}
+    records = sorted(
+        records, key=lambda r: (order[r["split"]], r["index"] if r["index"] is not None else -1, r["file"])
+    )
+    seen: dict[int, str] = {}
+    for r in records:
+        if r["seed"] in seen:
+            raise InputError(f"manifest: episodes {seen[r['seed']]} and {r['file']} share seed {r['seed']}")
+        seen[r["seed"]] = r["file"]
+    return {
+        "format": MANIFEST_FORMAT,
+        "schema_version": S.SCHEMA_VERSION,
+        "generator_version": S.GENERATOR_VERSION,
+        "complete": bool(complete),
+        "generate_args": generate_args,
+        "counts": _counts(records),
+        "seeds": {s: [r["seed"] for r in records if r["split"] == s] for s in S.SPLITS},
+        "episodes": records,
+    }
+
+
+def list_episode_files(root: str | os.PathLike) -> list[Path]:
+    """The episode files of a dataset folder, sorted by name (temporary files excluded)."""
+    root = Path(root)
+    return sorted(p for p in root.glob(f"*{S.FILE_SUFFIX}") if p.is_file() and not is_temp_file(p))
+
+
+def scan_episode(path: Path) -> dict:
+    """Open one episode (metadata only), hash it, and return its manifest record."""
+    with EpisodeReader(path) as r:
+        attrs, n = r.attrs, r.n_frames
+    return episode_record(path, attrs, n, file_sha256(path))
+
+
+def write_manifest(
+    root: str | os.PathLike,
+    generate_args: dict | None = None,
+    records: list[dict] | None = None,
+    complete: bool = True,
+) -> dict:
+    """Write `root/manifest.json` atomically and return it.
+
+    Args:
+        root: the dataset folder.
+        generate_args: the arguments that made the dataset (kept from an existing manifest when None).
+        records: episode records; None scans every `*.h5` file of the folder (reads metadata, hashes bytes).
+        complete: False while `kinefuse generate` is still running (the manifest then doubles as its journal).
+    """
+    root = Path(root)
+    if records is None:
+        records = [scan_episode(p) for p in list_episode_files(root)]
+    if generate_args is None and (root / MANIFEST_NAME).is_file():
+        with contextlib.suppress(InputError):
+            generate_args = read_manifest(root).get("generate_args")
+    manifest = build_manifest(records, generate_args, complete)
+    atomic_write_json(root / MANIFEST_NAME, manifest)
+    return manifest
+
+
+def read_manifest(root: str | os.PathLike) -> dict:
+    """Read `root/manifest.json` (or a manifest path) and check its structure.
+
+    Raises:
+        InputError: naming the file when it is missing, not JSON, of another format or schema version.
+    """
+    root = Path(root)
+    path = root if root.suffix == ".json" else root / MANIFEST_NAME
+    if not path.is_file():
+        raise InputError(f"{path}: no manifest (is {path.parent} a kinefuse dataset folder?)")
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: unreadable manifest ({exc})") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != MANIFEST_FORMAT:
+        raise InputError(f"{path}: not a kinefuse dataset manifest")
+    if manifest.get("schema_version") != S.SCHEMA_VERSION:
+        raise InputError(
+            f"{path}: schema_version {manifest.get('schema_version')}, this kinefuse reads {S.SCHEMA_VERSION}"
+        )
+    episodes = manifest.get("episodes")
+    keys = ("file", "split", "seed", "object", "occluded", "frames", "sha256", "bytes")
+    if not isinstance(episodes, list) or not all(
+        isinstance(e, dict) and all(k in e for k in keys) for e in episodes
+    ):
+        raise InputError(f"{path}: malformed 'episodes' list")
+    for e in episodes:
+        if e["split"] not in S.SPLITS or Path(e["file"]).name != e["file"]:
+            raise InputError(f"{path}: malformed episode entry {e['file']!r}")
+    return manifest
+
+
+def check_manifest(root: str | os.PathLike, checksums: bool = True) -> dict:
+    """Check that a dataset folder matches its manifest; return the manifest.
+
+    Checks that the manifest is complete, that every listed file exists with the recorded size and (when
+    `checksums`) sha256, that no episode file is unlisted, and that the counts add up.
+
+    Raises:
+        InputError: naming the first file that does not match.
+    """
+    root = Path(root)
+    manifest = read_manifest(root)
+    where = root / MANIFEST_NAME
+    if not manifest.get("complete", False):
+        raise InputError(f"{where}: incomplete dataset (generation was interrupted; rerun it with --resume)")
+    listed = {e["file"] for e in manifest["episodes"]}
+    for e in manifest["episodes"]:
+        p = root / e["file"]
+        if not p.is_file():
+            raise InputError(f"{p}: listed in the manifest but missing")
+        if p.stat().st_size != e["bytes"]:
+            raise InputError(f"{p}: size {p.stat().st_size} B differs from the manifest ({e['bytes']} B)")
+        if checksums and file_sha256(p) != e["sha256"]:
+            raise InputError(f"{p}: sha256 differs from the manifest (modified or corrupt file)")
+    for p in list_episode_files(root):
+        if p.name not in listed:
+            raise InputError(f"{p}: episode file not listed in the manifest")
+    if _counts(manifest["episodes"]) != manifest.get("counts"):
+        raise InputError(f"{where}: counts do not match the episode list")
+    return manifest

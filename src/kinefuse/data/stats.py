@@ -1,0 +1,189 @@
+"""`dataset_stats`: what a dataset folder holds (counts, motion ranges, visibility, contacts, forces, drops).
+
+Reads only the manifest and each episode's small per-frame arrays (never an image): quick on any size.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from kinefuse.data import io
+from kinefuse.data import schema as S
+
+VIS_BINS = np.linspace(0.0, 1.0, 11)  # visible-fraction histogram edges
+
+
+def rotation_range_deg(T_cam_obj: np.ndarray) -> float:
+    """Largest geodesic angle (deg) between the tool orientation at frame 0 and any frame.
+
+    Args:
+        T_cam_obj: (T, 4, 4) poses.
+    """
+    R = np.asarray(T_cam_obj)[:, :3, :3]
+    cos = (np.einsum("ij,tij->t", R[0], R) - 1.0) / 2.0  # trace(R0^T Rt) = sum_ij R0_ij Rt_ij
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max())
+
+
+def translation_range_cm(T_cam_obj: np.ndarray) -> float:
+    """Largest distance (cm) between the tool position at frame 0 and any frame; T_cam_obj (T, 4, 4)."""
+    p = np.asarray(T_cam_obj)[:, :3, 3]
+    return float(np.linalg.norm(p - p[0], axis=1).max() * 100.0)
+
+
+def _summary(values: list[float]) -> dict:
+    if not values:
+        return {"mean": None, "min": None, "max": None}
+    a = np.asarray(values, dtype=np.float64)
+    return {"mean": float(a.mean()), "min": float(a.min()), "max": float(a.max())}
+
+
+def _finger_groups(attrs: dict, n_joints: int) -> tuple[list[str], np.ndarray]:
+    """(finger names, (J,) finger index per joint) from the attributes; one group per joint if absent."""
+    if S.ATTR_JOINT_FINGER in attrs:
+        jf = np.asarray(json.loads(attrs[S.ATTR_JOINT_FINGER]), dtype=int)
+        if jf.shape == (n_joints,):
+            n = int(jf.max()) + 1
+            names = json.loads(attrs.get(S.ATTR_FINGER_NAMES, "null")) or [f"finger{i}" for i in range(n)]
+            return [str(x) for x in names][:n], jf
+    return [f"joint{j}" for j in range(n_joints)], np.arange(n_joints)
+
+
+class _Acc:
+    """Accumulates per-episode figures of one split."""
+
+    def __init__(self) -> None:
+        self.episodes = self.frames = self.clean = self.occluded = self.dropped = 0
+        self.clean_frames = self.occluded_frames = 0
+        self.rot: list[float] = []
+        self.trans: list[float] = []
+        self.vis = np.zeros(len(VIS_BINS) - 1, dtype=np.int64)
+        self.contact_frames: dict[str, int] = {}
+        self.finger_frames: dict[str, int] = {}
+        self.force_norm: list[np.ndarray] = []
+        self.force_min = np.full(3, np.inf)
+        self.force_max = np.full(3, -np.inf)
+        self.pen_max = 0.0
+        self.objects: dict[str, int] = {}
+
+    def add(self, attrs: dict, low: dict[str, np.ndarray]) -> None:
+        T = low[S.JOINT_POS].shape[0]
+        occluded = S.is_occluded(attrs)
+        self.episodes += 1
+        self.frames += T
+        self.occluded += occluded
+        self.clean += not occluded
+        self.occluded_frames += T if occluded else 0
+        self.clean_frames += 0 if occluded else T
+        self.dropped += int(attrs[S.ATTR_DROPPED])
+        obj = attrs[S.ATTR_OBJECT_NAME]
+        self.objects[obj] = self.objects.get(obj, 0) + 1
+        self.rot.append(rotation_range_deg(low[S.T_CAM_OBJ]))
+        self.trans.append(translation_range_cm(low[S.T_CAM_OBJ]))
+        self.vis += np.histogram(np.clip(low[S.VISIBLE_FRACTION], 0, 1), bins=VIS_BINS)[0]
+        names, jf = _finger_groups(attrs, low[S.JOINT_POS].shape[1])
+        contact = low[S.CONTACT].astype(bool)
+        for i, name in enumerate(names):
+            in_contact = contact[:, jf == i].any(axis=1)
+            self.contact_frames[name] = self.contact_frames.get(name, 0) + int(in_contact.sum())
+            self.finger_frames[name] = self.finger_frames.get(name, 0) + T
+        ft = low[S.FT_AVAILABLE].astype(bool)
+        f = low[S.FORCE][ft]  # (n, 3) readings of joints with F/T
+        if f.size:
+            self.force_norm.append(np.linalg.norm(f, axis=1))
+            self.force_min = np.minimum(self.force_min, f.min(axis=0))
+            self.force_max = np.maximum(self.force_max, f.max(axis=0))
+        self.pen_max = max(self.pen_max, float(low[S.PENETRATION_M].max()))
+
+    def result(self) -> dict:
+        norms = np.concatenate(self.force_norm) if self.force_norm else np.zeros(0)
+        has_f = bool(norms.size)
+        return {
+            "episodes": self.episodes,
+            "frames": self.frames,
+            "clean_episodes": self.clean,
+            "occluded_episodes": self.occluded,
+            "clean_frames": self.clean_frames,
+            "occluded_frames": self.occluded_frames,
+            "objects": dict(sorted(self.objects.items())),
+            "rotation_range_deg": _summary(self.rot),
+            "translation_range_cm": _summary(self.trans),
+            "visible_fraction_hist": {"edges": VIS_BINS.round(2).tolist(), "counts": self.vis.tolist()},
+            "contact_rate": {
+                k: self.contact_frames[k] / max(self.finger_frames[k], 1) for k in self.contact_frames
+            },
+            "force_norm_N": {
+                "mean": float(norms.mean()) if has_f else None,
+                "p99": float(np.percentile(norms, 99)) if has_f else None,
+                "max": float(norms.max()) if has_f else None,
+            },
+            "force_axis_range_N": {
+                "min": self.force_min.tolist() if has_f else None,
+                "max": self.force_max.tolist() if has_f else None,
+            },
+            "dropped_episodes": self.dropped,
+            "max_penetration_mm": self.pen_max * 1000.0,
+        }
+
+
+def dataset_stats(root: str | os.PathLike, verify: bool = False) -> dict:
+    """Figures of a dataset folder, for all episodes and per split.
+
+    Args:
+        root: dataset folder (with manifest.json).
+        verify: also check the manifest's checksums (reads every file once).
+
+    Returns:
+        {"root", "generate_args", "all": {...}, "train": {...}, "val": {...}, "test": {...}} where each split
+        has: episodes, frames, clean/occluded episodes and frames, objects (episodes per tool),
+        rotation_range_deg and translation_range_cm ({mean, min, max} over episodes of the largest
+        displacement from frame 0), visible_fraction_hist (10 bins over [0, 1], frame counts), contact_rate
+        (per finger: share of frames with a fingertip contact), force_norm_N ({mean, p99, max} of |f| over
+        F/T joints and frames), force_axis_range_N (per-axis min and max), dropped_episodes,
+        max_penetration_mm.
+
+    Raises:
+        InputError: naming the file when the manifest or an episode is missing or invalid.
+    """
+    root = Path(root)
+    manifest = io.check_manifest(root, checksums=verify)
+    accs = {name: _Acc() for name in ("all", *S.SPLITS)}
+    for e in manifest["episodes"]:
+        with io.EpisodeReader(root / e["file"]) as r:
+            attrs, low = r.attrs, r.lowdim()
+        accs["all"].add(attrs, low)
+        accs[e["split"]].add(attrs, low)
+    return {"root": str(root), "generate_args": manifest.get("generate_args")} | {
+        k: a.result() for k, a in accs.items()
+    }
+
+
+def format_stats(stats: dict) -> str:
+    """Human-readable text of `dataset_stats`."""
+    lines = [f"dataset {stats['root']}"]
+    for split in ("all", *S.SPLITS):
+        s = stats[split]
+        if not s["episodes"]:
+            continue
+        r, t = s["rotation_range_deg"], s["translation_range_cm"]
+        lines += [
+            f"[{split}] {s['episodes']} episodes, {s['frames']} frames: {s['clean_episodes']} clean "
+            f"({s['clean_frames']} frames), {s['occluded_episodes']} occluded "
+            f"({s['occluded_frames']} frames); "
+            f"objects {s['objects']}",
+            f"  rotation from frame 0: mean {r['mean']:.1f} deg, min {r['min']:.1f}, max {r['max']:.1f}",
+            f"  translation from frame 0: mean {t['mean']:.2f} cm, min {t['min']:.2f}, max {t['max']:.2f}",
+            "  visible fraction histogram (0-1, 10 bins): "
+            + " ".join(map(str, s["visible_fraction_hist"]["counts"])),
+            "  contact rate per finger: " + ", ".join(f"{k} {v:.2f}" for k, v in s["contact_rate"].items()),
+        ]
+        f = s["force_norm_N"]
+        if f["max"] is not None:
+            lines.append(f"  force |f|: mean {f['mean']:.3f} N, p99 {f['p99']:.3f} N, max {f['max']:.3f} N")
+        lines.append(
+            f"  dropped episodes: {s['dropped_episodes']}; max penetration {s['max_penetration_mm']:.2f} mm"
+        )
+    return "\n".join(lines)

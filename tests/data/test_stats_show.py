@@ -1,0 +1,111 @@
+"""`kinefuse data stats|show|check|index` on a small dataset of synthetic episodes."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from kinefuse.cli.main import main
+from kinefuse.data import io
+from kinefuse.data import schema as S
+from kinefuse.data.show import axes_pixels, resolve_episode, show_episode
+from kinefuse.data.stats import dataset_stats, rotation_range_deg, translation_range_cm
+
+
+def test_ranges_on_hand_made_poses():
+    T = np.tile(np.eye(4), (3, 1, 1))
+    a = np.radians(30.0)
+    T[1, :3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+    T[2, :3, 3] = [0.03, 0.04, 0.0]
+    assert rotation_range_deg(T) == pytest.approx(30.0)
+    assert translation_range_cm(T) == pytest.approx(5.0)
+
+
+def test_stats_figures(fake_dataset):
+    s = dataset_stats(fake_dataset)
+    a = s["all"]
+    assert (a["episodes"], a["frames"], a["clean_episodes"], a["occluded_episodes"]) == (5, 35, 3, 2)
+    assert (s["train"]["frames"], s["val"]["frames"], s["test"]["frames"]) == (18, 8, 9)
+    assert sum(a["visible_fraction_hist"]["counts"]) == 35
+    # recompute two figures directly from the files
+    rot, contact = [], []
+    for p in sorted(fake_dataset.glob("*.h5")):
+        arrays, _ = io.read_episode(p)
+        rot.append(rotation_range_deg(arrays[S.T_CAM_OBJ]))
+        contact.append(arrays[S.CONTACT][:, 0:4].any(axis=1))
+    assert a["rotation_range_deg"]["max"] == pytest.approx(max(rot))
+    assert a["contact_rate"]["f0"] == pytest.approx(np.concatenate(contact).mean())
+    assert 0 < a["max_penetration_mm"] <= 1.0
+    assert a["force_norm_N"]["max"] > 0 and a["dropped_episodes"] == 0
+
+
+def test_cli_stats_json(fake_dataset, capsys):
+    assert main(["data", "stats", str(fake_dataset), "--json"]) == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert out["all"]["frames"] == 35
+    assert "rotation from frame 0" in cap.err
+
+
+def test_show_png_and_mp4(fake_dataset, tmp_path):
+    png = tmp_path / "sheet.png"
+    assert main(["data", "show", str(fake_dataset), "--episode", "2", "--out", str(png)]) == 0
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[0] > 500 and img.shape[1] > 500
+    mp4 = tmp_path / "ep.mp4"
+    show_episode(fake_dataset, "test_00000", mp4)
+    cap = cv2.VideoCapture(str(mp4))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 9
+    ok, frame = cap.read()
+    assert ok and frame.shape == (12, 16, 3)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "ep.mp4", "sheet.png"]  # no temp files left
+
+
+def test_axes_projection():
+    K = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
+    T = np.eye(4)
+    T[:3, 3] = [0, 0, 0.5]
+    uv = axes_pixels(K, T, length_m=0.05)
+    np.testing.assert_allclose(uv, [[50, 40], [60, 40], [50, 50], [50, 40]], atol=1e-9)  # z: optical axis
+    T[2, 3] = -0.5
+    assert axes_pixels(K, T) is None
+
+
+def test_resolve_episode(fake_dataset):
+    assert resolve_episode(fake_dataset, 0).name == "train_00000.h5"
+    assert resolve_episode(fake_dataset, "val_00000").name == "val_00000.h5"
+    assert resolve_episode(fake_dataset / "val_00000.h5", None).name == "val_00000.h5"
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["data", "show", "{ds}", "--episode", "9", "--out", "{tmp}/x.png"], "out of range"),
+        (["data", "show", "{ds}", "--episode", "nope", "--out", "{tmp}/x.png"], "no episode 'nope'"),
+        (["data", "show", "{ds}", "--episode", "0", "--out", "{tmp}/x.gif"], "must end with .png"),
+        (["data", "show", "{ds}", "--episode", "0", "--out", "{tmp}/no/x.png"], "does not exist"),
+        (["data", "stats", "{tmp}/missing"], "no manifest"),
+    ],
+)
+def test_data_bad_input_exit_2(fake_dataset, tmp_path, capsys, argv, message):
+    argv = [a.format(ds=fake_dataset, tmp=tmp_path) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_check_and_index(fake_dataset, capsys):
+    assert main(["data", "check", str(fake_dataset), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["counts"]["episodes"] == 5
+    (fake_dataset / io.MANIFEST_NAME).unlink()
+    assert main(["data", "index", str(fake_dataset)]) == 0
+    assert io.check_manifest(fake_dataset)["counts"]["frames"] == 35
+    p = fake_dataset / "train_00002.h5"
+    data = bytearray(p.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    p.write_bytes(bytes(data))
+    assert main(["data", "check", str(fake_dataset)]) == 2
+    assert "train_00002.h5" in capsys.readouterr().err
