@@ -26,8 +26,14 @@ setup: .stamp-apt .stamp-venv
 	$(PIP) install -q -e '.[dev]'
 	@touch $@
 
+# Until `kinefuse demo` (the tracking demo of issue 7) exists, the demo is the most complete end-to-end job:
+# the smoke-sized experiment (simulate, train V-only and KineFuse, evaluate under occlusion, write a report).
+DEMO_OUT ?= out/demo
 demo: setup
-	$(PY) -m kinefuse.cli.main demo
+	@echo "make demo: running the smoke experiment (simulate -> train -> evaluate -> report) into $(DEMO_OUT)"
+	@echo "           (a stand-in until the tracking demo, kinefuse demo, exists)"
+	.venv/bin/kinefuse experiment --preset smoke --out $(DEMO_OUT) --seeds 1 --encoders kinefuse
+	@echo "make demo: report in $(DEMO_OUT)/report.md, plots in $(DEMO_OUT)/plots/"
 
 test: setup
 	.venv/bin/ruff check src tests

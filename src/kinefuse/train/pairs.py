@@ -95,9 +95,17 @@ class PairDataset(torch.utils.data.Dataset):
         h = self.cfg.force(fr["haptics"].numpy(), rng)
         T_cam_palm = fr["T_cam_palm"].to(torch.float64)
         q = fr["joint_pos"].numpy().astype(np.float64)
-        R, t = T_cam_palm[:3, :3].numpy(), T_cam_palm[:3, 3].numpy()
-        tips_cam = np.asarray(self.hand.tip_positions(q), dtype=np.float64) @ R.T + t  # F,3
-        hand_cam = np.asarray(self.hand.collision_points(q, n_points=HAND_POINTS, seed=0)) @ R.T + t  # P,3
+        if "tips_cam" in fr:  # precomputed by the frame cache
+            tips_cam, hand_cam = (
+                fr["tips_cam"].numpy().astype(np.float64),
+                fr["hand_pts_cam"].numpy().astype(np.float64),
+            )
+        else:
+            R, t = T_cam_palm[:3, :3].numpy(), T_cam_palm[:3, 3].numpy()
+            tips_cam = np.asarray(self.hand.tip_positions(q), dtype=np.float64) @ R.T + t  # F,3
+            hand_cam = (
+                np.asarray(self.hand.collision_points(q, n_points=HAND_POINTS, seed=0)) @ R.T + t
+            )  # P,3
         item = {
             "haptics": torch.from_numpy(h),
             "T_hyp": T_hyp,
@@ -116,7 +124,8 @@ class PairDataset(torch.utils.data.Dataset):
 
         rgb, depth = fr["rgb"].numpy(), fr["depth"].numpy()
         ratio = float(rng.uniform(0.0, self.cfg.occlusion_max))
-        rgb, depth, _ = occlude_frame(rgb, depth, fr["mask"].numpy(), ratio, rng)
+        box = tuple(int(v) for v in fr["box"]) if "box" in fr else None
+        rgb, depth, _ = occlude_frame(rgb, depth, fr["mask"].numpy(), ratio, rng, box=box)
         A, B, _ = make_crops(
             rgb,
             depth,

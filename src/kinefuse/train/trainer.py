@@ -64,6 +64,7 @@ class TrainConfig:
         workers: DataLoader worker processes rendering pairs (0 = in the training process).
         bf16: bfloat16 autocast (None = on where the hardware has it: CUDA, or a CPU with AMX/AVX512-BF16).
         grad_clip: gradient-norm clip.
+        cache: read training images from a decompressed cache of the split (`kinefuse.train.cache`).
     """
 
     encoder: str
@@ -88,6 +89,7 @@ class TrainConfig:
     workers: int = 1
     bf16: bool | None = None
     grad_clip: float = 1.0
+    cache: bool = True
     loss: LossConfig = field(default_factory=LossConfig)
     pairs: PairConfig = field(default_factory=PairConfig)
 
@@ -385,7 +387,14 @@ def train(
     geom = {k: v.to(device) for k, v in geom.items()}
     geom["sdf"] = SurfaceSDF(surf_pts.to(device), surf_n.to(device))
     pair_cfg = replace(cfg.pairs, render=stage != "haptic")
-    pairs = PairDataset(frames, tool, hand, model.cfg.crop_px, model.cfg.crop_ratio, pair_cfg)
+    source = frames
+    if cfg.cache and pair_cfg.render:
+        from kinefuse.train.cache import CachedFrames, build_cache
+
+        source = CachedFrames(
+            build_cache(frames, Path(cfg.data), "train", hand, progress=progress and rank == 0)
+        )
+    pairs = PairDataset(source, tool, hand, model.cfg.crop_px, model.cfg.crop_ratio, pair_cfg)
     sampler = ResumableBatchSampler(
         len(frames), cfg.batch_size, cfg.seed, start_step=step, rank=rank, world_size=world
     )
