@@ -82,24 +82,31 @@ def perframe(
     bf16: bool = False,
     progress: bool = False,
 ) -> dict:
-    """Per-frame refinement errors per occlusion ratio on up to `n_frames` frames of a FrameDataset."""
+    """Per-frame refinement errors per occlusion ratio on up to `n_frames` frames of a FrameDataset.
+
+    Frame i's hypothesis comes from a generator seeded by (EVAL_SEED, i): the same at every ratio and for
+    every model. Each frame is read once for all ratios.
+    """
     from tqdm import tqdm
 
     idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
     step = _step_fn(model, tool, zero_modalities, bf16)
+    est = {r: [] for r in ratios}
+    gt = []
+    for i in tqdm(idx, desc="per-frame", disable=not progress, leave=False):
+        fr = {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in frames[int(i)].items()}
+        T_gt = fr["T_cam_obj"].astype(np.float64)
+        g = torch.Generator().manual_seed(EVAL_SEED * 1_000_003 + int(i))
+        T0 = perturb_pose(torch.as_tensor(T_gt), (1.0, 10.0), (0.002, 0.010), g).numpy()
+        gt.append(T_gt)
+        for ratio in ratios:
+            rng = eval_occlusion_rng(EVAL_SEED, int(fr["episode_index"]), int(fr["frame"]), ratio)
+            rgb, depth, _ = occlude_frame(fr["rgb"], fr["depth"], fr["mask"], ratio, rng)
+            est[ratio].append(step({**fr, "rgb": rgb, "depth": depth}, T0))
+    G = np.stack(gt)
     out = {}
     for ratio in ratios:
-        g = torch.Generator().manual_seed(EVAL_SEED)
-        est, gt = [], []
-        for i in tqdm(idx, desc=f"per-frame {ratio:.0%}", disable=not progress, leave=False):
-            fr = {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in frames[int(i)].items()}
-            T_gt = fr["T_cam_obj"].astype(np.float64)
-            T0 = perturb_pose(torch.as_tensor(T_gt), (1.0, 10.0), (0.002, 0.010), g).numpy()
-            rng = eval_occlusion_rng(EVAL_SEED, int(fr["episode_index"]), int(fr["frame"]), ratio)
-            fr["rgb"], fr["depth"], _ = occlude_frame(fr["rgb"], fr["depth"], fr["mask"], ratio, rng)
-            est.append(step(fr, T0))
-            gt.append(T_gt)
-        E, G = np.stack(est), np.stack(gt)
+        E = np.stack(est[ratio])
         out[f"{ratio:.1f}"] = _summary(
             position_error_cm(E, G),
             angular_error_deg(E, G, tool.symmetry, tool.axis),
@@ -155,28 +162,22 @@ def sequential(
     from tqdm import tqdm
 
     step = _step_fn(model, tool, zero_modalities, bf16)
+    per_ratio: dict[float, list] = {r: [] for r in ratios}
+    for k, ep in enumerate(tqdm(episodes, desc="sequential", disable=not progress, leave=False)):
+        frames = list(islice(episode_frames(Path(ep["path"])), max_frames))  # decoded once for every ratio
+        for ratio in ratios:
+            occluded = occluded_frames(frames, ratio, EVAL_SEED, k)
+            per_ratio[ratio].append(
+                track_sequence(step, occluded, tool.model_points, tool.symmetry, tool.axis)
+            )
     out = {}
-    for ratio in ratios:
-        results = []
-        for k, ep in enumerate(
-            tqdm(episodes, desc=f"sequential {ratio:.0%}", disable=not progress, leave=False)
-        ):
-            frames = islice(episode_frames(Path(ep["path"])), max_frames)
-            res = track_sequence(
-                step,
-                occluded_frames(frames, ratio, EVAL_SEED, k),
-                tool.model_points,
-                tool.symmetry,
-                tool.axis,
-            )
-            results.append(res)
+    for ratio, results in per_ratio.items():
         T = min(len(r.pos_cm) for r in results)
-        summary = _summary(
-            *(
-                np.concatenate([getattr(r, a) for r in results])
-                for a in ("pos_cm", "ang_deg", "add_cm", "adds_cm")
-            )
+        errors = (
+            np.concatenate([getattr(r, a) for r in results])
+            for a in ("pos_cm", "ang_deg", "add_cm", "adds_cm")
         )
+        summary = _summary(*errors)
         diverged = [r.diverged_at for r in results]
         summary.update(
             diverged_share=float(np.mean([d is not None for d in diverged])),

@@ -82,6 +82,11 @@ def xyz_map(
     return xyz.masked_fill(bad[..., None], 0.0).permute(0, 3, 1, 2)
 
 
+def _translation(u0: float, v0: float) -> np.ndarray:
+    """3x3 map from sub-image pixels to the pixels of the image it was cut from at (u0, v0)."""
+    return np.array([[1.0, 0.0, u0], [0.0, 1.0, v0], [0.0, 0.0, 1.0]])
+
+
 def warp_observed(rgb: np.ndarray, depth: np.ndarray, S_map: np.ndarray, crop_px: int):
     """Warp one observed image into a crop window: RGB bilinear (uint8), depth nearest, 0 outside."""
     M = S_map[:2].astype(np.float64)
@@ -105,6 +110,7 @@ def make_crops(
     *,
     crop_ratio: float = CROP_RATIO,
     renderer=None,
+    offset_uv: tuple[int, int] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Rendered and observed 6-channel crops for a batch of hypotheses.
 
@@ -117,6 +123,9 @@ def make_crops(
         crop_px: crop side S, px.
         crop_ratio: window side / diameter at the hypothesis depth (1.2).
         renderer: HypothesisRenderer for this tool and size (default: the cached one).
+        offset_uv: (u0, v0) when rgb/depth are a sub-image of the camera image starting at that pixel (K still
+            describes the full image); the crops are then identical to those of the full image wherever the
+            window lies inside the sub-image.
 
     Returns:
         (A B,6,S,S rendered at T_hyp, B_obs B,6,S,S observed, K_crop B,3,3), float32 torch on CPU;
@@ -147,7 +156,8 @@ def make_crops(
     for i in range(n):
         j = 0 if rgb.ndim == 3 or len(rgb) == 1 else i
         img, dep = (rgb, depth) if rgb.ndim == 3 else (rgb[j], depth[j])
-        rgb_o[i], depth_o[i] = warp_observed(img, dep, S_map[i], crop_px)
+        S_src = S_map[i] if offset_uv is None else S_map[i] @ _translation(*offset_uv)
+        rgb_o[i], depth_o[i] = warp_observed(img, dep, S_src, crop_px)
     Kc = torch.from_numpy(K_crop).float()
     t = torch.from_numpy(T[:, :3, 3]).float()
     radius_m = float(tool.radius)

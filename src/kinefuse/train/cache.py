@@ -96,7 +96,7 @@ def frame_geometry(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray) -> dict[
 class CachedFrames(torch.utils.data.Dataset):
     """The frames of a cache folder with FrameDataset's item keys (rgb, depth, mask, K, T_cam_obj, T_cam_palm,
     haptics, joint_pos) plus the cached geometry (box; tips_cam, hand_pts_cam when built with a hand), opened
-    lazily per process."""
+    lazily per process. Images are read-only memory-mapped numpy views (depth float16), not tensors."""
 
     def __init__(self, folder: Path) -> None:
         self.folder = Path(folder)
@@ -116,9 +116,7 @@ class CachedFrames(torch.utils.data.Dataset):
             self._maps = {
                 k: np.load(self.folder / f"{k}.npy", mmap_mode="r") for k in ("rgb", "depth", "mask")
             }
-        m = self._maps
         item = {k: v[i] for k, v in self.small.items()}
-        item["rgb"] = torch.from_numpy(np.array(m["rgb"][i]))
-        item["depth"] = torch.from_numpy(m["depth"][i].astype(np.float32))
-        item["mask"] = torch.from_numpy(np.array(m["mask"][i]))
+        for k, mm in self._maps.items():  # read-only views: callers copy only the window they need
+            item[k] = mm[i]
         return item

@@ -120,20 +120,34 @@ class PairDataset(torch.utils.data.Dataset):
         return item
 
     def _crops(self, fr: dict, T_hyp: torch.Tensor, rng: np.random.Generator) -> dict:
-        from kinefuse.models.crops import make_crops
+        from kinefuse.models.crops import crop_windows, make_crops
 
-        rgb, depth = fr["rgb"].numpy(), fr["depth"].numpy()
+        K = _np(fr["K"]).astype(np.float64)
+        # Only the hypothesis window (plus a 2 px margin for interpolation) is copied out of the frame:
+        # make_crops(offset_uv=...) then gives exactly the crops of the full image.
+        center, radius, _, _ = crop_windows(K, T_hyp[None], self.tool.diameter, self.crop_px, self.crop_ratio)
+        H, W = fr["rgb"].shape[:2]
+        (cu, cv), r = center[0], float(radius[0]) + 2.0
+        u0, v0 = int(np.clip(np.floor(cu - r), 0, W)), int(np.clip(np.floor(cv - r), 0, H))
+        u1, v1 = int(np.clip(np.ceil(cu + r) + 1, 0, W)), int(np.clip(np.ceil(cv + r) + 1, 0, H))
+        rgb = np.array(_np(fr["rgb"])[v0:v1, u0:u1], dtype=np.uint8)
+        depth = np.array(_np(fr["depth"])[v0:v1, u0:u1], dtype=np.float32)
+        mask = _np(fr["mask"])[v0:v1, u0:u1]
+        box = None
+        if "box" in fr:  # the object's box in full-image pixels, shifted into the sub-image
+            bu0, bv0, bu1, bv1 = (int(x) for x in fr["box"])
+            box = (bu0 - u0, bv0 - v0, bu1 - u0, bv1 - v0) if bu0 >= 0 else (-1, -1, -1, -1)
         ratio = float(rng.uniform(0.0, self.cfg.occlusion_max))
-        box = tuple(int(v) for v in fr["box"]) if "box" in fr else None
-        rgb, depth, _ = occlude_frame(rgb, depth, fr["mask"].numpy(), ratio, rng, box=box)
+        rgb, depth, _ = occlude_frame(rgb, depth, mask, ratio, rng, box=box)
         A, B, _ = make_crops(
             rgb,
             depth,
-            fr["K"].numpy().astype(np.float64),
+            K,
             T_hyp[None],
             self.tool,
             self.crop_px,
             crop_ratio=self.crop_ratio,
+            offset_uv=(u0, v0),
         )
         A, B = A[0].float(), B[0].float().clone()
         valid = (B[3:].abs().sum(0, keepdim=True) > 0).float()
@@ -142,6 +156,11 @@ class PairDataset(torch.utils.data.Dataset):
         xyz_std = self.cfg.depth_noise_m / float(self.tool.radius)
         B[3:] = B[3:] + valid * xyz_std * torch.randn(B[3:].shape, generator=g)
         return {"A": A, "B": B}
+
+
+def _np(x) -> np.ndarray:
+    """A frame field as numpy (FrameDataset gives tensors, the frame cache memory-mapped arrays)."""
+    return x.numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
 
 
 def collate(items: list[dict]) -> dict:

@@ -37,6 +37,7 @@ from kinefuse.train.schedule import ResumableBatchSampler, apply_schedule, param
 
 STAGES = ("auto", "pretrain", "haptic", "finetune")
 METRICS_FILE = "metrics.jsonl"
+LOADER_TIMEOUT_S = 300  # a rendering worker that delivers nothing for this long is an error, not a wait
 SUMMARY_FILE = "summary.json"
 
 
@@ -65,6 +66,7 @@ class TrainConfig:
         bf16: bfloat16 autocast (None = on where the hardware has it: CUDA, or a CPU with AMX/AVX512-BF16).
         grad_clip: gradient-norm clip.
         cache: read training images from a decompressed cache of the split (`kinefuse.train.cache`).
+        threads: intra-op threads of the training process (None = the cores left over by the workers).
     """
 
     encoder: str
@@ -90,6 +92,7 @@ class TrainConfig:
     bf16: bool | None = None
     grad_clip: float = 1.0
     cache: bool = True
+    threads: int | None = None
     loss: LossConfig = field(default_factory=LossConfig)
     pairs: PairConfig = field(default_factory=PairConfig)
 
@@ -317,6 +320,11 @@ def train(
     if world > 1 and not torch.distributed.is_initialized():
         torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
     device = _device(local_rank)
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
+    elif device.type == "cpu" and cfg.workers > 0:
+        # leave the rendering workers their cores: 144 vs 81 pairs/s, 1 worker on 2 cores (docs/benchmarks.md)
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) - cfg.workers))
     bf16 = cfg.bf16 if cfg.bf16 is not None else (torch.cuda.is_available() or cpu_has_bf16())
     stage = cfg.resolved_stage
     run_dir = Path(cfg.out)
@@ -406,6 +414,7 @@ def train(
         multiprocessing_context="spawn" if cfg.workers > 0 else None,
         persistent_workers=cfg.workers > 0,
         prefetch_factor=4 if cfg.workers > 0 else None,
+        timeout=LOADER_TIMEOUT_S if cfg.workers > 0 else 0,
     )
     writer = None
     if rank == 0:
