@@ -437,7 +437,8 @@ def generate(
                 )
             known = {e["file"]: e for e in old["episodes"]}
         planned = {Path(t.path).name for t in mine} | {io.MANIFEST_NAME}
-        extra = sorted(p.name for p in out.iterdir() if p.name not in planned)
+        # .cache holds derived data of the training code (kinefuse.train.cache), never episodes
+        extra = sorted(p.name for p in out.iterdir() if p.name not in planned and p.name != ".cache")
         if extra:
             raise InputError(
                 f"--resume: {out / extra[0]} is not part of this dataset; move it away or use another folder"
