@@ -32,3 +32,25 @@ def tiny_data(tmp_path_factory):
         progress=False,
     )
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tiny_data, tmp_path_factory):
+    """A KineFuse smoke-preset run trained for 2 steps on `tiny_data` (enough to exercise loading and use)."""
+    from kinefuse.train.trainer import TrainConfig, train
+
+    out = tmp_path_factory.mktemp("tiny_run") / "kinefuse"
+    cfg = TrainConfig(
+        encoder="kinefuse",
+        preset="smoke",
+        data=str(tiny_data),
+        out=str(out),
+        steps=2,
+        batch_size=4,
+        workers=0,
+        val_every=10**6,
+        val_frames=1,
+        bf16=False,
+    )
+    train(cfg, progress=False)
+    return out

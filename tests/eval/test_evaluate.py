@@ -8,26 +8,6 @@ from kinefuse.data.dataset import FrameDataset
 from kinefuse.errors import InputError
 from kinefuse.eval import evaluate as ev
 from kinefuse.objects import get_tool
-from kinefuse.train.trainer import TrainConfig, train
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tiny_data, tmp_path_factory):
-    out = tmp_path_factory.mktemp("runs") / "kf"
-    cfg = TrainConfig(
-        encoder="kinefuse",
-        preset="smoke",
-        data=str(tiny_data),
-        out=str(out),
-        steps=2,
-        batch_size=4,
-        workers=0,
-        val_every=10**6,
-        val_frames=1,
-        bf16=False,
-    )
-    train(cfg, progress=False)
-    return out
 
 
 def test_occlusion_reaches_the_model_and_is_identical_across_models(tiny_data, monkeypatch):

@@ -5,28 +5,13 @@ from kinefuse.data.dataset import FrameDataset
 from kinefuse.eval.evaluate import episode_frames
 from kinefuse.track.inputs import HapticRecord, HapticStreamWarning, TrackerInputError
 from kinefuse.track.tracker import Tracker
-from kinefuse.train.trainer import TrainConfig, train
 
 
 @pytest.fixture(scope="module")
-def tracker_and_frames(tiny_data, tmp_path_factory):
-    out = tmp_path_factory.mktemp("trk") / "run"
-    cfg = TrainConfig(
-        encoder="kinefuse",
-        preset="smoke",
-        data=str(tiny_data),
-        out=str(out),
-        steps=2,
-        batch_size=4,
-        workers=0,
-        val_every=10**6,
-        val_frames=1,
-        bf16=False,
-    )
-    train(cfg, progress=False)
+def tracker_and_frames(tiny_data, tiny_run):
     ep = FrameDataset(tiny_data, split="test").episodes[0]
     frames = list(episode_frames(ep["path"]))
-    return Tracker.from_run(out, K=frames[0]["K"], image_hw=frames[0]["rgb"].shape[:2]), frames
+    return Tracker.from_run(tiny_run, K=frames[0]["K"], image_hw=frames[0]["rgb"].shape[:2]), frames
 
 
 def _record(fr):

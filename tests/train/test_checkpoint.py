@@ -45,16 +45,3 @@ def test_missing_run_folder_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="not a run folder"):
         ck.load_config(tmp_path)
     assert ck.load_train_state(tmp_path) is None
-
-
-def test_atomic_write_keeps_old_file_when_writer_fails(tmp_path):
-    path = tmp_path / "f.json"
-    ck.atomic_write_json(path, {"a": 1})
-
-    def boom(tmp):
-        open(tmp, "w").write("partial")
-        raise RuntimeError("disk full")
-
-    with pytest.raises(RuntimeError):
-        ck.atomic_write(path, boom)
-    assert json.loads(path.read_text()) == {"a": 1} and not list(tmp_path.glob("*.tmp"))

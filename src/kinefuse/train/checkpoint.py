@@ -12,55 +12,22 @@ A run folder holds (DESIGN.md, "Files"):
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 import subprocess
-import tempfile
 from pathlib import Path
-from typing import Any
 
 import torch
 from safetensors.torch import load_file, save_file
 
+from kinefuse.data.io import atomic_output, atomic_write_json, file_sha256
 from kinefuse.errors import InputError
+
+__all__ = ["atomic_write_json", "file_sha256", "git_revision", "load_config", "load_weights", "save_model"]
 
 MODEL_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
 STATE_FILE = "train_state.pt"
 POINTER_FILE = "checkpoint.json"
-
-
-def atomic_write(path: Path, write: Any) -> None:
-    """Write a file through a temporary name in the same folder, fsync, then rename over `path`.
-
-    Args:
-        path: destination.
-        write: callable taking the temporary path and writing the content there.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def atomic_write_json(path: Path, obj: Any) -> None:
-    """Write `obj` as indented JSON atomically."""
-
-    def write(tmp: str) -> None:
-        with open(tmp, "w") as f:
-            json.dump(obj, f, indent=2, sort_keys=True)
-            f.write("\n")
-
-    atomic_write(path, write)
 
 
 def git_revision() -> str:
@@ -80,19 +47,12 @@ def git_revision() -> str:
         return "unknown"
 
 
-def file_sha256(path: Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def save_model(run_dir: Path, model: torch.nn.Module, config: dict) -> None:
     """Write `model.safetensors` and `config.json` (atomically, weights first)."""
     state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
-    atomic_write(Path(run_dir) / MODEL_FILE, lambda tmp: save_file(state, tmp))
+    Path(run_dir).mkdir(parents=True, exist_ok=True)
+    with atomic_output(Path(run_dir) / MODEL_FILE) as tmp:
+        save_file(state, tmp)
     atomic_write_json(Path(run_dir) / CONFIG_FILE, config)
 
 
@@ -130,7 +90,8 @@ def set_rng_state(state: dict) -> None:
 
 def save_train_state(run_dir: Path, step: int, state: dict) -> None:
     """Write `train_state.pt` (tensors and containers only), then the pointer naming `step`."""
-    atomic_write(Path(run_dir) / STATE_FILE, lambda tmp: torch.save(state, tmp))
+    with atomic_output(Path(run_dir) / STATE_FILE) as tmp:
+        torch.save(state, tmp)
     atomic_write_json(Path(run_dir) / POINTER_FILE, {"step": int(step), "files": [MODEL_FILE, STATE_FILE]})
 
 

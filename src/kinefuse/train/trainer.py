@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from kinefuse.data.io import atomic_output
 from kinefuse.errors import InputError
 from kinefuse.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
 from kinefuse.geometry.se3 import make_T, perturb_pose, transform_points
@@ -231,7 +232,8 @@ def _trim_metrics(run_dir: Path, step: int) -> None:
     path = run_dir / METRICS_FILE
     if path.is_file():
         rows = [r for r in path.read_text().splitlines() if r and json.loads(r)["step"] <= step]
-        ck.atomic_write(path, lambda tmp: Path(tmp).write_text("".join(r + "\n" for r in rows)))
+        with atomic_output(path) as tmp:
+            Path(tmp).write_text("".join(r + "\n" for r in rows))
 
 
 @torch.no_grad()
