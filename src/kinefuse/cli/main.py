@@ -19,6 +19,8 @@ SUBCOMMANDS: dict[str, str] = {
     "train": "kinefuse.cli.train",
     "evaluate": "kinefuse.cli.evaluate",
     "experiment": "kinefuse.cli.experiment",
+    "track": "kinefuse.cli.track",
+    "demo": "kinefuse.cli.demo",
 }
 
 

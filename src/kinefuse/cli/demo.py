@@ -1,0 +1,56 @@
+"""`kinefuse demo [--out DIR] [--occlusion R] [--seed S]`: the main job.
+
+Simulates a new occluded in-hand reorientation episode of the pencil, tracks it with the shipped V-only and
+KineFuse checkpoints, prints a table (position and angular error per model, Hz) and writes a side-by-side
+video, an error-versus-step plot and a Rerun recording (`rerun DIR/tracking.rrd`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "demo", help="simulate an occluded episode and track it with V-only and KineFuse", description=__doc__
+    )
+    p.add_argument("--out", default="out/demo-track", help="output folder (default out/demo-track)")
+    p.add_argument(
+        "--occlusion", type=float, default=0.3, help="synthetic occlusion of the tool region (0.3)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulated episode")
+    p.add_argument("--frames", type=int, default=150, help="frames to simulate (default 150)")
+    p.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
+    p.add_argument("--vonly", default="vonly-cpu", help="V-only checkpoint name or run folder")
+    p.add_argument("--kinefuse", default="kinefuse-cpu", help="KineFuse checkpoint name or run folder")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from kinefuse.errors import InputError
+    from kinefuse.track.demo import run_demo
+
+    try:
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--size {args.size!r}: expected WxH, e.g. 640x480") from None
+    if args.frames < 2:
+        raise InputError(f"--frames {args.frames}: need at least 2")
+    s = run_demo(
+        args.out,
+        args.occlusion,
+        args.seed,
+        args.frames,
+        w,
+        h,
+        {"vonly": args.vonly, "kinefuse": args.kinefuse},
+        log=lambda m: print(m, file=sys.stderr),
+    )
+    print(s["table"])
+    print(
+        f"kinefuse demo: {args.out}/tracking.mp4, errors.png, tracking.rrd (rerun {args.out}/tracking.rrd); "
+        f"{s['total_wall_s']:.0f} s",
+        file=sys.stderr,
+    )
+    return 0

@@ -1,0 +1,138 @@
+"""`kinefuse demo` and `kinefuse track`: track an episode; write a table, a video, a plot, a Rerun recording.
+
+The demo simulates a new occluded in-hand reorientation episode (physical occluders, plus seeded synthetic
+occlusion of `--occlusion` of the tool's region), tracks it with the shipped V-only and KineFuse checkpoints
+from the true first pose, and writes into OUT: `tracking.mp4` (side by side; `tracking.png` is one frame of
+it), `errors.png`, `tracking.rrd` and `summary.json`.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from kinefuse.data.io import atomic_write_json
+from kinefuse.track.offline import summary_table, track_frames, write_error_plot, write_rerun, write_video
+from kinefuse.track.pretrained import pretrained
+from kinefuse.track.tracker import Tracker
+
+DEMO_CHECKPOINTS = {"vonly": "vonly-cpu", "kinefuse": "kinefuse-cpu"}
+
+
+def frames_of(arrays: dict) -> list[dict]:
+    """Per-frame dicts (rgb, depth, mask, K, T_cam_obj, haptics) from episode arrays in the schema."""
+    from kinefuse.data.haptics import haptic_tensors
+
+    haptics = haptic_tensors(arrays)
+    return [
+        {
+            "rgb": arrays["rgb"][t],
+            "depth": arrays["depth"][t],
+            "mask": arrays["mask"][t],
+            "K": arrays["K"],
+            "T_cam_obj": arrays["T_cam_obj"][t],
+            "haptics": haptics[t],
+        }
+        for t in range(len(arrays["rgb"]))
+    ]
+
+
+def track_and_report(
+    checkpoints: dict[str, str], frames: list[dict], T_cam_palm: np.ndarray, out: Path, title: str, log=print
+) -> dict:
+    """Track `frames` with each checkpoint and write every output; returns the summary."""
+    from kinefuse.hand import load_hand
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    K = frames[0]["K"]
+    hw = frames[0]["rgb"].shape[:2]
+    trackers = {
+        name: Tracker.from_run(pretrained(ckpt), K=K, image_hw=hw) for name, ckpt in checkpoints.items()
+    }
+    t0 = time.perf_counter()
+    results = track_frames(trackers, frames)
+    t_track = time.perf_counter() - t0
+    table = summary_table(results)
+    log(table)
+    tool = next(iter(trackers.values())).tool
+    files = {
+        "video": write_video(results, frames, tool, out / "tracking.mp4"),
+        "errors_plot": write_error_plot(results, out / "errors.png", title),
+        "rerun": write_rerun(results, frames, load_hand(), T_cam_palm, out / "tracking.rrd"),
+    }
+    summary = {
+        "title": title,
+        "frames": len(frames),
+        "track_wall_s": round(t_track, 2),
+        "models": {
+            name: {
+                "checkpoint": str(checkpoints[name]),
+                "pos_cm_mean": float(r["pos_cm"].mean()),
+                "ang_deg_mean": float(r["ang_deg"].mean()),
+                "update_ms_median": float(np.median(r["ms"])),
+                "hz": float(1000.0 / np.median(r["ms"])),
+                "kept_previous": int(sum(s != "ok" for s in r["status"])),
+            }
+            for name, r in results.items()
+        },
+        "files": {k: str(v) for k, v in files.items()},
+        "table": table,
+    }
+    atomic_write_json(out / "summary.json", summary)
+    return summary
+
+
+def run_demo(
+    out: str | Path = "out/demo-track",
+    occlusion: float = 0.3,
+    seed: int = 0,
+    frames: int = 150,
+    width: int = 640,
+    height: int = 480,
+    checkpoints: dict[str, str] | None = None,
+    log=print,
+) -> dict:
+    """Simulate a new occluded episode, track it with V-only and KineFuse, write the outputs into `out`."""
+    from kinefuse.errors import InputError
+    from kinefuse.eval.sequential import occluded_frames
+    from kinefuse.sim import EpisodeConfig, simulate_episode
+
+    if not 0.0 <= occlusion < 1.0:
+        raise InputError(f"--occlusion {occlusion}: must be in [0, 1)")
+    checkpoints = {k: str(pretrained(v)) for k, v in (checkpoints or DEMO_CHECKPOINTS).items()}  # fail early
+    t0 = time.perf_counter()
+    arrays, attrs = simulate_episode(
+        EpisodeConfig(frames=frames, occluders="physical", width=width, height=height), seed
+    )
+    t_sim = time.perf_counter() - t0
+    log(
+        f"simulated {len(arrays['rgb'])} frames ({attrs['object_name']}, physical occluders, seed {seed}) "
+        f"in {t_sim:.1f} s; synthetic occlusion {occlusion:.0%}"
+    )
+    fr = list(occluded_frames(frames_of(arrays), occlusion, seed, 0))
+    title = f"{occlusion:.0%} synthetic + physical occlusion, seed {seed}"
+    summary = track_and_report(
+        checkpoints or DEMO_CHECKPOINTS, fr, arrays["T_cam_palm"], Path(out), title, log
+    )
+    summary.update(
+        simulate_wall_s=round(t_sim, 2),
+        occlusion=occlusion,
+        seed=seed,
+        total_wall_s=round(time.perf_counter() - t0, 2),
+    )
+    atomic_write_json(Path(out) / "summary.json", summary)
+    return summary
+
+
+def run_track(episode: str | Path, checkpoint: str, out: str | Path, log=print) -> dict:
+    """Track a recorded episode file (ours or a user's in the documented schema) with one checkpoint."""
+    from kinefuse.data.io import read_episode
+
+    arrays, _ = read_episode(episode)
+    name = Path(str(checkpoint)).name
+    return track_and_report(
+        {name: checkpoint}, frames_of(arrays), arrays["T_cam_palm"], Path(out), Path(episode).name, log
+    )

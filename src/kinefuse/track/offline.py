@@ -1,0 +1,171 @@
+"""Offline tracking of a recorded or simulated episode with one or more trackers, and what a person looks at:
+a table of errors and rates, a side-by-side video with every model's overlay, an error-versus-step plot and a
+Rerun recording (`rerun FILE.rrd`) with the image, depth, true and estimated poses, hand links and haptics.
+
+Used by `kinefuse demo` (V-only against KineFuse on a newly simulated occluded episode) and `kinefuse track`
+(any checkpoint on any episode file in the documented schema).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from kinefuse.eval.metrics import angular_error_deg, position_error_cm
+from kinefuse.eval.qualitative import COLOURS, draw_pose
+from kinefuse.track.inputs import HapticRecord
+from kinefuse.track.tracker import Tracker
+
+VIDEO_FPS = 15  # (Hz) playback rate of the side-by-side video
+
+
+def record_of(frame: dict) -> HapticRecord:
+    """The haptic record of one episode frame (the newest step of its haptic window)."""
+    h = frame["haptics"][:, -1]  # J,7
+    return HapticRecord(h[:, 0], h[:, 1], h[:, 2], h[:, 3:6], h[:, 6])
+
+
+def track_frames(trackers: dict[str, Tracker], frames: list[dict], fps: float = 30.0) -> dict:
+    """Run every tracker over the frames from the first frame's true pose.
+
+    Returns {name: {"T": T,4,4, "pos_cm": T, "ang_deg": T, "ms": T, "status": [str]}}.
+    """
+    out = {}
+    for name, trk in trackers.items():
+        trk.reset(frames[0]["T_cam_obj"])
+        T, ms, status = [], [], []
+        for t, fr in enumerate(frames):
+            t0 = time.perf_counter()
+            res = trk.update(fr["rgb"], fr["depth"], record_of(fr), timestamp=t / fps)
+            ms.append((time.perf_counter() - t0) * 1e3)
+            T.append(res.T_cam_obj)
+            status.append(res.status)
+        T = np.stack(T)
+        G = np.stack([f["T_cam_obj"] for f in frames])
+        out[name] = {
+            "T": T,
+            "pos_cm": position_error_cm(T, G),
+            "ang_deg": angular_error_deg(T, G, trk.tool.symmetry, trk.tool.axis),
+            "ms": np.array(ms),
+            "status": status,
+        }
+    return out
+
+
+def summary_table(results: dict) -> str:
+    """A short text table: mean position and angular error and update rate per model."""
+    lines = [f"{'model':<12} {'pos err (cm)':>12} {'ang err (deg)':>13} {'Hz':>7}"]
+    for name, r in results.items():
+        hz = 1000.0 / float(np.median(r["ms"]))
+        lines.append(f"{name:<12} {r['pos_cm'].mean():>12.2f} {r['ang_deg'].mean():>13.1f} {hz:>7.1f}")
+    return "\n".join(lines)
+
+
+def write_video(results: dict, frames: list[dict], tool, path: Path) -> Path:
+    """Side-by-side MP4 (one panel per model): the true pose in white, the estimate in the model's colour."""
+    from kinefuse.data.io import atomic_output
+
+    panels = []
+    for t, fr in enumerate(frames):
+        row = []
+        for name, r in results.items():
+            img = np.ascontiguousarray(fr["rgb"]).copy()
+            draw_pose(img, fr["K"], fr["T_cam_obj"], tool, COLOURS["truth"])
+            draw_pose(img, fr["K"], r["T"][t], tool, COLOURS.get(name, (255, 200, 0)), 2)
+            text = f"{name}  step {t}  {r['pos_cm'][t]:.1f} cm  {r['ang_deg'][t]:.0f} deg"
+            cv2.putText(img, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
+            row.append(img)
+        panels.append(np.concatenate(row, axis=1))
+    h, w = panels[0].shape[:2]
+    with atomic_output(path) as tmp:
+        vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), VIDEO_FPS, (w, h))
+        if not vw.isOpened():
+            raise OSError(f"{path}: OpenCV cannot write MP4 here")
+        for p in panels:
+            vw.write(cv2.cvtColor(p, cv2.COLOR_RGB2BGR))
+        vw.release()
+    cv2.imwrite(
+        str(Path(path).with_suffix(".png")), cv2.cvtColor(panels[min(35, len(panels) - 1)], cv2.COLOR_RGB2BGR)
+    )
+    return Path(path)
+
+
+def write_error_plot(results: dict, path: Path, title: str) -> Path:
+    """Position and angular error versus tracking step, one line per model."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(1, 2, figsize=(10, 3.4))
+    for name, r in results.items():
+        colour = np.array(COLOURS.get(name, (255, 200, 0))) / 255.0
+        axs[0].plot(r["pos_cm"], label=name, color=colour)
+        axs[1].plot(r["ang_deg"], label=name, color=colour)
+    axs[0].set(xlabel="tracking step", ylabel="position error (cm)", title=title)
+    axs[1].set(xlabel="tracking step", ylabel="angular error (deg)", title=title)
+    axs[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def write_rerun(
+    results: dict, frames: list[dict], hand, T_cam_palm: np.ndarray, path: Path, fps: float = 30.0
+):
+    """A Rerun recording: camera image and depth, true and estimated tool poses, hand links, haptic traces."""
+    import rerun as rr
+
+    from kinefuse.data.io import atomic_output
+
+    with atomic_output(path) as tmp:
+        rec = rr.RecordingStream("kinefuse")
+        rec.save(str(tmp))
+        K = frames[0]["K"]
+        H, W = frames[0]["rgb"].shape[:2]
+        rec.log("camera", rr.Pinhole(image_from_camera=K, width=W, height=H), static=True)
+        tips = [f.tip_link for f in hand.fingers]
+        for t, fr in enumerate(frames):
+            rec.set_time("frame", sequence=t)
+            rec.set_time("time", duration=t / fps)
+            rec.log("camera/rgb", rr.Image(fr["rgb"]))
+            rec.log("camera/depth", rr.DepthImage(fr["depth"], meter=1.0))
+            poses = {"truth": fr["T_cam_obj"], **{name: r["T"][t] for name, r in results.items()}}
+            for name, T in poses.items():
+                rec.log(
+                    f"world/tool/{name}",
+                    rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]),
+                    rr.TransformAxes3D(0.05),
+                )
+            q = fr["haptics"][:, -1, 0].astype(np.float64)
+            links = hand.fk(q)
+            pts = np.stack([links[name][:3, 3] for name in hand.link_names])
+            pts_cam = pts @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3]
+            rec.log("world/hand/links", rr.Points3D(pts_cam, radii=0.004))
+            tip_cam = np.stack([links[n][:3, 3] for n in tips]) @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3]
+            contact = fr["haptics"][hand.contact_mask, -1, 2]
+            rec.log(
+                "world/hand/tips",
+                rr.Points3D(
+                    tip_cam, radii=0.012, colors=[(255, 60, 60) if c else (200, 200, 200) for c in contact]
+                ),
+            )
+            for j, name in enumerate(hand.joint_names):
+                rec.log(f"haptics/joint_pos/{name}", rr.Scalars(float(fr["haptics"][j, -1, 0])))
+            for j in np.nonzero(hand.ft_mask)[0]:
+                rec.log(
+                    f"haptics/force/{hand.joint_names[j]}",
+                    rr.Scalars(float(np.linalg.norm(fr["haptics"][j, -1, 3:6]))),
+                )
+            for f, c in zip(hand.fingers, contact, strict=True):
+                rec.log(f"haptics/contact/{f.name}", rr.Scalars(float(c)))
+            for name, r in results.items():
+                rec.log(f"errors/pos_cm/{name}", rr.Scalars(float(r["pos_cm"][t])))
+                rec.log(f"errors/ang_deg/{name}", rr.Scalars(float(r["ang_deg"][t])))
+        rec.flush()
+        rec.disconnect()
+    return Path(path)

@@ -1,0 +1,55 @@
+"""A smoke-sized `kinefuse demo` and `kinefuse track`: every output file, the table, bad input."""
+
+import json
+
+from kinefuse.cli.main import main
+from kinefuse.data.dataset import FrameDataset
+
+
+def test_smoke_demo_writes_every_output(tiny_run, tmp_path, capsys):
+    out = tmp_path / "demo"
+    rc = main(
+        [
+            "demo",
+            "--out",
+            str(out),
+            "--frames",
+            "6",
+            "--size",
+            "96x72",
+            "--occlusion",
+            "0.3",
+            "--vonly",
+            str(tiny_run),
+            "--kinefuse",
+            str(tiny_run),
+        ]
+    )
+    assert rc == 0
+    table = capsys.readouterr().out
+    assert "pos err (cm)" in table and "vonly" in table and "kinefuse" in table
+    for name in ("tracking.mp4", "tracking.png", "errors.png", "tracking.rrd", "summary.json"):
+        assert (out / name).stat().st_size > 500, name
+    s = json.loads((out / "summary.json").read_text())
+    assert (
+        s["frames"] == 6 and set(s["models"]) == {"vonly", "kinefuse"} and s["models"]["kinefuse"]["hz"] > 0
+    )
+
+
+def test_track_a_recorded_episode(tiny_data, tiny_run, tmp_path, capsys):
+    ep = FrameDataset(tiny_data, split="test").episodes[0]["path"]
+    assert (
+        main(["track", "--episode", str(ep), "--checkpoint", str(tiny_run), "--out", str(tmp_path / "t")])
+        == 0
+    )
+    assert (tmp_path / "t" / "tracking.rrd").is_file() and "pos err" in capsys.readouterr().out
+
+
+def test_demo_bad_input(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--occlusion", "1.5"]) == 2
+    assert "--occlusion" in capsys.readouterr().err
+    assert (
+        main(["demo", "--out", str(tmp_path), "--vonly", "no-such-model", "--frames", "2", "--size", "64x48"])
+        == 2
+    )
+    assert "no-such-model" in capsys.readouterr().err
