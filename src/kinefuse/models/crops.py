@@ -10,6 +10,8 @@ invalid (0) or the point is far (|XYZ| > 2).
 
 from __future__ import annotations
 
+import time
+
 import cv2
 import numpy as np
 import torch
@@ -111,6 +113,7 @@ def make_crops(
     crop_ratio: float = CROP_RATIO,
     renderer=None,
     offset_uv: tuple[int, int] | None = None,
+    timings: dict | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Rendered and observed 6-channel crops for a batch of hypotheses.
 
@@ -126,6 +129,7 @@ def make_crops(
         offset_uv: (u0, v0) when rgb/depth are a sub-image of the camera image starting at that pixel (K still
             describes the full image); the crops are then identical to those of the full image wherever the
             window lies inside the sub-image.
+        timings: if a dict, wall times (ms) are appended to its lists "render" and "crop" (warp, XYZ maps).
 
     Returns:
         (A B,6,S,S rendered at T_hyp, B_obs B,6,S,S observed, K_crop B,3,3), float32 torch on CPU;
@@ -150,7 +154,9 @@ def make_crops(
         renderer = get_renderer(tool, crop_px)
     elif renderer.size_px != crop_px:
         raise InputError(f"renderer: renders {renderer.size_px} px crops, crop_px is {crop_px}")
+    t0 = time.perf_counter()
     rgb_r, depth_r = renderer.render(K_crop, T)
+    t1 = time.perf_counter()
     rgb_o = np.empty_like(rgb_r)
     depth_o = np.empty_like(depth_r)
     for i in range(n):
@@ -165,4 +171,7 @@ def make_crops(
     for c_rgb, c_d in ((rgb_r, depth_r), (rgb_o, depth_o)):
         col = torch.from_numpy(c_rgb).permute(0, 3, 1, 2).float().div_(255.0)
         out.append(torch.cat((col, xyz_map(torch.from_numpy(c_d), Kc, t, radius_m)), dim=1))
+    if timings is not None:
+        timings.setdefault("render", []).append((t1 - t0) * 1e3)
+        timings.setdefault("crop", []).append((time.perf_counter() - t1) * 1e3)
     return out[0], out[1], Kc

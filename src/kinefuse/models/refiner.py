@@ -8,6 +8,8 @@ untrained head outputs ~identity), and T' = egocentric_update(T~, dt, rot6d_to_m
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import torch
 from torch import nn
@@ -212,6 +214,7 @@ class Refiner(nn.Module):
         renderer=None,
         autocast: bool = False,
         zero_modalities=(),
+        timings: dict | None = None,
     ) -> list:
         """Render-and-compare refinement of one frame (or a batch of hypotheses), `iterations` passes.
 
@@ -227,6 +230,8 @@ class Refiner(nn.Module):
             renderer: a HypothesisRenderer to reuse (default: the cached one for this tool and crop size).
             autocast: run the network under bfloat16 autocast.
             zero_modalities: haptic modalities zeroed at inference.
+            timings: if a dict, per-iteration wall times (ms) are appended to its lists "render", "crop"
+                (warp and XYZ maps) and "network".
 
         Returns:
             list of `iterations` poses, each shaped as T_init (numpy float64 if T_init is numpy, else torch).
@@ -264,7 +269,9 @@ class Refiner(nn.Module):
                     self.cfg.crop_px,
                     crop_ratio=self.cfg.crop_ratio,
                     renderer=renderer,
+                    timings=timings,
                 )
+                t_net = time.perf_counter()
                 with torch.autocast(device.type, dtype=torch.bfloat16, enabled=autocast):
                     out = self.forward(
                         A.to(device),
@@ -278,6 +285,8 @@ class Refiner(nn.Module):
                     T, out["dt"].double().cpu(), rot6d_to_matrix(out["dr6d"].double().cpu())
                 )
                 poses.append(T[0] if single else T)
+                if timings is not None:
+                    timings.setdefault("network", []).append((time.perf_counter() - t_net) * 1e3)
         finally:
             self.train(was_training)
         return [p.numpy() for p in poses] if as_numpy else poses

@@ -134,6 +134,7 @@ class Tracker:
         age = 0.0 if haptics_timestamp is None else t - float(haptics_timestamp)
         window = self.history.push(haptics, age)
         t1 = time.perf_counter()
+        parts: dict[str, list[float]] = {}
         poses = self.model.refine(
             rgb,
             depth_m,
@@ -143,6 +144,7 @@ class Tracker:
             self.tool,
             iterations=self.iterations,
             autocast=self.bf16,
+            timings=parts,
         )
         t2 = time.perf_counter()
         T_new = np.asarray(poses[-1], dtype=np.float64)
@@ -159,6 +161,7 @@ class Tracker:
         timings = {
             "validate": (t1 - t0) * 1e3,
             "refine": (t2 - t1) * 1e3,
+            **{f"{k}_per_iteration": float(np.mean(v)) for k, v in parts.items()},
             "total": (time.perf_counter() - t0) * 1e3,
         }
         return TrackResult(

@@ -1,0 +1,69 @@
+"""`kinefuse bench track [--preset cpu|paper] [--json]`: Tracker.update() latency at 640x480.
+
+A short episode is simulated once; V-only and KineFuse trackers of the preset (fresh weights: the cost does
+not depend on them) are updated frame after frame, each from the true pose so that every update renders a
+real view of the tool. Reports the median and 95th percentile latency, Hz, the per-iteration breakdown (render,
+warp and XYZ maps, network), in fp32 and bf16 autocast, and the peak memory. CUDA is used when present.
+"""
+
+from __future__ import annotations
+
+import resource
+
+import numpy as np
+
+WARMUP = 5
+
+
+def bench_track(preset: str, args) -> dict:
+    import torch
+
+    from kinefuse.config import get_preset
+    from kinefuse.hand import load_hand
+    from kinefuse.models import make_model
+    from kinefuse.objects import get_tool
+    from kinefuse.sim import EpisodeConfig, simulate_episode
+    from kinefuse.track.demo import frames_of
+    from kinefuse.track.offline import record_of
+    from kinefuse.track.tracker import Tracker
+
+    get_preset(preset)
+    quick = bool(getattr(args, "quick", False))
+    n = 10 if quick else 60
+    w, h = (160, 120) if quick else (640, 480)
+    arrays, _ = simulate_episode(EpisodeConfig(frames=20, occluders="none", width=w, height=h), 1)
+    frames = frames_of(arrays)
+    hand, tool = load_hand(), get_tool("pencil")
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    out: dict = {
+        "preset": preset,
+        "image": f"{w}x{h}",
+        "updates_timed": n,
+        "device": device,
+        "threads": torch.get_num_threads(),
+    }
+    for enc in ("vonly", "kinefuse"):
+        model = make_model(enc, preset, hand).to(device)
+        for bf16 in (False, True):
+            trk = Tracker(model, tool, hand, frames[0]["K"], image_hw=(h, w), bf16=bf16)
+            trk.reset(frames[0]["T_cam_obj"])
+            lat, parts = [], {}
+            for k in range(WARMUP + n):
+                fr = frames[k % len(frames)]
+                trk.T = np.array(fr["T_cam_obj"], dtype=np.float64)  # every update starts on the tool
+                res = trk.update(fr["rgb"], fr["depth"], record_of(fr), timestamp=float(k))
+                if k >= WARMUP:
+                    lat.append(res.timings_ms["total"])
+                    for key, v in res.timings_ms.items():
+                        if key.endswith("_per_iteration"):
+                            parts.setdefault(key, []).append(v)
+            tag = f"{enc}/{'bf16' if bf16 else 'fp32'}"
+            out[f"{tag}/median_ms"] = round(float(np.median(lat)), 2)
+            out[f"{tag}/p95_ms"] = round(float(np.percentile(lat, 95)), 2)
+            out[f"{tag}/hz"] = round(1000.0 / float(np.median(lat)), 1)
+            for key, v in parts.items():
+                out[f"{tag}/{key.replace('_per_iteration', '')}_ms_per_iteration"] = round(
+                    float(np.median(v)), 2
+                )
+    out["peak_rss_MB"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    return out
