@@ -2,8 +2,9 @@
 
 A short episode is simulated once; V-only and KineFuse trackers of the preset (fresh weights: the cost does
 not depend on them) are updated frame after frame, each from the true pose so that every update renders a
-real view of the tool. Reports the median and 95th percentile latency, Hz, the per-iteration breakdown (render,
-warp and XYZ maps, network), in fp32 and bf16 autocast, and the peak memory. CUDA is used when present.
+real view of the tool. Reports the median and 95th percentile latency, Hz, the per-iteration breakdown
+(render, warp and XYZ maps, network), in fp32 and bf16 autocast, and the peak memory. CUDA is used when
+present.
 """
 
 from __future__ import annotations
