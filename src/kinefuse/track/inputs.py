@@ -59,7 +59,10 @@ def check_depth(depth_m: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     _finite("depth", a)
     if np.any(a < 0):
         raise TrackerInputError("depth: negative values (use 0 for invalid pixels)")
-    valid = a[a > 0]
+    sample = a[
+        ::8, ::8
+    ]  # a 1/64 subsample decides metres vs millimetres; a full median costs ~3 ms per frame
+    valid = sample[sample > 0]
     median = float(np.median(valid)) if valid.size else 0.0
     if median > MAX_PLAUSIBLE_DEPTH_M:
         raise TrackerInputError(

@@ -32,6 +32,9 @@ from kinefuse.track.inputs import (
 
 # A refined pose that moved more than this in one frame is implausible at camera rate (a diverged step).
 MAX_STEP_M = 0.05  # (m)
+BF16_MIN_DIM = (
+    256  # bf16 autocast pays off on CPU from this token width on (bench track: paper 2.2x, cpu none)
+)
 
 
 @dataclass
@@ -63,7 +66,9 @@ class Tracker:
         K: 3x3 camera intrinsics (px) of the colour image (depth aligned to it).
         image_hw: (H, W) of the images; None = taken from the principal point (2 cx + 1, 2 cy + 1).
         iterations: refinement passes per frame (the paper: 2).
-        bf16: bfloat16 autocast of the network.
+        bf16: bfloat16 autocast of the network; None = where it measurably helps: on CUDA, and on CPUs with
+            AMX/AVX512-BF16 for models of width >= 256 (paper preset: 2.2x; cpu preset: no gain, see
+            docs/benchmarks.md).
     """
 
     def __init__(
@@ -82,6 +87,11 @@ class Tracker:
             image_hw = (int(round(2 * self.K[1, 2] + 1)), int(round(2 * self.K[0, 2] + 1)))
         self.image_hw = tuple(int(v) for v in image_hw)
         self.iterations = int(iterations)
+        if bf16 is None:
+            from kinefuse.train.trainer import cpu_has_bf16
+
+            on_cuda = next(model.parameters()).is_cuda
+            bf16 = on_cuda or (cpu_has_bf16() and model.cfg.dim >= BF16_MIN_DIM)
         self.bf16 = bool(bf16)
         if model.uses_haptics and model.cfg.n_joints != self.hand.n_joints:
             raise TrackerInputError(
