@@ -398,7 +398,7 @@ def train(
     geom["sdf"] = SurfaceSDF(surf_pts.to(device), surf_n.to(device))
     pair_cfg = replace(cfg.pairs, render=stage != "haptic")
     source = frames
-    if cfg.cache and pair_cfg.render:
+    if cfg.cache:  # the haptic stage needs no images, but reading them from HDF5 would cost ~20 ms a pair
         from kinefuse.train.cache import CachedFrames, build_cache
 
         source = CachedFrames(
