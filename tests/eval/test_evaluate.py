@@ -53,7 +53,8 @@ def test_evaluate_cli_on_a_trained_run(tiny_data, tiny_run, capsys):
     )
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out["results"]) == {"0.0", "0.5"} and out["encoder"] == "kinefuse"
+    assert set(out["results"]) == {"hypothesis", "0.0", "0.5"} and out["encoder"] == "kinefuse"
+    assert out["results"]["hypothesis"]["add_cm"] > 0  # unrefined hypotheses are perturbed by 2-10 mm
     assert all(np.isfinite(v["add_cm"]) for v in out["results"].values())
 
 

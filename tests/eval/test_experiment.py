@@ -20,9 +20,11 @@ def test_report_schema(smoke_report):
     saved = json.loads((out / "report.json").read_text())
     assert saved["encoders"] == ["vonly", "kinefuse"] and saved["seeds"] == [0]
     res = saved["results"]
+    ratios = {"0.0", "0.1", "0.3", "0.5", "0.7", "0.9"}
+    assert set(res["sequential"]["kinefuse"]) == ratios
+    assert set(res["perframe"]["kinefuse"]) == ratios | {"hypothesis"}  # plus the unrefined hypotheses
     for mode in ("sequential", "perframe"):
         assert set(res[mode]) == {"vonly", "kinefuse"}
-        assert set(res[mode]["kinefuse"]) == {"0.0", "0.1", "0.3", "0.5", "0.7", "0.9"}
         for cell in res[mode]["kinefuse"]["0.3"].values():
             assert set(cell) == {"mean", "std", "n"}
     assert set(res["ablation"]) == {"full", "zero_all", "proprio_only", "proprio_ft", "proprio_contact"}
@@ -33,6 +35,7 @@ def test_report_schema(smoke_report):
         assert (out / p).stat().st_size > 1000
     md = (out / "report.md").read_text()
     assert "Table I" in md and "KineFuse" in md and "Best-to-worst" in md and "wall (s)" in md
+    assert "(unrefined hypotheses)" in md
     assert all(s["wall_s"] >= 0 for s in saved["stages"].values())
 
 

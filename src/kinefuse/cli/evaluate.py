@@ -73,5 +73,6 @@ def run(args: argparse.Namespace) -> int:
     )
     for r, m in res.items():
         cells = f"{m['pos_cm']:>8.3f} {m['ang_deg']:>8.2f} {m['add_cm']:>8.3f} {m['adds_cm']:>9.3f}"
-        print(f"{float(r):>6.0%} {cells} {m['adds_auc']:>6.1f}", file=sys.stderr)
+        label = "unref." if r == "hypothesis" else f"{float(r):.0%}"
+        print(f"{label:>6} {cells} {m['adds_auc']:>6.1f}", file=sys.stderr)
     return 0

@@ -85,29 +85,31 @@ def perframe(
     """Per-frame refinement errors per occlusion ratio on up to `n_frames` frames of a FrameDataset.
 
     Frame i's hypothesis comes from a generator seeded by (EVAL_SEED, i): the same at every ratio and for
-    every model. Each frame is read once for all ratios.
+    every model. Each frame is read once for all ratios. The entry "hypothesis" scores the unrefined
+    hypotheses: the bar a refiner has to beat.
     """
     from tqdm import tqdm
 
     idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
     step = _step_fn(model, tool, zero_modalities, bf16)
     est = {r: [] for r in ratios}
-    gt = []
+    gt, hyp = [], []
     for i in tqdm(idx, desc="per-frame", disable=not progress, leave=False):
         fr = {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in frames[int(i)].items()}
         T_gt = fr["T_cam_obj"].astype(np.float64)
         g = torch.Generator().manual_seed(EVAL_SEED * 1_000_003 + int(i))
         T0 = perturb_pose(torch.as_tensor(T_gt), (1.0, 10.0), (0.002, 0.010), g).numpy()
         gt.append(T_gt)
+        hyp.append(T0)
         for ratio in ratios:
             rng = eval_occlusion_rng(EVAL_SEED, int(fr["episode_index"]), int(fr["frame"]), ratio)
             rgb, depth, _ = occlude_frame(fr["rgb"], fr["depth"], fr["mask"], ratio, rng)
             est[ratio].append(step({**fr, "rgb": rgb, "depth": depth}, T0))
     G = np.stack(gt)
     out = {}
-    for ratio in ratios:
-        E = np.stack(est[ratio])
-        out[f"{ratio:.1f}"] = _summary(
+    for ratio, E in [("hypothesis", np.stack(hyp))] + [(r, np.stack(est[r])) for r in ratios]:
+        key = ratio if isinstance(ratio, str) else f"{ratio:.1f}"
+        out[key] = _summary(
             position_error_cm(E, G),
             angular_error_deg(E, G, tool.symmetry, tool.axis),
             add_cm(E, G, tool.model_points),

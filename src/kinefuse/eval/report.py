@@ -57,7 +57,7 @@ def collect(exp) -> dict:
     for enc in exp.encoders:
         per_seed = [exp.result(f"eval-{enc}-s{s}") for s in exp.seeds]
         for mode in ("sequential", "perframe"):
-            ratios = per_seed[0][mode].keys()
+            ratios = [r for r in per_seed[0][mode] if all(r in ps[mode] for ps in per_seed)]
             out[mode][enc] = {
                 r: {
                     m: _ms(ps[mode][r].get(m) for ps in per_seed)
@@ -200,6 +200,9 @@ def render_markdown(report: dict) -> str:
     pf = agg["perframe"]
     md += ["## Per-frame refinement (ADD, cm; from hypotheses perturbed by 1–10°, 2–10 mm)", ""]
     rows = [[NAMES[enc]] + [_fmt(per[r]["add_cm"], 3) for r in ratios] for enc, per in pf.items()]
+    hyp = next((per["hypothesis"]["add_cm"] for per in pf.values() if "hypothesis" in per), None)
+    if hyp is not None:  # the same hypotheses for every model: the bar a refiner has to beat
+        rows.append(["(unrefined hypotheses)", _fmt(hyp, 3)] + ["" for _ in ratios[1:]])
     md += [_table(["Model", *rh], rows), ""]
     means = {enc: float(np.mean([per[r]["add_cm"]["mean"] for r in ratios])) for enc, per in pf.items()}
     if len(means) > 1:
