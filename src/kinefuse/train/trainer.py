@@ -238,12 +238,13 @@ def _trim_metrics(run_dir: Path, step: int) -> None:
 
 @torch.no_grad()
 def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> dict:
-    """Per-frame ADD (cm) on `n_frames` held-out frames from fixed perturbed hypotheses, two iterations."""
+    """Per-frame ADD (cm) on `n_frames` held-out frames from fixed perturbed hypotheses: unrefined, after one
+    and after two iterations."""
     from kinefuse.eval.metrics import add_cm
 
     idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
     g = torch.Generator().manual_seed(seed)
-    errs = {1: [], 2: []}
+    errs = {0: [], 1: [], 2: []}
     for i in idx:
         fr = frames[int(i)]
         T_gt = fr["T_cam_obj"].to(torch.float64)
@@ -258,9 +259,13 @@ def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> d
             iterations=2,
             autocast=bf16,
         )
-        for k, T in enumerate(poses, start=1):
+        for k, T in enumerate([T0.numpy(), *poses]):
             errs[k].append(add_cm(T, T_gt.numpy(), tool.model_points))
-    return {"val_add_cm_it1": float(np.mean(errs[1])), "val_add_cm": float(np.mean(errs[2]))}
+    return {
+        "val_add_cm_unrefined": float(np.mean(errs[0])),
+        "val_add_cm_it1": float(np.mean(errs[1])),
+        "val_add_cm": float(np.mean(errs[2])),
+    }
 
 
 def _load_init(model: nn.Module, cfg: TrainConfig) -> dict:
