@@ -26,14 +26,11 @@ setup: .stamp-apt .stamp-venv
 	$(PIP) install -q -e '.[dev]'
 	@touch $@
 
-# Until `kinefuse demo` (the tracking demo of issue 7) exists, the demo is the most complete end-to-end job:
-# the smoke-sized experiment (simulate, train V-only and KineFuse, evaluate under occlusion, write a report).
+# The main job: simulate a new occluded in-hand reorientation episode, track it with the shipped V-only and
+# KineFuse checkpoints, print the error table, write a side-by-side video, an error plot and a Rerun recording.
 DEMO_OUT ?= out/demo
 demo: setup
-	@echo "make demo: running the smoke experiment (simulate -> train -> evaluate -> report) into $(DEMO_OUT)"
-	@echo "           (a stand-in until the tracking demo, kinefuse demo, exists)"
-	.venv/bin/kinefuse experiment --preset smoke --out $(DEMO_OUT) --seeds 1 --encoders kinefuse
-	@echo "make demo: report in $(DEMO_OUT)/report.md, plots in $(DEMO_OUT)/plots/"
+	.venv/bin/kinefuse demo --out $(DEMO_OUT)
 
 test: setup
 	.venv/bin/ruff check src tests

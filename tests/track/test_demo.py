@@ -53,3 +53,17 @@ def test_demo_bad_input(tmp_path, capsys):
         == 2
     )
     assert "no-such-model" in capsys.readouterr().err
+
+
+def test_shipped_checkpoints_load_into_trackers():
+    import numpy as np
+
+    from kinefuse import pretrained
+    from kinefuse.track import Tracker, available
+
+    assert {"vonly-cpu", "kinefuse-cpu"} <= set(available())
+    K = np.array([[615.0, 0, 319.5], [0, 615.0, 239.5], [0, 0, 1]])
+    for name, haptic in (("vonly-cpu", False), ("kinefuse-cpu", True)):
+        trk = Tracker.from_run(name, K=K)
+        assert trk.model.uses_haptics is haptic and trk.model.cfg.crop_px == 64 and trk.image_hw == (480, 640)
+        assert (pretrained(name) / "config.json").is_file()

@@ -56,7 +56,6 @@ def track_and_report(
     results = track_frames(trackers, frames)
     t_track = time.perf_counter() - t0
     table = summary_table(results)
-    log(table)
     tool = next(iter(trackers.values())).tool
     files = {
         "video": write_video(results, frames, tool, out / "tracking.mp4"),

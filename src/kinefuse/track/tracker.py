@@ -104,10 +104,14 @@ class Tracker:
 
     @classmethod
     def from_run(cls, run: str | Path, K, tool=None, hand=None, **kw) -> Tracker:
-        """Build from a run folder of `kinefuse train` (the tool defaults to the one it was trained on)."""
-        from kinefuse.eval.evaluate import load_run
+        """Build from a run folder of `kinefuse train` or a shipped checkpoint's name ("kinefuse-cpu").
 
-        model, config = load_run(run)
+        The tool defaults to the one the model was trained on.
+        """
+        from kinefuse.eval.evaluate import load_run
+        from kinefuse.track.pretrained import pretrained
+
+        model, config = load_run(pretrained(str(run)))
         return cls(model, tool if tool is not None else config["tool"], hand, K, **kw)
 
     def reset(self, T_cam_obj: np.ndarray) -> None:
