@@ -114,6 +114,11 @@ def write_error_plot(results: dict, path: Path, title: str) -> Path:
     return Path(path)
 
 
+def _half_mm(depth_m: np.ndarray) -> np.ndarray:
+    """Depth at half resolution (nearest: every second pixel) in uint16 millimetres."""
+    return np.round(depth_m[::2, ::2] * 1000.0).astype(np.uint16)
+
+
 def write_rerun(
     results: dict, frames: list[dict], hand, T_cam_palm: np.ndarray, path: Path, fps: float = 30.0
 ):
@@ -128,12 +133,18 @@ def write_rerun(
         K = frames[0]["K"]
         H, W = frames[0]["rgb"].shape[:2]
         rec.log("camera", rr.Pinhole(image_from_camera=K, width=W, height=H), static=True)
+        K_half = np.diag([0.5, 0.5, 1.0]) @ K  # depth is logged at half resolution to keep the file small
+        rec.log(
+            "depth_camera", rr.Pinhole(image_from_camera=K_half, width=W // 2, height=H // 2), static=True
+        )
         tips = [f.tip_link for f in hand.fingers]
         for t, fr in enumerate(frames):
             rec.set_time("frame", sequence=t)
             rec.set_time("time", duration=t / fps)
-            rec.log("camera/rgb", rr.Image(fr["rgb"]))
-            rec.log("camera/depth", rr.DepthImage(fr["depth"], meter=1.0))
+            rec.log("camera/rgb", rr.Image(fr["rgb"]).compress(jpeg_quality=90))
+            rec.log(
+                "camera/depth", rr.DepthImage(np.round(fr["depth"] * 1000).astype(np.uint16), meter=1000.0)
+            )
             poses = {"truth": fr["T_cam_obj"], **{name: r["T"][t] for name, r in results.items()}}
             for name, T in poses.items():
                 rec.log(
