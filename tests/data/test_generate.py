@@ -26,6 +26,24 @@ def _digests(root) -> dict[str, str]:
     return {e["file"]: e["sha256"] for e in io.read_manifest(root)["episodes"]}
 
 
+def _assert_same_dataset(a, b) -> None:
+    """Identical episode files; on a mismatch, name the arrays and attributes that differ."""
+    da, db = _digests(a), _digests(b)
+    if da == db:
+        return
+    diffs = []
+    for name in sorted(set(da) | set(db)):
+        if da.get(name) == db.get(name):
+            continue
+        (xa, aa), (xb, ab) = io.read_episode(a / name), io.read_episode(b / name)
+        for k in sorted(set(xa) | set(xb)):
+            if k not in xa or k not in xb or not np.array_equal(xa[k], xb[k]):
+                n = int(np.sum(xa[k] != xb[k])) if k in xa and k in xb and xa[k].shape == xb[k].shape else -1
+                diffs.append(f"{name}:{k} ({n} values)")
+        diffs += [f"{name}:attr {k}" for k in sorted(set(aa) | set(ab)) if str(aa.get(k)) != str(ab.get(k))]
+    raise AssertionError(f"datasets differ: {', '.join(diffs) or 'only in bytes'}")
+
+
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("gen") / "tiny"
@@ -58,7 +76,7 @@ def test_two_workers_give_identical_files(tiny, tmp_path):
     root, _ = tiny
     out = tmp_path / "w2"
     G.generate(out, seed=5, workers=2, progress=False, **TINY)
-    assert _digests(out) == _digests(root)
+    _assert_same_dataset(out, root)
 
 
 def test_resume_after_interrupt_matches(tiny, tmp_path, monkeypatch):
@@ -87,7 +105,7 @@ def test_resume_after_interrupt_matches(tiny, tmp_path, monkeypatch):
     assert main(["generate", "--out", str(out), "--episodes", "3", "--frames", "3", "--resume"]) == 2
     summary = G.generate(out, seed=5, workers=1, resume=True, progress=False, **TINY)
     assert (summary["reused"], summary["generated"]) == (1, 2)
-    assert _digests(out) == _digests(root)
+    _assert_same_dataset(out, root)
     assert sorted(p.name for p in out.iterdir()) == sorted([*_digests(root), io.MANIFEST_NAME])
     # resuming a complete dataset does nothing
     again = G.generate(out, seed=5, workers=1, resume=True, progress=False, **TINY)
@@ -133,5 +151,5 @@ def test_shards_merge_to_the_same_dataset(tiny, tmp_path):
         for p in io.list_episode_files(part):
             p.rename(merged / p.name)
     assert main(["data", "index", str(merged)]) == 0
-    assert _digests(merged) == _digests(root)
+    _assert_same_dataset(merged, root)
     assert io.check_manifest(merged)["counts"] == io.read_manifest(root)["counts"]
