@@ -27,21 +27,21 @@ def _digests(root) -> dict[str, str]:
 
 
 def _assert_same_dataset(a, b) -> None:
-    """Identical episode files; on a mismatch, name the arrays and attributes that differ."""
+    """The same episodes with bitwise identical arrays and attributes; names what differs otherwise.
+
+    File bytes may differ: the LZF filter (liblzf) leaves its hash table uninitialised, so the compressed
+    bytes depend on memory contents while decompressing to exactly the same arrays.
+    """
     da, db = _digests(a), _digests(b)
-    if da == db:
-        return
+    assert sorted(da) == sorted(db), f"different episode files: {sorted(da)} vs {sorted(db)}"
     diffs = []
-    for name in sorted(set(da) | set(db)):
-        if da.get(name) == db.get(name):
-            continue
+    for name in sorted(da):
         (xa, aa), (xb, ab) = io.read_episode(a / name), io.read_episode(b / name)
         for k in sorted(set(xa) | set(xb)):
-            if k not in xa or k not in xb or not np.array_equal(xa[k], xb[k]):
-                n = int(np.sum(xa[k] != xb[k])) if k in xa and k in xb and xa[k].shape == xb[k].shape else -1
-                diffs.append(f"{name}:{k} ({n} values)")
+            if k not in xa or k not in xb or xa[k].dtype != xb[k].dtype or not np.array_equal(xa[k], xb[k]):
+                diffs.append(f"{name}:{k}")
         diffs += [f"{name}:attr {k}" for k in sorted(set(aa) | set(ab)) if str(aa.get(k)) != str(ab.get(k))]
-    raise AssertionError(f"datasets differ: {', '.join(diffs) or 'only in bytes'}")
+    assert not diffs, f"datasets differ: {', '.join(diffs)}"
 
 
 @pytest.fixture(scope="module")

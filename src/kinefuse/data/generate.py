@@ -260,7 +260,7 @@ def episode_attrs(task: EpisodeTask, sim_attrs: dict, hand: dict) -> dict:
             S.ATTR_SIM_CONFIG: json.dumps(task.sim_config, sort_keys=True),
         }
     )
-    # wall-clock figures differ run to run: never stored, so that the same seed gives the same bytes
+    # wall-clock figures differ run to run: never stored, so that the same seed gives the same content
     for key in (
         S.ATTR_SEED,
         S.ATTR_OBJECT_NAME,
