@@ -26,6 +26,11 @@ def _digests(root) -> dict[str, str]:
     return {e["file"]: e["sha256"] for e in io.read_manifest(root)["episodes"]}
 
 
+def _without_bytes(counts: dict) -> dict:
+    """Manifest counts without file sizes, which vary with the LZF bytes (see _assert_same_dataset)."""
+    return {k: _without_bytes(v) if isinstance(v, dict) else v for k, v in counts.items() if k != "bytes"}
+
+
 def _assert_same_dataset(a, b) -> None:
     """The same episodes with bitwise identical arrays and attributes; names what differs otherwise.
 
@@ -152,4 +157,6 @@ def test_shards_merge_to_the_same_dataset(tiny, tmp_path):
             p.rename(merged / p.name)
     assert main(["data", "index", str(merged)]) == 0
     _assert_same_dataset(merged, root)
-    assert io.check_manifest(merged)["counts"] == io.read_manifest(root)["counts"]
+    assert _without_bytes(io.check_manifest(merged)["counts"]) == _without_bytes(
+        io.read_manifest(root)["counts"]
+    )
