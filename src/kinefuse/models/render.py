@@ -20,11 +20,6 @@ import numpy as np
 
 from kinefuse.errors import InputError
 
-# Headless by default: MuJoCo picks its GL backend when first imported; without a display use EGL.
-if "mujoco" not in sys.modules and not os.environ.get("DISPLAY"):
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
-
 __all__ = ["HypothesisRenderer", "get_renderer", "clear_renderers"]
 
 CAMERA = "hypothesis_cam"

@@ -13,7 +13,6 @@ from torch import nn
 
 from kinefuse.models.config import RefinerConfig
 from kinefuse.models.haptic.tokenizer import HapticEncoder
-from kinefuse.models.layers import TransformerLayer
 
 
 def finger_gather_index(cfg: RefinerConfig) -> torch.Tensor:
@@ -41,9 +40,7 @@ class FingerMLPEncoder(HapticEncoder):
             bound = 1.0 / math.sqrt(w.shape[1])
             nn.init.uniform_(w, -bound, bound)
         self.act = nn.GELU()
-        self.layers = nn.ModuleList(
-            TransformerLayer(D, cfg.heads, self.ffn_dim(), cfg.dropout) for _ in range(cfg.inter_layers)
-        )
+        self.layers = self.transformer_layers(cfg.inter_layers)
         self.norm = nn.LayerNorm(D)
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:

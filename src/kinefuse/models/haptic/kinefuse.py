@@ -13,7 +13,7 @@ from torch import nn
 
 from kinefuse.models.config import RefinerConfig
 from kinefuse.models.haptic.tokenizer import HapticEncoder
-from kinefuse.models.layers import TransformerLayer, mask_to_bias
+from kinefuse.models.layers import mask_to_bias
 
 
 class FingerPool(nn.Module):
@@ -71,22 +71,11 @@ class KineFuseEncoder(HapticEncoder):
         super().__init__(cfg)
         self.n_tokens = cfg.n_fingers
         D, ffn = cfg.dim, self.ffn_dim()
-        self.intra = nn.ModuleList(
-            TransformerLayer(D, cfg.heads, ffn, cfg.dropout) for _ in range(cfg.intra_layers)
-        )
+        self.intra = self.transformer_layers(cfg.intra_layers)
         self.pool = FingerPool(cfg, ffn)
         self.graph_bias = GraphBias(cfg)
-        self.inter = nn.ModuleList(
-            TransformerLayer(D, cfg.heads, ffn, cfg.dropout) for _ in range(cfg.inter_layers)
-        )
+        self.inter = self.transformer_layers(cfg.inter_layers)
         self.norm = nn.LayerNorm(D)
-
-    def intra_tokens(self, h: torch.Tensor) -> torch.Tensor:
-        """B,J,TAU,C -> B,J,D after the finger-masked layers."""
-        z = self.tokenizer(h)
-        for layer in self.intra:
-            z, _ = layer(z, self.finger_mask)
-        return z
 
     def finger_tokens(self, h: torch.Tensor) -> torch.Tensor:
         """B,J,TAU,C -> B,F,D pooled finger tokens, before the graph layers."""

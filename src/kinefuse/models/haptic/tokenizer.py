@@ -61,3 +61,17 @@ class HapticEncoder(nn.Module):
 
     def ffn_dim(self) -> int:
         return max(1, round(self.cfg.ffn_mult * self.cfg.dim))
+
+    def transformer_layers(self, n: int) -> nn.ModuleList:
+        """`n` transformer layers of the configured width, heads, feed-forward size and dropout."""
+        from kinefuse.models.layers import TransformerLayer
+
+        c = self.cfg
+        return nn.ModuleList(TransformerLayer(c.dim, c.heads, self.ffn_dim(), c.dropout) for _ in range(n))
+
+    def intra_tokens(self, h: torch.Tensor) -> torch.Tensor:
+        """B,J,TAU,C -> B,J,D after the finger-masked layers `self.intra` (built by the subclass)."""
+        z = self.tokenizer(h)
+        for layer in self.intra:
+            z, _ = layer(z, self.finger_mask)
+        return z
