@@ -21,6 +21,7 @@ SUBCOMMANDS: dict[str, str] = {
     "experiment": "kinefuse.cli.experiment",
     "track": "kinefuse.cli.track",
     "demo": "kinefuse.cli.demo",
+    "manip": "kinefuse.cli.manip",
 }
 
 

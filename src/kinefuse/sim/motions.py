@@ -88,6 +88,30 @@ def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
     return v * (vmax / n) if n > vmax else v
 
 
+def apply_guide(model, data, scene, p_des, R_des, v_des=None, w_des=None):
+    """Write the guide's wrench on the tool into `data.xfrc_applied` (module docstring: an acceleration-level
+    PD toward the world pose (p_des, R_des) with velocities (v_des, w_des; None = 0), scaled by the tool's
+    mass and world inertia, clipped to GUIDE_FORCE_MAX_N / GUIDE_TORQUE_MAX_NM). Returns the tool's (p, R)."""
+    v_des = np.zeros(3) if v_des is None else v_des
+    w_des = np.zeros(3) if w_des is None else w_des
+    b = scene.tool_body
+    p = data.xpos[b].copy()
+    R = data.xmat[b].reshape(3, 3).copy()
+    v = data.qvel[scene.tool_dof : scene.tool_dof + 3]
+    w = R @ data.qvel[scene.tool_dof + 3 : scene.tool_dof + 6]
+    om = GUIDE_OMEGA_RAD_S
+    a_lin = om * om * (p_des - p) + 2.0 * om * (v_des - v)
+    e_rot = _mat_to_rotvec(R_des @ R.T)
+    a_ang = om * om * e_rot + 2.0 * om * (w_des - w)
+    Ri = data.ximat[b].reshape(3, 3)
+    I_world = Ri @ np.diag(model.body_inertia[b]) @ Ri.T
+    force = _clip_norm(float(model.body_subtreemass[b]) * a_lin, GUIDE_FORCE_MAX_N)
+    torque = _clip_norm(I_world @ a_ang, GUIDE_TORQUE_MAX_NM)
+    data.xfrc_applied[b, :3] = force
+    data.xfrc_applied[b, 3:] = torque
+    return p, R
+
+
 class GuidedMotion:
     """Compliant guide on the tool plus fingertip IK that keeps the grasp (module docstring)."""
 
@@ -106,8 +130,6 @@ class GuidedMotion:
         self._normal_w = Rwp @ scene.axes.normal
         self._finger_w = Rwp @ scene.axes.finger
         self._tool_axis_w = self._R0[:, 2].copy()
-        self._mass = float(m.body_subtreemass[scene.tool_body])
-        self._inertia_local = m.body_inertia[scene.tool_body].copy()
         self._lower = hand.lower.copy()
         self._upper = hand.upper.copy()
         self._q_pre = scene.axes.q_pregrasp.copy()
@@ -179,21 +201,7 @@ class GuidedMotion:
     def step(self, model: mujoco.MjModel, data: mujoco.MjData, t: float) -> None:
         sc = self.scene
         p_des, R_des, v_des, w_des = self.desired(t)
-        b = sc.tool_body
-        p = data.xpos[b].copy()
-        R = data.xmat[b].reshape(3, 3).copy()
-        v = data.qvel[sc.tool_dof : sc.tool_dof + 3]
-        w = R @ data.qvel[sc.tool_dof + 3 : sc.tool_dof + 6]
-        om = GUIDE_OMEGA_RAD_S
-        a_lin = om * om * (p_des - p) + 2.0 * om * (v_des - v)
-        e_rot = _mat_to_rotvec(R_des @ R.T)
-        a_ang = om * om * e_rot + 2.0 * om * (w_des - w)
-        Ri = data.ximat[b].reshape(3, 3)
-        I_world = Ri @ np.diag(self._inertia_local) @ Ri.T
-        force = _clip_norm(self._mass * a_lin, GUIDE_FORCE_MAX_N)
-        torque = _clip_norm(I_world @ a_ang, GUIDE_TORQUE_MAX_NM)
-        data.xfrc_applied[b, :3] = force
-        data.xfrc_applied[b, 3:] = torque
+        p, R = apply_guide(model, data, sc, p_des, R_des, v_des, w_des)
 
         if self._step_count % FINGER_IK_EVERY == 0:
             self._finger_ik(model, data, p, R, p_des, R_des)

@@ -1,0 +1,467 @@
+"""`kinefuse/ToolTipReorient-v0`: reorient a grasped tool so that its tip and axis meet a target (paper IV-C).
+
+The scene is the data scene (`kinefuse.sim.scene.build_scene`: our hand, palm welded, wrist RGB-D camera, the
+tool as a free body, 60-100 % of its weight carried by body gravity compensation), without occluders.
+
+Episode (docs/manipulation.md):
+- reset: a new scene from the episode seed; the guide of the data simulator closes the fingers on the tool
+  (SETTLE_TIME_S), then the grasp model below takes over and the hand holds still for RELEASE_S. If the tool
+  is lost in that time, the next draw of the seed's generator is tried.
+- grasp model: a fingertip grasp that PPO could exploit in an hour of CPU needs contact mechanics our rigid
+  MuJoCo fingertips do not give (released, the pencil slides out or drops into the palm within ~1 s, and a
+  finger motion barely moves it there). The environment therefore keeps the data simulator's compliant guide,
+  now driven by the fingers: the tool is pulled toward the pose that moves with the fingertips (the rigid
+  best fit, Kabsch, of the current fingertip centres to where they were in the tool frame when the grasp was
+  taken), with the guide's clipped wrench (2 N, 0.15 N m), so contacts, joint torques and F/T still come from
+  the physics. The grasp holds while at least GRASP_MIN_FINGERS fingertips are within GRASP_REACH_M of the
+  tool's surface; otherwise the guide lets go and the tool falls. When the fingertips move apart
+  from the grasp (fit residual above SLIP_M) the grasp slips: it is re-taken where the tool is.
+- target: a tool pose that is reachable by construction. From the current state, a copy of the simulation
+  moves the finger targets by a random offset (uniform +-TARGET_JOINT_OFFSET_RAD per joint) over
+  TARGET_MOVE_STEPS control steps and holds TARGET_HOLD_STEPS; the tool pose it ends in is the target, kept
+  when the tool is still held and the pose is at least TARGET_MIN_TIP_M or TARGET_MIN_ANGLE_DEG away from the
+  current one (else another draw; TARGET_TRIES in all, then the farthest held one).
+- success: the tip within SUCCESS_TIP_M (2 cm) and the tool axis within SUCCESS_ANGLE_DEG (15 deg) of the
+  target, both from the true pose; then a new target is drawn. `info["successes"]` counts them.
+- end: truncated after max_steps (300) control steps; terminated when the tool is lost (centre farther than
+  DROP_DISTANCE_M from where it settled, or no hand-tool contact for DROP_NO_CONTACT_STEPS steps).
+- control: 30 Hz (the camera rate), one action = joint position targets moved by ACTION_SCALE_RAD * a,
+  a in [-1, 1]^J, clipped to the joint limits; 17 physics steps of 1.96 ms per control step.
+- observation (float32, ~unit scale): joint positions (normalised to [-1, 1] over the limits), joint
+  velocities / 10, the current targets (normalised), fingertip contacts, the tool pose in the palm frame from
+  the pose source (centre relative to the grasp centre / 5 cm, 6D rotation), its tip and axis, the target's
+  tip and axis, and the tip and axis errors. Only the tool pose depends on the pose source
+  (`kinefuse.control.pose_sources`: ground truth, ground truth plus noise, or a tracker).
+- reward: progress of the tip distance (per cm) and of the axis angle (per 10 deg) toward the target,
+  SUCCESS_BONUS per success, DROP_PENALTY when the tool is lost, a small action cost.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from kinefuse.errors import InputError
+from kinefuse.sim import constants as C
+
+MAX_STEPS = 300
+CONTROL_HZ = 30.0
+SUBSTEPS = 17  # physics steps per control step: 1 / (30 Hz * 17) = 1.96 ms, as the data simulator
+ACTION_SCALE_RAD = 0.05  # (rad) largest change of a joint target per control step (1.5 rad/s)
+RELEASE_S = 1.0  # (s) hold still after the guide lets go, before the episode starts
+SUCCESS_TIP_M = 0.02
+SUCCESS_ANGLE_DEG = 15.0
+TARGET_JOINT_OFFSET_RAD = 0.35
+TARGET_MOVE_STEPS = 20
+TARGET_HOLD_STEPS = 10
+TARGET_MIN_TIP_M = 0.025
+TARGET_MIN_ANGLE_DEG = 18.0
+TARGET_TRIES = 8
+DROP_DISTANCE_M = 0.08  # (m) tool centre this far from where it settled: lost
+DROP_NO_CONTACT_STEPS = 15
+SUCCESS_BONUS = 10.0
+DROP_PENALTY = 20.0
+ACTION_COST = 0.01
+POS_SCALE_M = 0.05  # observation scale of positions
+OBS_CLIP = 10.0  # observations are clipped to +-this
+SETTLE_TRIES = 5
+GRASP_MIN_FINGERS = 2
+GRASP_REACH_M = 0.005  # (m) fingertip-to-tool surface distance within which a finger holds the tool
+SLIP_M = 0.01  # (m) RMS fingertip fit residual above which the grasp slips (is re-taken)
+
+
+def is_success(tip_error_m: float, axis_error_deg: float) -> bool:
+    """Success: the tip within SUCCESS_TIP_M and the axis within SUCCESS_ANGLE_DEG of the target."""
+    return bool(tip_error_m < SUCCESS_TIP_M and axis_error_deg < SUCCESS_ANGLE_DEG)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / max(float(np.linalg.norm(v)), 1e-12)
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return math.degrees(math.acos(float(np.clip(np.dot(_unit(a), _unit(b)), -1.0, 1.0))))
+
+
+class ToolTipReorientEnv(gym.Env):
+    """The tool-tip reorientation task (module docstring).
+
+    Args:
+        pose_source: where the observed tool pose comes from: a spec string ("gt", "noise:CM,DEG",
+            "tracker:CHECKPOINT") or a `kinefuse.control.pose_sources.PoseSource`.
+        occlusion: synthetic occlusion ratio of the tool's image region, for a tracker pose source.
+        tool: built-in tool name. hand_urdf: the hand (None: ours).
+        max_steps: control steps per episode.
+        render_mode: None or "rgb_array" (the wrist camera's colour image).
+        image_size: (width, height) of rendered images (tracker input and render()).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": int(CONTROL_HZ)}
+
+    def __init__(
+        self,
+        pose_source="gt",
+        occlusion: float = 0.0,
+        tool: str = "pencil",
+        hand_urdf: str | None = None,
+        max_steps: int = MAX_STEPS,
+        render_mode: str | None = None,
+        image_size: tuple[int, int] = (640, 480),
+    ):
+        from kinefuse.control.pose_sources import make_pose_source
+        from kinefuse.hand import load_hand
+        from kinefuse.objects import get_tool
+
+        if render_mode not in (None, "rgb_array"):
+            raise InputError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
+        if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+            raise InputError(f"max_steps: must be a positive int, got {max_steps!r}")
+        self.render_mode = render_mode
+        self.hand = load_hand(hand_urdf)
+        self.tool = get_tool(tool)
+        self.max_steps = max_steps
+        self.image_size = tuple(int(v) for v in image_size)
+        self.pose_source = make_pose_source(pose_source, occlusion)
+        self._dt = 1.0 / (CONTROL_HZ * SUBSTEPS)
+        J = self.hand.n_joints
+        self._J = J
+        self._tip_local = np.asarray(self.tool.tip_point, dtype=np.float64)
+        self._axis_local = np.asarray(self.tool.axis, dtype=np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(J,), dtype=np.float32)
+        n_obs = 3 * J + self.hand.n_fingers + 3 + 6 + 3 + 3 + 3 + 3 + 3 + 4
+        self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, shape=(n_obs,), dtype=np.float32)
+        self.scene = None
+        self._renderer = None
+
+    # ------------------------------------------------------------------------------------------- scene
+    def _build(self, rng: np.random.Generator) -> None:
+        from kinefuse.sim.haptics import HapticReader
+        from kinefuse.sim.scene import build_scene
+
+        self.close_renderer()
+        w, h = self.image_size
+        sc = build_scene(self.hand, self.tool, rng, occluders="none", width=w, height=h, timestep_s=self._dt)
+        self.scene = sc
+        self.model = sc.model
+        self.data = mujoco.MjData(sc.model)
+        self.reader = HapticReader(sc.model, self.hand)
+        ng = sc.model.ngeom
+        self._hand_mask = np.zeros(ng, bool)
+        self._hand_mask[sc.hand_geoms] = True
+        self._tool_mask = np.zeros(ng, bool)
+        self._tool_mask[sc.tool_collision_geoms] = True
+        self._lower, self._upper = self.hand.lower.copy(), self.hand.upper.copy()
+        self._T_palm_world = np.linalg.inv(sc.T_world_palm)
+        self._grasp_centre = sc.axes.grasp_centre_m.copy()
+        self._cam_id = sc.model.camera(C.CAMERA).id
+        self._fromto = np.zeros(6)
+        self._tip_centres = [np.asarray(f.tip_centre_m, dtype=np.float64) for f in self.hand.fingers]
+
+    @property
+    def renderer(self):
+        """The scene's RGB-D renderer (made on first use)."""
+        if self._renderer is None:
+            from kinefuse.sim.render import SceneRenderer
+
+            w, h = self.image_size
+            self._renderer = SceneRenderer(self.model, w, h, self.scene.tool_visual_geoms)
+        return self._renderer
+
+    def close_renderer(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def close(self) -> None:
+        self.close_renderer()
+        self.pose_source.close()
+
+    # ----------------------------------------------------------------------------------------- physics
+    def _tips_world(self, data) -> np.ndarray:
+        sc = self.scene
+        return np.stack(
+            [
+                data.xpos[b] + data.xmat[b].reshape(3, 3) @ c
+                for b, c in zip(sc.tip_bodies, self._tip_centres, strict=True)
+            ]
+        )
+
+    def _fingers_holding(self, data) -> int:
+        """How many fingertips are within GRASP_REACH_M of the tool's surface."""
+        sc, n = self.scene, 0
+        for geoms in sc.tip_geoms:
+            for g1 in geoms:
+                if any(
+                    mujoco.mj_geomDistance(self.model, data, int(g1), int(g2), GRASP_REACH_M, self._fromto)
+                    < GRASP_REACH_M
+                    for g2 in sc.tool_collision_geoms
+                ):
+                    n += 1
+                    break
+        return n
+
+    def _take_grasp(self) -> None:
+        """Anchor the fingertips in the tool frame (grasp model, module docstring)."""
+        d, b = self.data, self.scene.tool_body
+        R, p = d.xmat[b].reshape(3, 3), d.xpos[b]
+        self._anchors = (self._tips_world(d) - p) @ R  # tool frame
+        self._grasp_on = True
+
+    def _grasp_target(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """World pose the grasp pulls the tool to, or None when the grasp is not held."""
+        d, b = self.data, self.scene.tool_body
+        if self._fingers_holding(d) < GRASP_MIN_FINGERS:
+            return None
+        R, p = d.xmat[b].reshape(3, 3), d.xpos[b]
+        A = self._anchors @ R.T + p  # where the tips would be if the tool had moved with them
+        B = self._tips_world(d)
+        ca, cb = A.mean(axis=0), B.mean(axis=0)
+        U, _, Vt = np.linalg.svd((A - ca).T @ (B - cb))
+        D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+        dR = Vt.T @ D @ U.T  # A -> B
+        resid = float(np.sqrt(np.mean(np.sum((A - ca) @ dR.T + cb - B, axis=1) ** 2)))
+        if resid > SLIP_M:
+            self._take_grasp()
+            return p.copy(), R.copy()
+        return dR @ (p - ca) + cb, dR @ R
+
+    def _step_physics(self, n: int, grasp: bool = True) -> None:
+        from kinefuse.sim.motions import apply_guide
+
+        m, d = self.model, self.data
+        target = self._grasp_target() if grasp else None
+        if target is None:
+            d.xfrc_applied[:] = 0.0
+        for _ in range(n):
+            if target is not None:
+                apply_guide(m, d, self.scene, *target)
+            mujoco.mj_step(m, d)
+
+    def _n_contacts(self, data=None) -> int:
+        from kinefuse.sim.haptics import hand_tool_contacts
+
+        return hand_tool_contacts(self.data if data is None else data, self._hand_mask, self._tool_mask)[1]
+
+    def T_palm_tool(self, data=None) -> np.ndarray:
+        """True 4x4 tool pose in the palm frame."""
+        d = self.data if data is None else data
+        b = self.scene.tool_body
+        T = np.eye(4)
+        T[:3, :3] = d.xmat[b].reshape(3, 3)
+        T[:3, 3] = d.xpos[b]
+        return self._T_palm_world @ T
+
+    def T_cam_palm(self) -> np.ndarray:
+        """4x4 palm pose in the (OpenCV) wrist camera frame."""
+        from kinefuse.geometry import T_world_cam_from_mujoco
+
+        d = self.data
+        T_world_cam = np.asarray(
+            T_world_cam_from_mujoco(d.cam_xpos[self._cam_id].copy(), d.cam_xmat[self._cam_id].copy()),
+            dtype=np.float64,
+        )
+        return np.linalg.inv(T_world_cam) @ self.scene.T_world_palm
+
+    def tip_and_axis(self, T_palm_tool: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tip point (m) and unit axis of the tool in the palm frame, for a tool pose in the palm frame."""
+        return T_palm_tool[:3, :3] @ self._tip_local + T_palm_tool[:3, 3], T_palm_tool[
+            :3, :3
+        ] @ self._axis_local
+
+    def _settle(self, rng: np.random.Generator) -> bool:
+        from kinefuse.sim.motions import GuidedMotion
+
+        sc, m, d = self.scene, self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[sc.joint_qpos] = sc.axes.q_start
+        d.ctrl[sc.actuator_ids] = sc.axes.q_start
+        mujoco.mj_forward(m, d)
+        guide = GuidedMotion(sc, 1.0)
+        guide.reset(rng)
+        n = int(round(C.SETTLE_TIME_S / self._dt))
+        for i in range(n):
+            guide.step(m, d, (i - n) * self._dt)
+            mujoco.mj_step(m, d)
+        d.xfrc_applied[:] = 0.0
+        self._take_grasp()
+        p0 = d.xpos[sc.tool_body].copy()
+        for _ in range(int(round(RELEASE_S * CONTROL_HZ))):
+            self._step_physics(SUBSTEPS)
+        held = (
+            np.linalg.norm(d.xpos[sc.tool_body] - p0) < DROP_DISTANCE_M
+            and self._fingers_holding(d) >= GRASP_MIN_FINGERS
+        )
+        return bool(held and np.all(np.isfinite(d.qpos)))
+
+    # ------------------------------------------------------------------------------------------ target
+    def _draw_target(self) -> None:
+        """A reachable target (module docstring), drawn from self.np_random."""
+        m, sc = self.model, self.scene
+        tip0, axis0 = self.tip_and_axis(self.T_palm_tool())
+        ctrl0 = self.data.ctrl[sc.actuator_ids].copy()
+        best, best_score = None, -1.0
+        real, anchors = self.data, self._anchors.copy()
+        probe = mujoco.MjData(m)
+        for _ in range(TARGET_TRIES):
+            offset = self.np_random.uniform(-TARGET_JOINT_OFFSET_RAD, TARGET_JOINT_OFFSET_RAD, self._J)
+            goal = np.clip(ctrl0 + offset, self._lower, self._upper)
+            mujoco.mj_copyData(probe, m, real)
+            self.data, self._anchors = probe, anchors.copy()
+            try:
+                for k in range(TARGET_MOVE_STEPS + TARGET_HOLD_STEPS):
+                    s = min(1.0, (k + 1) / TARGET_MOVE_STEPS)
+                    probe.ctrl[sc.actuator_ids] = ctrl0 + s * (goal - ctrl0)
+                    self._step_physics(SUBSTEPS)
+            finally:
+                self.data, self._anchors = real, anchors
+            T = self.T_palm_tool(probe)
+            if not np.all(np.isfinite(T)) or self._lost(probe):
+                continue
+            tip, axis = self.tip_and_axis(T)
+            dtip = float(np.linalg.norm(tip - tip0))
+            dang = _angle_deg(axis, axis0)
+            score = max(dtip / TARGET_MIN_TIP_M, dang / TARGET_MIN_ANGLE_DEG)
+            if score > best_score:
+                best, best_score = (tip, axis), score
+            if score >= 1.0:
+                break
+        if best is None:  # every probe lost the tool: ask for the current pose moved by the minimum
+            best = (tip0 + TARGET_MIN_TIP_M * _unit(self.np_random.normal(size=3)), axis0)
+        self.target_tip, self.target_axis = best
+        self._prev_err = None
+
+    def _lost(self, data) -> bool:
+        far = float(np.linalg.norm(data.xpos[self.scene.tool_body] - self._p_settled))
+        return far > DROP_DISTANCE_M or self._fingers_holding(data) < GRASP_MIN_FINGERS
+
+    def errors(self) -> tuple[float, float]:
+        """(tip distance m, axis angle deg) of the true pose to the target."""
+        tip, axis = self.tip_and_axis(self.T_palm_tool())
+        return float(np.linalg.norm(tip - self.target_tip)), _angle_deg(axis, self.target_axis)
+
+    # ------------------------------------------------------------------------------------------- gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        for _ in range(SETTLE_TRIES):
+            scene_seed = int(self.np_random.integers(2**31))
+            self._build(np.random.default_rng(scene_seed))
+            if self._settle(np.random.default_rng(scene_seed + 1)):
+                break
+        else:
+            raise RuntimeError("ToolTipReorient: the tool fell out of the hand in every settle try")
+        self._p_settled = self.data.xpos[self.scene.tool_body].copy()
+        self._steps = 0
+        self._no_contact = 0
+        self.successes = 0
+        self._draw_target()
+        self.pose_source.reset(self, int(self.np_random.integers(2**31)))
+        self._T_est = self.pose_source.estimate(self)
+        return self._obs(), self._info()
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (self._J,) or not np.all(np.isfinite(a)):
+            raise InputError(f"action: expected {self._J} finite values, got shape {a.shape}")
+        a = np.clip(a, -1.0, 1.0)
+        sc, d = self.scene, self.data
+        d.ctrl[sc.actuator_ids] = np.clip(
+            d.ctrl[sc.actuator_ids] + ACTION_SCALE_RAD * a, self._lower, self._upper
+        )
+        if self._prev_err is None:
+            self._prev_err = self.errors()
+        self._step_physics(SUBSTEPS)
+        self._steps += 1
+        self._no_contact = self._no_contact + 1 if self._n_contacts() == 0 else 0
+        dtip, dang = self.errors()
+        reward = (self._prev_err[0] - dtip) / 0.01 + (self._prev_err[1] - dang) / 10.0
+        reward -= ACTION_COST * float(np.mean(a * a))
+        self._prev_err = (dtip, dang)
+        success = is_success(dtip, dang)
+        far = float(np.linalg.norm(d.xpos[sc.tool_body] - self._p_settled))
+        lost = far > DROP_DISTANCE_M or self._no_contact >= DROP_NO_CONTACT_STEPS
+        if not np.all(np.isfinite(d.qpos)):
+            lost = True
+        if success:
+            reward += SUCCESS_BONUS
+            self.successes += 1
+        if lost:
+            reward -= DROP_PENALTY
+        if success and not lost:
+            self._draw_target()
+        self._T_est = self.pose_source.estimate(self) if not lost else self._T_est
+        truncated = self._steps >= self.max_steps and not lost
+        info = self._info()
+        info["is_success"] = bool(success)
+        return self._obs(), float(reward), bool(lost), bool(truncated), info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        mujoco.mj_forward(self.model, self.data)
+        return self.renderer.render(self.data).rgb
+
+    # ----------------------------------------------------------------------------------------- helpers
+    def _info(self) -> dict:
+        dtip, dang = self.errors()
+        T_true = self.T_palm_tool()
+        est_err = (
+            float(np.linalg.norm(self._T_est[:3, 3] - T_true[:3, 3])) if self._T_est is not None else 0.0
+        )
+        return {
+            "successes": self.successes,
+            "tip_error_m": dtip,
+            "axis_error_deg": dang,
+            "pose_error_m": est_err,
+            "pose_error_deg": _angle_deg(self.tip_and_axis(self._T_est)[1], self.tip_and_axis(T_true)[1])
+            if self._T_est is not None
+            else 0.0,
+            "steps": self._steps,
+        }
+
+    def _obs(self) -> np.ndarray:
+        sc, d = self.scene, self.data
+        span = self._upper - self._lower
+        q = d.qpos[sc.joint_qpos]
+        qd = d.qvel[sc.joint_dof]
+        ctrl = d.ctrl[sc.actuator_ids]
+        contact = np.zeros(self.hand.n_fingers)
+        h = self.reader.read(d)
+        for i, f in enumerate(self.hand.fingers):
+            idx = [self.hand.joint_names.index(j) for j in f.joints]
+            contact[i] = float(h.contact[idx].max())
+        T = self._T_est
+        tip, axis = self.tip_and_axis(T)
+        e_tip = (self.target_tip - tip) / POS_SCALE_M
+        e_axis = np.cross(axis, self.target_axis)
+        obs = np.concatenate(
+            [
+                2.0 * (q - self._lower) / span - 1.0,
+                np.clip(qd / 10.0, -5.0, 5.0),
+                2.0 * (ctrl - self._lower) / span - 1.0,
+                contact,
+                (T[:3, 3] - self._grasp_centre) / POS_SCALE_M,
+                T[:3, :2].T.reshape(-1),
+                (tip - self._grasp_centre) / POS_SCALE_M,
+                axis,
+                (self.target_tip - self._grasp_centre) / POS_SCALE_M,
+                self.target_axis,
+                e_tip,
+                e_axis,
+                [float(np.dot(axis, self.target_axis))],
+            ]
+        )
+        return np.clip(obs, -OBS_CLIP, OBS_CLIP).astype(np.float32)
+
+
+def register() -> None:
+    """Register `kinefuse/ToolTipReorient-v0` with gymnasium (idempotent)."""
+    if "kinefuse/ToolTipReorient-v0" not in gym.registry:
+        gym.register(
+            id="kinefuse/ToolTipReorient-v0",
+            entry_point="kinefuse.control.env:ToolTipReorientEnv",
+            max_episode_steps=None,
+        )

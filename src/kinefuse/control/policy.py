@@ -1,0 +1,277 @@
+"""The reorientation policy: PPO (stable-baselines3) on true poses; save/load without pickle; rollouts.
+
+Policy folder (`kinefuse manip train --out DIR`):
+    policy.safetensors   actor-critic weights (the SB3 MlpPolicy state dict)
+    policy.json          architecture, observation/action sizes, steps, wall time, seed, the command
+    curve.jsonl          learning curve: one line per PPO rollout (steps, wall s, mean successes and return
+                         of the episodes finished in the last rollouts)
+    curve.png            the curve as a plot
+    train_state/         resumable state: optimizer state (torch, weights_only), step count
+    tb/                  TensorBoard events of SB3
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from kinefuse.control.env import OBS_CLIP
+from kinefuse.data.io import atomic_output, atomic_write_json
+from kinefuse.errors import InputError
+
+SHIPPED = Path(__file__).parent / "policies"
+
+
+@dataclass
+class PPOConfig:
+    """PPO hyper-parameters (stable-baselines3 names) and the run length."""
+
+    timesteps: int = 3_000_000
+    n_envs: int = 4
+    n_steps: int = 1024
+    batch_size: int = 512
+    n_epochs: int = 5
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    log_std_init: float = -1.0
+    net_arch: list[int] = field(default_factory=lambda: [256, 256])
+    seed: int = 0
+    checkpoint_every: int = 200_000
+
+    def __post_init__(self) -> None:
+        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise InputError(f"{name}: must be a positive int, got {v!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise InputError(f"seed: must be an int >= 0, got {self.seed!r}")
+
+
+def _make_env(rank: int, seed: int):
+    def thunk():
+        from stable_baselines3.common.monitor import Monitor
+
+        from kinefuse.control.env import ToolTipReorientEnv
+
+        env = Monitor(ToolTipReorientEnv("gt"), info_keywords=("successes",))
+        env.reset(seed=seed + rank)
+        return env
+
+    return thunk
+
+
+def _build_policy(env_or_spaces, net_arch, log_std_init):
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    obs_space, act_space = env_or_spaces
+    return ActorCriticPolicy(
+        obs_space,
+        act_space,
+        lambda _: 0.0,
+        net_arch=list(net_arch),
+        log_std_init=log_std_init,
+    )
+
+
+def save_policy(policy, out: Path, meta: dict) -> None:
+    from safetensors.torch import save_file
+
+    out.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
+    with atomic_output(out / "policy.safetensors") as tmp:
+        save_file(state, str(tmp))
+    atomic_write_json(out / "policy.json", meta)
+
+
+def load_policy(path: str | Path):
+    """(policy, meta) from a policy folder or a shipped policy's name ("reorient-cpu")."""
+    from gymnasium import spaces
+    from safetensors.torch import load_file
+
+    p = Path(path)
+    if not p.exists() and (SHIPPED / str(path)).is_dir():
+        p = SHIPPED / str(path)
+    if not (p / "policy.safetensors").is_file() or not (p / "policy.json").is_file():
+        shipped = sorted(q.name for q in SHIPPED.iterdir()) if SHIPPED.is_dir() else []
+        raise InputError(
+            f"--policy {path}: not a policy folder (needs policy.safetensors and policy.json); "
+            f"shipped: {', '.join(shipped) or 'none'}"
+        )
+    meta = json.loads((p / "policy.json").read_text())
+    obs = spaces.Box(-OBS_CLIP, OBS_CLIP, shape=(int(meta["obs_dim"]),), dtype=np.float32)
+    act = spaces.Box(-1.0, 1.0, shape=(int(meta["act_dim"]),), dtype=np.float32)
+    policy = _build_policy((obs, act), meta["net_arch"], meta["log_std_init"])
+    policy.load_state_dict(load_file(str(p / "policy.safetensors")))
+    policy.set_training_mode(False)
+    return policy, meta
+
+
+def _plot_curve(curve: list[dict], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not curve:
+        return
+    steps = np.array([c["steps"] for c in curve]) / 1e6
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+    ax[0].plot(steps, [c["successes_mean"] for c in curve])
+    ax[0].set(xlabel="environment steps (millions)", ylabel="successes / episode", title="PPO, ground truth")
+    ax[1].plot(steps, [c["return_mean"] for c in curve])
+    ax[1].set(xlabel="environment steps (millions)", ylabel="episode return")
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_output(out) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=print, command: str = "") -> dict:
+    """Train the PPO policy on ground-truth poses into `out` (resumable with resume=True)."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    out = Path(out)
+    state_dir = out / "train_state"
+    if (out / "policy.json").exists() and not resume:
+        raise InputError(f"--out {out}: a policy is already there (use --resume to continue it)")
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(1)
+    torch.manual_seed(cfg.seed)
+    fns = [_make_env(i, cfg.seed * 1000) for i in range(cfg.n_envs)]
+    venv = SubprocVecEnv(fns, start_method="forkserver") if cfg.n_envs > 1 else DummyVecEnv(fns)
+    venv.seed(cfg.seed * 1000)
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=cfg.n_steps,
+        batch_size=cfg.batch_size,
+        n_epochs=cfg.n_epochs,
+        learning_rate=cfg.learning_rate,
+        gamma=cfg.gamma,
+        gae_lambda=cfg.gae_lambda,
+        clip_range=cfg.clip_range,
+        ent_coef=cfg.ent_coef,
+        policy_kwargs={"net_arch": list(cfg.net_arch), "log_std_init": cfg.log_std_init},
+        seed=cfg.seed,
+        device="cpu",
+        tensorboard_log=str(out / "tb"),
+        verbose=0,
+    )
+    done_steps, wall_before, curve = 0, 0.0, []
+    if resume and (state_dir / "state.json").is_file():
+        from safetensors.torch import load_file
+
+        st = json.loads((state_dir / "state.json").read_text())
+        model.policy.load_state_dict(load_file(str(state_dir / "policy.safetensors")))
+        model.policy.optimizer.load_state_dict(torch.load(state_dir / "optimizer.pt", weights_only=True))
+        done_steps, wall_before = int(st["steps"]), float(st["wall_s"])
+        model.num_timesteps = done_steps
+        if (out / "curve.jsonl").is_file():
+            curve = [json.loads(s) for s in (out / "curve.jsonl").read_text().splitlines() if s.strip()]
+        log(f"resuming at step {done_steps:,}")
+    t0 = time.perf_counter()
+
+    def meta(steps: int) -> dict:
+        return {
+            "obs_dim": int(venv.observation_space.shape[0]),
+            "act_dim": int(venv.action_space.shape[0]),
+            "net_arch": list(cfg.net_arch),
+            "log_std_init": cfg.log_std_init,
+            "env": "kinefuse/ToolTipReorient-v0",
+            "pose_source": "gt",
+            "steps": int(steps),
+            "wall_s": round(wall_before + time.perf_counter() - t0, 1),
+            "config": asdict(cfg),
+            "command": command,
+            "cpu_count": os.cpu_count(),
+        }
+
+    def checkpoint(steps: int) -> None:
+        from safetensors.torch import save_file
+
+        state_dir.mkdir(parents=True, exist_ok=True)
+        with atomic_output(state_dir / "policy.safetensors") as tmp:
+            save_file({k: v.detach().contiguous() for k, v in model.policy.state_dict().items()}, str(tmp))
+        with atomic_output(state_dir / "optimizer.pt") as tmp:
+            torch.save(model.policy.optimizer.state_dict(), tmp)
+        with atomic_output(out / "curve.jsonl") as tmp:
+            Path(tmp).write_text("".join(json.dumps(c) + "\n" for c in curve))
+        atomic_write_json(state_dir / "state.json", {"steps": int(steps), "wall_s": meta(steps)["wall_s"]})
+        _plot_curve(curve, out / "curve.png")
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=cfg.timesteps, initial=done_steps, desc="ppo", unit="step", unit_scale=True)
+
+    class Curve(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self._last_ckpt = done_steps
+
+        def _on_step(self) -> bool:
+            bar.n = self.num_timesteps
+            return True
+
+        def _on_rollout_end(self) -> None:
+            eps = list(self.model.ep_info_buffer)
+            if eps:
+                c = {
+                    "steps": int(self.num_timesteps),
+                    "wall_s": round(wall_before + time.perf_counter() - t0, 1),
+                    "successes_mean": float(np.mean([e["successes"] for e in eps])),
+                    "return_mean": float(np.mean([e["r"] for e in eps])),
+                    "length_mean": float(np.mean([e["l"] for e in eps])),
+                    "episodes": len(eps),
+                }
+                curve.append(c)
+                self.logger.record("kinefuse/successes_per_episode", c["successes_mean"])
+                bar.set_postfix(succ=f"{c['successes_mean']:.2f}", ret=f"{c['return_mean']:.0f}")
+                bar.refresh()
+            if self.num_timesteps - self._last_ckpt >= cfg.checkpoint_every:
+                checkpoint(self.num_timesteps)
+                self._last_ckpt = self.num_timesteps
+
+    remaining = cfg.timesteps - done_steps
+    if remaining > 0:
+        model.learn(remaining, callback=Curve(), reset_num_timesteps=done_steps == 0, progress_bar=False)
+    bar.close()
+    checkpoint(model.num_timesteps)
+    m = meta(model.num_timesteps)
+    m["final_successes_mean"] = curve[-1]["successes_mean"] if curve else None
+    save_policy(model.policy, out, m)
+    venv.close()
+    log(f"policy: {model.num_timesteps:,} steps in {m['wall_s']:.0f} s -> {out}")
+    return m
+
+
+def rollout(policy, env, seed: int, deterministic: bool = True) -> dict:
+    """One episode of `policy` in `env` from reset(seed): successes, steps, lost, mean pose error."""
+    obs, info = env.reset(seed=seed)
+    pos_err, ang_err = [], []
+    while True:
+        action, _ = policy.predict(obs, deterministic=deterministic)
+        obs, _, terminated, truncated, info = env.step(action)
+        pos_err.append(info["pose_error_m"])
+        ang_err.append(info["pose_error_deg"])
+        if terminated or truncated:
+            break
+    return {
+        "successes": int(info["successes"]),
+        "steps": int(info["steps"]),
+        "lost": bool(terminated),
+        "pose_error_cm": 100.0 * float(np.mean(pos_err)),
+        "pose_error_deg": float(np.mean(ang_err)),
+    }

@@ -1,0 +1,174 @@
+"""Pose sources: where the manipulation policy's tool pose comes from. `make_pose_source(spec, occlusion)`.
+
+- "gt": the true pose (the upper bound).
+- "noise:CM,DEG": the true pose with a rigid error of exactly CM centimetres (random direction) and DEG
+  degrees (random axis) applied in the palm frame. The error is persistent, redrawn at reset and every
+  NOISE_HOLD_STEPS steps, because a tracker's error is a slowly varying drift rather than white noise.
+- "tracker:CHECKPOINT": a `kinefuse.Tracker` (a run folder or a shipped name such as "kinefuse-cpu") fed the
+  rendered wrist-camera RGB-D (the data simulator's depth sensor model) with `occlusion` of the tool's image
+  region covered by the evaluation's seeded rectangle, and the hand's haptic stream (F/T with the data
+  simulator's noise). It starts from the true pose at reset and then runs open loop, as in the sequential
+  benchmark.
+
+Every source returns a 4x4 tool pose in the palm frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from kinefuse.errors import InputError
+
+NOISE_HOLD_STEPS = 30  # (control steps, 1 s) how long one drawn noise offset lasts
+
+
+class PoseSource:
+    """Base: `reset(env, seed)` at each episode start, `estimate(env) -> T_palm_tool` after each step."""
+
+    spec = "?"
+
+    def reset(self, env, seed: int) -> None:
+        pass
+
+    def estimate(self, env) -> np.ndarray:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+
+class GroundTruth(PoseSource):
+    spec = "gt"
+
+    def estimate(self, env) -> np.ndarray:
+        return env.T_palm_tool()
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(axis * angle).as_matrix()
+
+
+class Noisy(PoseSource):
+    """The true pose with a persistent rigid error of fixed size (module docstring)."""
+
+    def __init__(self, cm: float, deg: float):
+        for name, v in (("CM", cm), ("DEG", deg)):
+            if not (math.isfinite(v) and v >= 0):
+                raise InputError(f"pose source noise: {name} must be a finite number >= 0, got {v}")
+        self.cm, self.deg = float(cm), float(deg)
+        self.spec = f"noise:{self.cm:g},{self.deg:g}"
+        self._rng = np.random.default_rng(0)
+        self._n = 0
+
+    def _draw(self) -> None:
+        d = self._rng.normal(size=3)
+        a = self._rng.normal(size=3)
+        self._dp = 0.01 * self.cm * d / np.linalg.norm(d)
+        self._R = _rotation(a / np.linalg.norm(a), math.radians(self.deg))
+
+    def reset(self, env, seed: int) -> None:
+        self._rng = np.random.default_rng(seed)
+        self._n = 0
+        self._draw()
+
+    def estimate(self, env) -> np.ndarray:
+        if self._n and self._n % NOISE_HOLD_STEPS == 0:
+            self._draw()
+        self._n += 1
+        T = env.T_palm_tool()
+        out = T.copy()
+        out[:3, :3] = self._R @ T[:3, :3]  # rotate about the tool centre
+        out[:3, 3] = T[:3, 3] + self._dp
+        return out
+
+
+class TrackerSource(PoseSource):
+    """A tracker on the rendered RGB-D and the haptic stream (module docstring)."""
+
+    def __init__(self, checkpoint: str, occlusion: float = 0.0):
+        from kinefuse.track.pretrained import pretrained
+
+        self.checkpoint = str(pretrained(checkpoint))  # fails early, naming the checkpoint
+        self.occlusion = float(occlusion)
+        self.spec = f"tracker:{checkpoint}"
+        self._tracker = None
+        self._K = None
+
+    def _frame(self, env) -> tuple[np.ndarray, np.ndarray]:
+        import mujoco
+
+        from kinefuse.data.augment import eval_occlusion_rng, occlude_frame
+        from kinefuse.sim.depth import apply_depth_model
+
+        mujoco.mj_forward(env.model, env.data)
+        f = env.renderer.render(env.data)
+        depth = apply_depth_model(f.depth_m, env.scene.K, self._rng_depth)
+        rgb = f.rgb
+        if self.occlusion > 0:
+            rng = eval_occlusion_rng(self._seed, 0, self._t, self.occlusion)
+            rgb, depth, _ = occlude_frame(rgb, depth, f.mask, self.occlusion, rng)
+        return rgb, depth
+
+    def _haptics(self, env):
+        from kinefuse.track.inputs import HapticRecord
+
+        h = env.reader.read(env.data)
+        noise = self._rng_force.normal(0.0, self._ft_sigma, size=h.force_N.shape)
+        force = np.where(h.ft_available[:, None] > 0, h.force_N + noise, 0.0)
+        return HapticRecord(h.joint_pos, h.joint_vel, h.contact, force, h.ft_available)
+
+    def reset(self, env, seed: int) -> None:
+        from kinefuse.sim import constants as C
+        from kinefuse.track.tracker import Tracker
+
+        K = np.asarray(env.scene.K, dtype=np.float64)
+        w, h = env.image_size
+        if self._tracker is None or not np.allclose(K, self._K):
+            self._tracker = Tracker.from_run(
+                self.checkpoint, K=K, tool=env.tool, hand=env.hand, image_hw=(h, w)
+            )
+            self._K = K
+        self._seed = int(seed)
+        self._rng_depth, self._rng_force = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(self._seed).spawn(2)
+        )
+        self._ft_sigma = float(self._rng_force.uniform(*C.FT_NOISE_STD_RANGE_N))
+        self._t = 0
+        self._T_cam_palm = env.T_cam_palm()
+        self._tracker.reset(self._T_cam_palm @ env.T_palm_tool())
+        self._tracker.update(*self._frame(env), self._haptics(env), 0.0)
+        self._t = 1
+
+    def estimate(self, env) -> np.ndarray:
+        if self._t == 1 and env._steps == 0:  # right after reset: the first frame is already tracked
+            return np.linalg.inv(self._T_cam_palm) @ self._tracker.T
+        out = self._tracker.update(*self._frame(env), self._haptics(env), self._t / 30.0)
+        self._t += 1
+        return np.linalg.inv(self._T_cam_palm) @ out.T_cam_obj
+
+
+def make_pose_source(spec, occlusion: float = 0.0) -> PoseSource:
+    """A PoseSource from a spec string "gt" | "noise:CM,DEG" | "tracker:CHECKPOINT" (or pass one through)."""
+    if isinstance(spec, PoseSource):
+        return spec
+    if not isinstance(occlusion, int | float) or not (0.0 <= occlusion < 1.0):
+        raise InputError(f"occlusion: must be in [0, 1), got {occlusion!r}")
+    if not isinstance(spec, str):
+        raise InputError(f"pose source: expected gt, noise:CM,DEG or tracker:CHECKPOINT, got {spec!r}")
+    kind, _, arg = spec.partition(":")
+    if kind == "gt" and not arg:
+        return GroundTruth()
+    if kind == "noise":
+        parts = arg.split(",")
+        try:
+            cm, deg = (float(p) for p in parts)
+        except ValueError:
+            raise InputError(f"pose source {spec!r}: expected noise:CM,DEG, e.g. noise:1,10") from None
+        return Noisy(cm, deg)
+    if kind == "tracker" and arg:
+        return TrackerSource(arg, occlusion)
+    raise InputError(f"pose source {spec!r}: expected gt, noise:CM,DEG or tracker:CHECKPOINT")

@@ -1,0 +1,107 @@
+"""The reorientation environment: gymnasium's checker, the success logic, seeded resets, the grasp model."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from kinefuse.control import env as E
+from kinefuse.control.env import ToolTipReorientEnv, is_success, register
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = ToolTipReorientEnv("gt", max_steps=20)
+    yield e
+    e.close()
+
+
+def test_gymnasium_env_checker_passes():
+    from gymnasium.utils.env_checker import check_env
+
+    e = ToolTipReorientEnv("gt", max_steps=10)
+    check_env(e, skip_render_check=True)
+    e.close()
+
+
+def test_registered_id_makes_the_env():
+    register()
+    e = gym.make("kinefuse/ToolTipReorient-v0", max_steps=5)
+    obs, info = e.reset(seed=1)
+    assert e.observation_space.contains(obs)
+    assert info["successes"] == 0
+    e.close()
+
+
+@pytest.mark.parametrize(
+    "tip_m, ang_deg, ok",
+    [(0.0, 0.0, True), (0.0199, 14.9, True), (0.0201, 1.0, False), (0.001, 15.1, False), (0.05, 40.0, False)],
+)
+def test_success_needs_both_the_tip_and_the_axis(tip_m, ang_deg, ok):
+    assert is_success(tip_m, ang_deg) is ok
+
+
+def test_reset_with_a_seed_is_deterministic(env):
+    o1, i1 = env.reset(seed=7)
+    t1 = (env.target_tip.copy(), env.target_axis.copy())
+    a = np.random.default_rng(0).uniform(-1, 1, size=(5, 16))
+    traj1 = [env.step(x)[0] for x in a]
+    o2, _ = env.reset(seed=7)
+    assert np.array_equal(o1, o2)
+    assert np.array_equal(t1[0], env.target_tip) and np.array_equal(t1[1], env.target_axis)
+    traj2 = [env.step(x)[0] for x in a]
+    assert all(np.array_equal(p, q) for p, q in zip(traj1, traj2, strict=True))
+    o3, _ = env.reset(seed=8)
+    assert not np.array_equal(o1, o3)
+
+
+def test_episode_starts_held_with_a_target_that_is_not_yet_reached(env):
+    for seed in range(3):
+        env.reset(seed=seed)
+        dtip, dang = env.errors()
+        assert env._fingers_holding(env.data) >= E.GRASP_MIN_FINGERS
+        assert not is_success(dtip, dang)
+        assert dtip >= E.TARGET_MIN_TIP_M or dang >= E.TARGET_MIN_ANGLE_DEG
+
+
+def test_reaching_the_target_counts_a_success_and_draws_a_new_target(env):
+    env.reset(seed=3)
+    tip, axis = env.tip_and_axis(env.T_palm_tool())
+    env.target_tip, env.target_axis = tip.copy(), axis.copy()  # the tool is at its target now
+    _, reward, terminated, _, info = env.step(np.zeros(16))
+    assert info["is_success"] and info["successes"] == 1
+    assert reward > E.SUCCESS_BONUS / 2
+    assert not terminated
+    assert not is_success(*env.errors())  # a new target, away from the tool
+    _, _, _, _, info = env.step(np.zeros(16))
+    assert info["successes"] == 1 and not info["is_success"]
+
+
+def test_episode_is_truncated_after_max_steps():
+    e = ToolTipReorientEnv("gt", max_steps=4)
+    e.reset(seed=0)
+    flags = [e.step(np.zeros(16))[3] for _ in range(4)]
+    assert flags == [False, False, False, True]
+    e.close()
+
+
+def test_fingers_that_open_lose_the_tool():
+    e = ToolTipReorientEnv("gt", max_steps=300)
+    e.reset(seed=2)
+    open_dir = -np.ones(16)  # every joint toward its lower limit: the hand opens
+    terminated = False
+    for _ in range(200):
+        _, reward, terminated, truncated, _ = e.step(open_dir)
+        if terminated:
+            break
+    assert terminated and reward < -E.DROP_PENALTY / 2
+    e.close()
+
+
+def test_bad_actions_are_refused(env):
+    from kinefuse.errors import InputError
+
+    env.reset(seed=0)
+    with pytest.raises(InputError, match="action"):
+        env.step(np.zeros(3))
+    with pytest.raises(InputError, match="action"):
+        env.step(np.full(16, np.nan))

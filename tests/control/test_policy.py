@@ -1,0 +1,111 @@
+"""PPO training smoke run, pickle-free save/load, evaluation with paired seeds, the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from kinefuse.cli.main import main
+from kinefuse.control.evaluate import evaluate_source, plot_tolerance, tolerance_grid
+from kinefuse.control.policy import PPOConfig, load_policy, train_policy
+
+
+@pytest.fixture(scope="module")
+def tiny_policy(tmp_path_factory):
+    out = tmp_path_factory.mktemp("policy") / "p"
+    cfg = PPOConfig(timesteps=128, n_envs=1, n_steps=64, batch_size=32, n_epochs=1, net_arch=[16])
+    meta = train_policy(out, cfg, log=lambda *a: None)
+    return out, meta
+
+
+def test_training_writes_a_loadable_policy_and_its_curve(tiny_policy):
+    out, meta = tiny_policy
+    assert meta["steps"] >= 128 and meta["obs_dim"] > 0
+    for name in ("policy.safetensors", "policy.json", "curve.jsonl", "train_state/state.json"):
+        assert (out / name).is_file(), name
+    policy, meta2 = load_policy(out)
+    assert meta2["steps"] == meta["steps"]
+    obs = np.zeros(meta["obs_dim"], np.float32)
+    a1, _ = policy.predict(obs, deterministic=True)
+    a2, _ = load_policy(out)[0].predict(obs, deterministic=True)
+    assert a1.shape == (16,) and np.array_equal(a1, a2)
+
+
+def test_training_refuses_to_overwrite_and_resumes(tiny_policy, tmp_path):
+    from kinefuse.errors import InputError
+
+    out, meta = tiny_policy
+    cfg = PPOConfig(timesteps=128, n_envs=1, n_steps=64, batch_size=32, n_epochs=1, net_arch=[16])
+    with pytest.raises(InputError, match="already"):
+        train_policy(out, cfg, log=lambda *a: None)
+    more = PPOConfig(timesteps=192, n_envs=1, n_steps=64, batch_size=32, n_epochs=1, net_arch=[16])
+    m2 = train_policy(out, more, resume=True, log=lambda *a: None)
+    assert m2["steps"] >= 192
+
+
+def test_same_seed_same_policy(tmp_path):
+    cfg = PPOConfig(timesteps=64, n_envs=1, n_steps=32, batch_size=32, n_epochs=1, net_arch=[8], seed=3)
+    train_policy(tmp_path / "a", cfg, log=lambda *a: None)
+    train_policy(tmp_path / "b", cfg, log=lambda *a: None)
+    sa = (tmp_path / "a" / "policy.safetensors").read_bytes()
+    sb = (tmp_path / "b" / "policy.safetensors").read_bytes()
+    assert sa == sb
+
+
+def test_evaluation_is_paired_and_summarised_over_seeds(tiny_policy):
+    policy, _ = load_policy(tiny_policy[0])
+    r1 = evaluate_source(policy, "gt", episodes=2, seeds=2, max_steps=6, progress=False)
+    r2 = evaluate_source(policy, "gt", episodes=2, seeds=2, max_steps=6, progress=False)
+    assert r1["per_seed"] == r2["per_seed"] and len(r1["per_seed"]) == 2
+    assert r1["successes_mean"] == pytest.approx(np.mean(r1["per_seed"]))
+    assert r1["successes_std"] == pytest.approx(np.std(r1["per_seed"]))
+    assert r1["pose_error_cm"] == 0.0
+    rn = evaluate_source(policy, "noise:1,5", episodes=2, seeds=2, max_steps=6, progress=False)
+    assert rn["pose_error_cm"] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_tolerance_grid_and_plot(tiny_policy, tmp_path):
+    policy, _ = load_policy(tiny_policy[0])
+    tol = tolerance_grid(policy, cms=(0.0, 2.0), degs=(0.0, 20.0), episodes=1, max_steps=4, progress=False)
+    assert np.array(tol["successes"]).shape == (2, 2)
+    png = plot_tolerance(tol, tmp_path / "tol.png", {"V-only": (3.0, 40.0)})
+    assert png.stat().st_size > 1000
+
+
+def test_cli_evaluate_json(tiny_policy, capsys):
+    rc = main(
+        [
+            "manip",
+            "evaluate",
+            "--policy",
+            str(tiny_policy[0]),
+            "--pose-source",
+            "gt",
+            "--episodes",
+            "1",
+            "--seeds",
+            "1",
+            "--max-steps",
+            "4",
+            "--json",
+        ]
+    )
+    assert rc == 0
+    r = json.loads(capsys.readouterr().out)
+    assert set(r) >= {"successes_mean", "successes_std", "per_seed", "lost_share"}
+
+
+@pytest.mark.parametrize(
+    "argv, msg",
+    [
+        (["manip", "evaluate", "--policy", "/no/such", "--pose-source", "gt"], "--policy"),
+        (["manip", "evaluate", "--pose-source", "noise:x"], "pose source"),
+        (["manip", "tolerance", "--out", "x.png", "--mark", "bad"], "--mark"),
+    ],
+)
+def test_cli_bad_input_is_one_line_exit_2(argv, msg, capsys, tiny_policy):
+    if "--policy" not in argv:
+        argv = [*argv[:2], "--policy", str(tiny_policy[0]), *argv[2:]]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert msg in err and len(err.splitlines()) == 1

@@ -1,0 +1,75 @@
+"""Pose sources: ground truth, ground truth plus a fixed-size error, a tracker; spec parsing."""
+
+import math
+
+import numpy as np
+import pytest
+
+from kinefuse.control.env import ToolTipReorientEnv
+from kinefuse.control.pose_sources import GroundTruth, Noisy, TrackerSource, make_pose_source
+from kinefuse.errors import InputError
+
+
+def _axis_angle_deg(R):
+    return math.degrees(math.acos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+
+
+def test_specs_parse_to_sources():
+    assert isinstance(make_pose_source("gt"), GroundTruth)
+    n = make_pose_source("noise:1.5,10")
+    assert isinstance(n, Noisy) and (n.cm, n.deg) == (1.5, 10.0)
+
+
+@pytest.mark.parametrize(
+    "spec", ["", "gt:1", "noise:1", "noise:a,b", "noise:-1,2", "tracker:", "foo", "tracker:no-such-ckpt"]
+)
+def test_bad_specs_are_refused_with_the_spec_named(spec):
+    with pytest.raises(InputError):
+        make_pose_source(spec)
+
+
+def test_occlusion_out_of_range_is_refused():
+    with pytest.raises(InputError, match="occlusion"):
+        make_pose_source("gt", 1.0)
+
+
+def test_ground_truth_observes_the_true_pose():
+    env = ToolTipReorientEnv("gt", max_steps=5)
+    env.reset(seed=0)
+    env.step(np.zeros(16))
+    assert np.allclose(env._T_est, env.T_palm_tool())
+    env.close()
+
+
+def test_noise_source_has_exactly_the_requested_error():
+    env = ToolTipReorientEnv("noise:2,10", max_steps=40)
+    env.reset(seed=0)
+    for _ in range(35):  # spans a redraw (every 30 steps)
+        env.step(np.zeros(16))
+        T, T_true = env._T_est, env.T_palm_tool()
+        assert np.linalg.norm(T[:3, 3] - T_true[:3, 3]) == pytest.approx(0.02, abs=1e-9)
+        assert _axis_angle_deg(T[:3, :3] @ T_true[:3, :3].T) == pytest.approx(10.0, abs=1e-6)
+    env.close()
+
+
+def test_only_the_pose_part_of_the_observation_depends_on_the_source():
+    a = ToolTipReorientEnv("gt", max_steps=5)
+    b = ToolTipReorientEnv("noise:3,30", max_steps=5)
+    oa, _ = a.reset(seed=4)
+    ob, _ = b.reset(seed=4)
+    J, F = 16, a.hand.n_fingers
+    assert np.array_equal(oa[: 3 * J + F], ob[: 3 * J + F])  # proprioception and contact
+    assert not np.allclose(oa[3 * J + F :], ob[3 * J + F :])
+    a.close()
+    b.close()
+
+
+def test_tracker_source_starts_at_the_true_pose_and_tracks(tiny_run):
+    env = ToolTipReorientEnv(TrackerSource(str(tiny_run)), max_steps=3, image_size=(96, 72))
+    obs, info = env.reset(seed=1)
+    assert info["pose_error_m"] == pytest.approx(0.0, abs=0.05)  # one refinement from the true pose
+    for _ in range(3):
+        obs, *_, info = env.step(np.zeros(16))
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(env._T_est))
+    assert env.pose_source._t == 4  # one tracker update per control step after the first frame
+    env.close()
