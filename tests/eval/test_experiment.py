@@ -52,3 +52,23 @@ def test_second_run_skips_every_stage(smoke_report, capsys):
 def test_bad_experiment_arguments(tmp_path, capsys):
     assert main(["experiment", "--preset", "smoke", "--out", str(tmp_path), "--encoders", "nope"]) == 2
     assert "unknown nope" in capsys.readouterr().err
+
+
+def test_with_manipulation_adds_table_ii(smoke_report, tmp_path_factory):
+    from kinefuse.control.policy import PPOConfig, train_policy
+
+    out, _ = smoke_report
+    policy = tmp_path_factory.mktemp("policy") / "p"
+    cfg = PPOConfig(timesteps=64, n_envs=1, n_steps=64, batch_size=32, n_epochs=1, net_arch=[16])
+    train_policy(policy, cfg, log=lambda *a: None)
+    report = run_experiment(
+        "smoke", out, seeds=1, encoders=("kinefuse",), progress=False, manipulation=True, policy=str(policy)
+    )
+    man = report["results"]["manipulation"]
+    assert set(man["successes"]) == {"gt", "vonly", "kinefuse"}
+    assert set(man["successes"]["kinefuse"]) == {"0.0", "0.1", "0.3", "0.5", "0.7", "0.9"}
+    for cell in man["successes"]["vonly"].values():
+        assert set(cell) == {"mean", "std", "n"} and cell["mean"] >= 0
+    assert (out / "plots" / "manipulation_tolerance.png").stat().st_size > 1000
+    md = (out / "report.md").read_text()
+    assert "Table II" in md and "| GT |" in md

@@ -22,18 +22,28 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--encoders", default=",".join(ENCODERS), help="comma-separated; V-only is always included"
     )
-    p.add_argument("--with-manipulation", action="store_true", help="add the downstream manipulation table")
+    p.add_argument(
+        "--with-manipulation",
+        action="store_true",
+        help="add Table II: the reorientation policy driven by each tracker (docs/manipulation.md)",
+    )
+    p.add_argument(
+        "--policy", default="reorient-cpu", help="manipulation policy folder or shipped name (reorient-cpu)"
+    )
     return p
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinefuse.errors import InputError
     from kinefuse.eval.experiment import run_experiment
 
-    if args.with_manipulation:
-        raise InputError("--with-manipulation: the manipulation benchmark is not built yet (issue 8)")
     encoders = tuple(e for e in args.encoders.split(",") if e)
-    report = run_experiment(args.preset, args.out, args.seeds, encoders)
+    if args.with_manipulation:
+        from kinefuse.control.policy import resolve_policy
+
+        resolve_policy(args.policy)  # fail before hours of work
+    report = run_experiment(
+        args.preset, args.out, args.seeds, encoders, manipulation=args.with_manipulation, policy=args.policy
+    )
     print(
         f"kinefuse experiment: report in {args.out}/report.md ({report['wall_s_total_this_call']:.0f} s)",
         file=sys.stderr,

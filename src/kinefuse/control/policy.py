@@ -91,11 +91,8 @@ def save_policy(policy, out: Path, meta: dict) -> None:
     atomic_write_json(out / "policy.json", meta)
 
 
-def load_policy(path: str | Path):
-    """(policy, meta) from a policy folder or a shipped policy's name ("reorient-cpu")."""
-    from gymnasium import spaces
-    from safetensors.torch import load_file
-
+def resolve_policy(path: str | Path) -> Path:
+    """The policy folder of a path or a shipped policy's name ("reorient-cpu"); InputError if neither."""
     p = Path(path)
     if not p.exists() and (SHIPPED / str(path)).is_dir():
         p = SHIPPED / str(path)
@@ -105,6 +102,15 @@ def load_policy(path: str | Path):
             f"--policy {path}: not a policy folder (needs policy.safetensors and policy.json); "
             f"shipped: {', '.join(shipped) or 'none'}"
         )
+    return p
+
+
+def load_policy(path: str | Path):
+    """(policy, meta) from a policy folder or a shipped policy's name ("reorient-cpu")."""
+    from gymnasium import spaces
+    from safetensors.torch import load_file
+
+    p = resolve_policy(path)
     meta = json.loads((p / "policy.json").read_text())
     obs = spaces.Box(-OBS_CLIP, OBS_CLIP, shape=(int(meta["obs_dim"]),), dtype=np.float32)
     act = spaces.Box(-1.0, 1.0, shape=(int(meta["act_dim"]),), dtype=np.float32)

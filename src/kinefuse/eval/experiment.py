@@ -52,6 +52,9 @@ class ExperimentPreset:
         perframe_frames: held-out frames in the per-frame evaluation.
         seq_max_frames: frames tracked per held-out episode (None = all).
         qualitative_steps: tracking steps shown in the qualitative strips.
+        manip_encoders: models whose tracker drives the manipulation policy (--with-manipulation).
+        manip_episodes: manipulation episodes per seed and occlusion ratio; manip_max_steps: their length.
+        manip_tolerance: (cms, degs, episodes) of the noise-tolerance grid.
     """
 
     name: str
@@ -69,6 +72,10 @@ class ExperimentPreset:
     seq_max_frames: int | None = None
     qualitative_steps: tuple[int, ...] = (0, 10, 20, 35)
     val_every: int = 500
+    manip_encoders: tuple[str, ...] = ("vonly", "kinefuse")
+    manip_episodes: int = 3
+    manip_max_steps: int = 300
+    manip_tolerance: tuple = ((0.0, 1.0, 2.0, 4.0, 8.0), (0.0, 10.0, 20.0, 40.0, 80.0), 4)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -109,6 +116,9 @@ PRESETS: dict[str, ExperimentPreset] = {
         perframe_frames=3,
         qualitative_steps=(0, 2, 4, 6),
         val_every=10**6,
+        manip_episodes=1,
+        manip_max_steps=6,
+        manip_tolerance=((0.0, 2.0), (0.0, 20.0), 1),
     ),
     "cpu": ExperimentPreset(
         "cpu",
@@ -144,6 +154,8 @@ class Experiment:
     seeds: tuple[int, ...] = (0, 1, 2)
     encoders: tuple[str, ...] = ENCODERS
     progress: bool = True
+    manipulation: bool = False
+    policy: str = "reorient-cpu"
     records: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -236,6 +248,8 @@ class Experiment:
                 self._ablate("kinefuse", seed)
         self._attention()
         self._qualitative()
+        if self.manipulation:
+            self._manipulation()
         from kinefuse.eval.report import write_report
 
         report = write_report(self)
@@ -355,6 +369,68 @@ class Experiment:
 
         self.records["qualitative"] = self.cache.run("qualitative", inputs, work)
 
+    def manip_encoders(self) -> list[str]:
+        return [e for e in self.preset.manip_encoders if e in self.encoders]
+
+    def _manipulation(self) -> None:
+        """Table II: the fixed policy driven by ground truth and by each model's tracker; tolerance grid."""
+        from kinefuse.control.evaluate import evaluate_source, tolerance_grid
+        from kinefuse.control.policy import load_policy, resolve_policy
+        from kinefuse.data.io import file_sha256
+
+        p = self.preset
+        policy, meta = load_policy(self.policy)
+        pkey = {"policy_steps": meta["steps"], "policy_net": meta["net_arch"], "policy_obs": meta["obs_dim"]}
+        pkey["policy_sha256"] = file_sha256(resolve_policy(self.policy) / "policy.safetensors")
+        base = {**pkey, "episodes": p.manip_episodes, "max_steps": p.manip_max_steps}
+        image = (p.data.get("width", 640), p.data.get("height", 480))
+
+        def work_gt(d: Path) -> list[str]:
+            from kinefuse.data.io import atomic_write_json
+
+            r = evaluate_source(
+                policy, "gt", 0.0, p.manip_episodes, list(self.seeds), p.manip_max_steps, image, self.progress
+            )
+            atomic_write_json(d / "result.json", r)
+            return ["result.json"]
+
+        self.records["manip-gt"] = self.cache.run("manip-gt", {**base, "seeds": list(self.seeds)}, work_gt)
+        for enc in self.manip_encoders():
+            for seed in self.seeds:
+                run = self.run_dir(f"{enc}-s{seed}")
+                self._eval_stage(
+                    f"manip-{enc}-s{seed}",
+                    f"{enc}-s{seed}",
+                    {**base, "ratios": p.ratios},
+                    lambda run=run, seed=seed: {
+                        str(r): evaluate_source(
+                            policy,
+                            f"tracker:{run}",
+                            r,
+                            p.manip_episodes,
+                            [seed],
+                            p.manip_max_steps,
+                            image,
+                            self.progress,
+                        )
+                        for r in p.ratios
+                    },
+                )
+        cms, degs, n_ep = p.manip_tolerance
+
+        def work_tol(d: Path) -> list[str]:
+            from kinefuse.data.io import atomic_write_json
+
+            tol = tolerance_grid(policy, cms, degs, n_ep, 1, p.manip_max_steps, self.progress)
+            atomic_write_json(d / "result.json", tol)
+            return ["result.json"]
+
+        self.records["manip-tolerance"] = self.cache.run(
+            "manip-tolerance",
+            {**pkey, "grid": [list(cms), list(degs), n_ep], "max_steps": p.manip_max_steps},
+            work_tol,
+        )
+
 
 @torch.no_grad()
 def attention_by_occlusion(model, tool, frames, ratios, n_frames: int) -> dict:
@@ -398,13 +474,21 @@ def attention_by_occlusion(model, tool, frames, ratios, n_frames: int) -> dict:
 
 
 def run_experiment(
-    preset: str, out: str | Path, seeds: int = 3, encoders=ENCODERS, progress: bool = True
+    preset: str,
+    out: str | Path,
+    seeds: int = 3,
+    encoders=ENCODERS,
+    progress: bool = True,
+    manipulation: bool = False,
+    policy: str = "reorient-cpu",
 ) -> dict:
     """Run (or continue) an experiment; returns the report dictionary also written to report.json."""
     if preset not in PRESETS:
         raise InputError(f"--preset {preset!r}: choose from {', '.join(PRESETS)}")
     if seeds < 1:
         raise InputError(f"--seeds {seeds}: need at least 1")
-    exp = Experiment(PRESETS[preset], Path(out), tuple(range(seeds)), tuple(encoders), progress)
+    exp = Experiment(
+        PRESETS[preset], Path(out), tuple(range(seeds)), tuple(encoders), progress, manipulation, policy
+    )
     exp.records["machine"] = machine_info()
     return exp.run()

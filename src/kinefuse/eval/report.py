@@ -3,7 +3,9 @@
 Tables follow the paper: Table I (sequential tracking, models x occlusion ratio, mean ± std over training
 seeds of position and angular error), the per-frame table with the best-to-worst ratio, the physically
 occluded episodes, the haptic ablations, the attention shares; plots of drift, error versus occlusion and the
-qualitative strips. Every stage's wall time, command and machine are listed.
+qualitative strips; with --with-manipulation, Table II (successes per episode of the fixed reorientation
+policy by pose source and occlusion ratio) and the policy's noise-tolerance map with each tracker's mean
+closed-loop pose error marked. Every stage's wall time, command and machine are listed.
 """
 
 from __future__ import annotations
@@ -90,7 +92,34 @@ def collect(exp) -> dict:
             }
             for name in abl[0]
         }
+    if getattr(exp, "manipulation", False):
+        out["manipulation"] = collect_manipulation(exp)
     return out
+
+
+def collect_manipulation(exp) -> dict:
+    """Table II cells (mean ± std over seeds of successes per episode), pose errors, the tolerance grid."""
+    gt = exp.result("manip-gt")
+    table = {"gt": {"0.0": {"mean": gt["successes_mean"], "std": gt["successes_std"], "n": len(gt["seeds"])}}}
+    errors = {}
+    for enc in exp.manip_encoders():
+        per_seed = [exp.result(f"manip-{enc}-s{s}") for s in exp.seeds]
+        ratios = list(per_seed[0])
+        table[enc] = {r: _ms(ps[r]["successes_mean"] for ps in per_seed) for r in ratios}
+        errors[enc] = {
+            r: {
+                k: _ms(ps[r][k] for ps in per_seed) for k in ("pose_error_cm", "pose_error_deg", "lost_share")
+            }
+            for r in ratios
+        }
+    return {
+        "successes": table,
+        "pose_errors": errors,
+        "tolerance": exp.result("manip-tolerance"),
+        "episodes_per_seed": exp.preset.manip_episodes,
+        "max_steps": exp.preset.manip_max_steps,
+        "policy": str(exp.policy),
+    }
 
 
 def _plots(exp, agg: dict) -> list[str]:
@@ -134,6 +163,19 @@ def _plots(exp, agg: dict) -> list[str]:
     fig.savefig(plots / "error_vs_occlusion.png", dpi=110)
     plt.close(fig)
     made.append("plots/error_vs_occlusion.png")
+    if "manipulation" in agg:
+        from kinefuse.control.evaluate import plot_tolerance
+
+        man = agg["manipulation"]
+        points = {
+            NAMES[enc]: (
+                float(np.mean([c["pose_error_cm"]["mean"] for c in per.values()])),
+                float(np.mean([c["pose_error_deg"]["mean"] for c in per.values()])),
+            )
+            for enc, per in man["pose_errors"].items()
+        }
+        plot_tolerance(man["tolerance"], plots / "manipulation_tolerance.png", points)
+        made.append("plots/manipulation_tolerance.png")
     q = exp.out / "qualitative" / "strips.png"
     if q.is_file():
         (plots / "qualitative.png").write_bytes(q.read_bytes())
@@ -244,6 +286,8 @@ def render_markdown(report: dict) -> str:
                 cells = [" ".join(f"{h[0]:.2f}" for h in per[r][head]) for r in ratios]
                 rows.append([NAMES[enc], head, *cells])
         md += [_table(["Model", "head", *rh], rows), ""]
+    if "manipulation" in agg:
+        md += render_manipulation(agg["manipulation"], ratios)
     md += ["## Plots", ""] + [f"![{p}]({p})" for p in report["plots"]] + [""]
     md += ["## Stages", ""]
     rows = [[k, f"{v['wall_s']:.1f}", v["finished"], v["machine"]] for k, v in report["stages"].items()]
@@ -255,6 +299,41 @@ def render_markdown(report: dict) -> str:
         "",
     ]
     return "\n".join(md)
+
+
+def render_manipulation(man: dict, ratios: list[str]) -> list[str]:
+    """Markdown of Table II and the closed-loop pose errors."""
+    rh = [f"{float(r):.0%}" for r in ratios]
+    md = [
+        "## Table II — downstream manipulation (successes per episode, mean ± std over seeds)",
+        "",
+        f"Policy `{man['policy']}` (PPO on ground-truth poses), {man['episodes_per_seed']} episodes of "
+        f"{man['max_steps']} control steps per seed and cell; the same episodes for every pose source. "
+        "A success: tip within 2 cm and axis within 15° of the target (docs/manipulation.md).",
+        "",
+    ]
+    gt = man["successes"]["gt"]["0.0"]
+    rows = [["GT", _fmt(gt)] + ["—" for _ in ratios[1:]]]
+    for enc, per in man["successes"].items():
+        if enc != "gt":
+            rows.append([NAMES[enc]] + [_fmt(per[r]) if r in per else "—" for r in ratios])
+    md += [_table(["Pose source", *rh], rows), ""]
+    md += [
+        "Closed-loop pose error of the tracker that drove the policy (cm / deg, mean over the episode):",
+        "",
+    ]
+    rows = [
+        [NAMES[enc]]
+        + [f"{_fmt(per[r]['pose_error_cm'])} / {_fmt(per[r]['pose_error_deg'], 1)}" for r in ratios]
+        for enc, per in man["pose_errors"].items()
+    ]
+    md += [_table(["Tracker", *rh], rows), ""]
+    rows = [
+        [NAMES[enc]] + [f"{per[r]['lost_share']['mean']:.0%}" for r in ratios]
+        for enc, per in man["pose_errors"].items()
+    ]
+    md += ["Share of episodes in which the tool was lost (dropped):", "", _table(["Tracker", *rh], rows), ""]
+    return md
 
 
 def load_report(path) -> dict:
