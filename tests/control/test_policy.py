@@ -109,3 +109,13 @@ def test_cli_bad_input_is_one_line_exit_2(argv, msg, capsys, tiny_policy):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert msg in err and len(err.splitlines()) == 1
+
+
+def test_bench_manip_reports_every_figure():
+    from argparse import Namespace
+
+    from kinefuse.control.bench import bench_manip
+
+    out = bench_manip("cpu", Namespace(quick=True))
+    for key in ("reset_ms", "gt_steps_per_s", "tracker_step_ms_median", "tracker_steps_per_s"):
+        assert out[key] > 0, key

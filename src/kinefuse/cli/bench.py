@@ -1,4 +1,4 @@
-"""`kinefuse bench generate|model|train|track`: speed and memory benchmarks (not tests).
+"""`kinefuse bench generate|model|train|track|manip`: speed and memory benchmarks (not tests).
 
 Each benchmark is a function `bench(preset: str, args) -> dict` living beside the code it measures; this
 module only dispatches. Adding a benchmark is one line in BENCHES.
@@ -17,6 +17,7 @@ BENCHES: dict[str, str] = {
     "model": "kinefuse.models.bench:bench_model",
     "train": "kinefuse.train.bench:bench_train",
     "track": "kinefuse.track.bench:bench_track",
+    "manip": "kinefuse.control.bench:bench_manip",
 }
 
 
