@@ -67,3 +67,23 @@ def test_occlusion_masks_identical_across_models_and_hit_the_object():
         assert 0.4 * 400 <= blank[20:40, 30:50].sum() <= 0.6 * 400 and not blank[:20].any()
     clean = [f["depth"] for f in occluded_frames(_episode(3), 0.0, seed=1, episode=2)]
     assert all(np.all(d > 0) for d in clean)
+
+
+def test_a_step_that_diverges_behind_the_camera_keeps_the_previous_estimate():
+    from types import SimpleNamespace
+
+    from kinefuse.eval.evaluate import _step_fn
+    from kinefuse.models.crops import renderable
+
+    T_hyp = np.eye(4)
+    T_hyp[2, 3] = 0.3
+    behind = T_hyp.copy()
+    behind[2, 3] = -0.05
+    model = SimpleNamespace(uses_haptics=False, refine=lambda *a, **k: [T_hyp.copy(), behind])
+    step = _step_fn(model, tool=None)
+    assert not renderable(behind) and renderable(T_hyp)
+    assert np.array_equal(step({"rgb": None, "depth": None, "K": None}, T_hyp), T_hyp)
+    ok = T_hyp.copy()
+    ok[0, 3] = 0.01
+    model.refine = lambda *a, **k: [ok]
+    assert np.array_equal(step({"rgb": None, "depth": None, "K": None}, T_hyp), ok)

@@ -54,6 +54,10 @@ def _summary(pos, ang, add, adds) -> dict:
 
 
 def _step_fn(model, tool, zero_modalities=(), bf16: bool = False):
+    """One tracking step: two refinement iterations from T_hyp; a diverged refinement (non-finite, or the
+    centre behind the camera, where nothing can be rendered) keeps T_hyp, as the Tracker does."""
+    from kinefuse.models.crops import renderable
+
     def step(frame: dict, T_hyp: np.ndarray) -> np.ndarray:
         haptics = frame["haptics"] if model.uses_haptics else None
         poses = model.refine(
@@ -67,7 +71,7 @@ def _step_fn(model, tool, zero_modalities=(), bf16: bool = False):
             zero_modalities=zero_modalities,
             autocast=bf16,
         )
-        return poses[-1]
+        return poses[-1] if renderable(poses[-1]) else T_hyp
 
     return step
 

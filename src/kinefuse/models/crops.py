@@ -24,6 +24,15 @@ __all__ = ["crop_windows", "xyz_map", "warp_observed", "make_crops", "CROP_RATIO
 CROP_RATIO = 1.2  # window side = diameter * CROP_RATIO at the hypothesis depth
 XYZ_FAR = 2.0  # normalised points farther than this from the hypothesis centre are zeroed
 
+MIN_DEPTH_M = 1e-3  # (m) a hypothesis centre closer to the camera plane than this cannot be rendered
+
+
+def renderable(T) -> bool:
+    """True when every pose in T (4x4 or Bx4x4, numpy or torch) is finite with its centre in front of the
+    camera (t_z > MIN_DEPTH_M): what make_crops accepts as a hypothesis."""
+    a = np.asarray(T.detach().cpu() if hasattr(T, "detach") else T, dtype=np.float64).reshape(-1, 4, 4)
+    return bool(np.all(np.isfinite(a)) and np.all(a[:, 2, 3] > MIN_DEPTH_M))
+
 
 def _np(x, name: str, dtype=np.float64) -> np.ndarray:
     a = x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
@@ -55,7 +64,7 @@ def crop_windows(K, T_hyp, diameter: float, crop_px: int, crop_ratio: float = CR
     if len(K) != len(T):
         raise InputError(f"K ({len(K)}) and T_hyp ({len(T)}): batch sizes differ")
     t = T[:, :3, 3]
-    if np.any(t[:, 2] <= 1e-3):
+    if np.any(t[:, 2] <= MIN_DEPTH_M):
         raise InputError("T_hyp: hypothesis centre not in front of the camera (t_z <= 1 mm)")
     h = np.einsum("bij,bj->bi", K, t)
     center = h[:, :2] / h[:, 2:]

@@ -234,10 +234,12 @@ class Refiner(nn.Module):
                 (warp and XYZ maps) and "network".
 
         Returns:
-            list of `iterations` poses, each shaped as T_init (numpy float64 if T_init is numpy, else torch).
+            list of `iterations` poses, each shaped as T_init (numpy float64 if T_init is numpy, else torch);
+            fewer when an iteration's pose is not renderable (non-finite or behind the camera: a diverged
+            refinement), which then is the last one returned.
         """
         from kinefuse.errors import InputError
-        from kinefuse.models.crops import make_crops
+        from kinefuse.models.crops import make_crops, renderable
 
         if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
             raise InputError(f"iterations: expected an int >= 1, got {iterations!r}")
@@ -260,6 +262,8 @@ class Refiner(nn.Module):
         poses = []
         try:
             for _ in range(iterations):
+                if poses and not renderable(T):  # diverged: the caller keeps its previous estimate
+                    break
                 A, B_obs, _ = make_crops(
                     rgb,
                     depth,

@@ -162,9 +162,13 @@ class Tracker:
         )
         t2 = time.perf_counter()
         T_new = np.asarray(poses[-1], dtype=np.float64)
+        from kinefuse.models.crops import renderable
+
         status = "ok"
         if not np.all(np.isfinite(T_new)):
             status = "non-finite refinement: kept the previous pose"
+        elif not renderable(T_new):
+            status = "refinement moved the tool behind the camera: kept the previous pose"
         elif np.linalg.norm(T_new[:3, 3] - self.T[:3, 3]) > MAX_STEP_M:
             status = f"refinement moved more than {MAX_STEP_M * 100:.0f} cm: kept the previous pose"
         if status == "ok":
