@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from kinefuse.control.env import ToolTipReorientEnv
 from kinefuse.control.pose_sources import GroundTruth, Noisy, TrackerSource, make_pose_source
@@ -73,3 +74,23 @@ def test_tracker_source_starts_at_the_true_pose_and_tracks(tiny_run):
         assert np.all(np.isfinite(obs)) and np.all(np.isfinite(env._T_est))
     assert env.pose_source._t == 4  # one tracker update per control step after the first frame
     env.close()
+
+
+def test_closing_the_scene_renderer_leaves_the_trackers_renderer_working():
+    """The env frees its scene renderer (every reset, and on close) while the tracker's cached hypothesis
+    renderer lives on: freeing one GL context's resources must not free the other's."""
+    from kinefuse.models.crops import make_crops
+    from kinefuse.objects import get_tool
+
+    tool = get_tool("pencil")
+    K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
+    T = np.eye(4)
+    T[2, 3] = 0.3
+    blank = (np.zeros((480, 640, 3), np.uint8), np.zeros((480, 640), np.float32))
+    before = make_crops(*blank, K, T, tool, 64)[0]
+    env = ToolTipReorientEnv("tracker:kinefuse-cpu", max_steps=2, image_size=(160, 120))
+    env.reset(seed=0)
+    env.step(np.zeros(16))
+    env.close()
+    after = make_crops(*blank, K, T, tool, 64)[0]
+    assert before.abs().sum() > 0 and torch.equal(before, after)

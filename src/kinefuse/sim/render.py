@@ -100,6 +100,7 @@ class SceneRenderer:
 
     def close(self) -> None:
         if self._gl is not None:
+            self._gl.make_current()  # free this context's resources, not those of whichever is current
             self._con.free()
             self._gl.free()
             self._gl = None
