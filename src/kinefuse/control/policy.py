@@ -31,7 +31,7 @@ SHIPPED = Path(__file__).parent / "policies"
 class PPOConfig:
     """PPO hyper-parameters (stable-baselines3 names) and the run length."""
 
-    timesteps: int = 3_000_000
+    timesteps: int = 401_408  # the shipped reorient-cpu policy (98 rollouts of 4 x 1024 steps)
     n_envs: int = 4
     n_steps: int = 1024
     batch_size: int = 512
