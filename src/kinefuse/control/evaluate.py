@@ -158,7 +158,15 @@ def plot_tolerance(tol: dict, out: str | Path, points: dict[str, tuple[float, fl
     for k, (name, (cm, deg)) in enumerate((points or {}).items()):
         x, y = to_axis(deg, degs), to_axis(cm, cms)
         ax.plot(x, y, marker="os^Dv"[k % 5], color="r", ms=8, mec="w", ls="")
-        ax.annotate(name, (x, y), textcoords="offset points", xytext=(6, 6), color="r", fontsize=8)
+        ax.annotate(
+            f"{name} ({cm:.1f} cm, {deg:.0f}°)",
+            (x, y),
+            textcoords="offset points",
+            xytext=(-150, 14 - 14 * k),  # one label line per tracker, left of the markers
+            color="r",
+            fontsize=8,
+            arrowprops={"arrowstyle": "-", "color": "r", "lw": 0.5},
+        )
     ax.set_xlim(-0.5, len(degs) - 0.5)
     ax.set_ylim(-0.5, len(cms) - 0.5)
     fig.tight_layout()
