@@ -70,6 +70,10 @@ def evaluate_source(
     specs = [pose_source] * len(seed_list) if isinstance(pose_source, str) else list(pose_source)
     if len(specs) != len(seed_list):
         raise InputError(f"pose_source: {len(specs)} specs for {len(seed_list)} seeds")
+    from kinefuse.control.pose_sources import make_pose_source
+
+    for spec in dict.fromkeys(specs):  # bad specs fail here, before any progress output
+        make_pose_source(spec, occlusion)
     per_seed = []
     bar = tqdm(
         total=len(seed_list) * episodes,
