@@ -65,3 +65,40 @@ def test_bad_evaluate_input(tiny_data, tmp_path, capsys):
         from kinefuse.cli.evaluate import _ratios
 
         _ratios("0,1.5")
+
+
+def test_components_separate_the_rotation_and_translation_of_one_refinement(tiny_data, tiny_run, capsys):
+    model, config = ev.load_run(tiny_run)
+    tool = get_tool(config["tool"])
+    res = ev.perframe_components(model, FrameDataset(tiny_data, split="val"), tool, n_frames=3)
+    assert set(res) == {
+        "hypothesis",
+        "refined",
+        "rotation_inverted",
+        "rotation_object_frame",
+        "translation_only",
+    }
+    # translation-only keeps the hypothesis rotation and takes the refined translation
+    assert res["translation_only"]["ang_deg"] == pytest.approx(res["hypothesis"]["ang_deg"])
+    assert res["translation_only"]["pos_cm"] == pytest.approx(res["refined"]["pos_cm"])
+    for k in ("rotation_inverted", "rotation_object_frame"):
+        assert res[k]["pos_cm"] == pytest.approx(res["refined"]["pos_cm"])
+    rc = main(
+        [
+            "evaluate",
+            "--run",
+            str(tiny_run),
+            "--data",
+            str(tiny_data),
+            "--mode",
+            "components",
+            "--split",
+            "val",
+            "--frames",
+            "2",
+            "--json",
+        ]
+    )
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["mode"] == "components" and "translation_only" in out["results"]

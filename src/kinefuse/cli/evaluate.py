@@ -27,7 +27,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="score one trained model on held-out data", description=__doc__)
     p.add_argument("--run", required=True, help="run folder from `kinefuse train`")
     p.add_argument("--data", required=True, help="dataset folder from `kinefuse generate`")
-    p.add_argument("--mode", required=True, choices=("perframe", "sequential"))
+    p.add_argument(
+        "--mode",
+        required=True,
+        choices=("perframe", "sequential", "components"),
+        help="components: which part of one refinement helps (no occlusion; --frames frames)",
+    )
     p.add_argument("--occlusion", default="0,0.1,0.3,0.5,0.7,0.9", help="synthetic occlusion ratios")
     p.add_argument("--split", default="test", choices=("train", "val", "test"), help="default: test")
     p.add_argument("--frames", type=int, default=200, help="per-frame mode: frames scored (default 200)")
@@ -40,7 +45,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from kinefuse.data.dataset import FrameDataset
-    from kinefuse.eval.evaluate import load_run, perframe, sequential
+    from kinefuse.eval.evaluate import load_run, perframe, perframe_components, sequential
     from kinefuse.objects import get_tool
 
     ratios = _ratios(args.occlusion)
@@ -50,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
     frames = FrameDataset(args.data, split=args.split)
     if args.mode == "perframe":
         res = perframe(model, frames, tool, ratios, args.frames, zero, progress=True)
+    elif args.mode == "components":
+        res = perframe_components(model, frames, tool, args.frames, zero, progress=True)
     else:
         res = sequential(model, frames.episodes, tool, ratios, zero, progress=True)
     out = {
@@ -73,6 +80,6 @@ def run(args: argparse.Namespace) -> int:
     )
     for r, m in res.items():
         cells = f"{m['pos_cm']:>8.3f} {m['ang_deg']:>8.2f} {m['add_cm']:>8.3f} {m['adds_cm']:>9.3f}"
-        label = "unref." if r == "hypothesis" else f"{float(r):.0%}"
+        label = "unref." if r == "hypothesis" else r if args.mode == "components" else f"{float(r):.0%}"
         print(f"{label:>6} {cells} {m['adds_auc']:>6.1f}", file=sys.stderr)
     return 0

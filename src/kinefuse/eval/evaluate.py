@@ -76,6 +76,67 @@ def _step_fn(model, tool, zero_modalities=(), bf16: bool = False):
     return step
 
 
+def _perframe_hypotheses(frames, n_frames: int):
+    """(frame dict, T_gt, T_hyp) for up to n_frames evenly spaced frames; frame i's hypothesis is drawn from a
+    generator seeded by (EVAL_SEED, i), so every model and ratio gets the same one."""
+    idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
+    for i in idx:
+        fr = {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in frames[int(i)].items()}
+        T_gt = fr["T_cam_obj"].astype(np.float64)
+        g = torch.Generator().manual_seed(EVAL_SEED * 1_000_003 + int(i))
+        T0 = perturb_pose(torch.as_tensor(T_gt), (1.0, 10.0), (0.002, 0.010), g).numpy()
+        yield fr, T_gt, T0
+
+
+def perframe_components(model, frames, tool, n_frames: int = 64, zero_modalities=(), progress=False) -> dict:
+    """Which part of one refinement iteration helps: the per-frame hypotheses (no occlusion) scored unrefined,
+    refined once, refined with the predicted rotation inverted or applied in the object frame instead of the
+    camera frame, and with the predicted translation only (the hypothesis rotation kept).
+
+    A rotation head that learned nothing makes "refined" worse in angle than "hypothesis" and no convention
+    better; a convention bug shows as "rotation_inverted" or "rotation_object_frame" beating "refined".
+    """
+    from tqdm import tqdm
+
+    keys = ("hypothesis", "refined", "rotation_inverted", "rotation_object_frame", "translation_only")
+    est = {k: [] for k in keys}
+    gt = []
+    for fr, T_gt, T0 in tqdm(
+        _perframe_hypotheses(frames, n_frames),
+        total=min(n_frames, len(frames)),
+        desc="components",
+        disable=not progress,
+        leave=False,
+    ):
+        haptics = fr["haptics"] if model.uses_haptics else None
+        T1 = model.refine(
+            fr["rgb"], fr["depth"], fr["K"], T0, haptics, tool, iterations=1, zero_modalities=zero_modalities
+        )[0]
+        dR = T1[:3, :3] @ T0[:3, :3].T  # the update as applied: camera axes, about the object centre
+        for k, R in (
+            ("hypothesis", T0[:3, :3]),
+            ("refined", T1[:3, :3]),
+            ("rotation_inverted", dR.T @ T0[:3, :3]),
+            ("rotation_object_frame", T0[:3, :3] @ dR),
+            ("translation_only", T0[:3, :3]),
+        ):
+            T = np.eye(4)
+            T[:3, :3] = R
+            T[:3, 3] = T0[:3, 3] if k == "hypothesis" else T1[:3, 3]
+            est[k].append(T)
+        gt.append(T_gt)
+    G = np.stack(gt)
+    return {
+        k: _summary(
+            position_error_cm(E, G),
+            angular_error_deg(E, G, tool.symmetry, tool.axis),
+            add_cm(E, G, tool.model_points),
+            adds_cm(E, G, tool.model_points),
+        )
+        for k, E in ((k, np.stack(v)) for k, v in est.items())
+    }
+
+
 def perframe(
     model,
     frames,
@@ -94,15 +155,16 @@ def perframe(
     """
     from tqdm import tqdm
 
-    idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
     step = _step_fn(model, tool, zero_modalities, bf16)
     est = {r: [] for r in ratios}
     gt, hyp = [], []
-    for i in tqdm(idx, desc="per-frame", disable=not progress, leave=False):
-        fr = {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in frames[int(i)].items()}
-        T_gt = fr["T_cam_obj"].astype(np.float64)
-        g = torch.Generator().manual_seed(EVAL_SEED * 1_000_003 + int(i))
-        T0 = perturb_pose(torch.as_tensor(T_gt), (1.0, 10.0), (0.002, 0.010), g).numpy()
+    for fr, T_gt, T0 in tqdm(
+        _perframe_hypotheses(frames, n_frames),
+        total=min(n_frames, len(frames)),
+        desc="per-frame",
+        disable=not progress,
+        leave=False,
+    ):
         gt.append(T_gt)
         hyp.append(T0)
         for ratio in ratios:
