@@ -53,6 +53,16 @@ def _summary(pos, ang, add, adds) -> dict:
     }
 
 
+def _score(E: np.ndarray, G: np.ndarray, tool) -> dict:
+    """_summary of estimates E against ground truths G (both N,4,4) for `tool`."""
+    return _summary(
+        position_error_cm(E, G),
+        angular_error_deg(E, G, tool.symmetry, tool.axis),
+        add_cm(E, G, tool.model_points),
+        adds_cm(E, G, tool.model_points),
+    )
+
+
 def _step_fn(model, tool, zero_modalities=(), bf16: bool = False):
     """One tracking step: two refinement iterations from T_hyp; a diverged refinement (non-finite, or the
     centre behind the camera, where nothing can be rendered) keeps T_hyp, as the Tracker does."""
@@ -126,15 +136,7 @@ def perframe_components(model, frames, tool, n_frames: int = 64, zero_modalities
             est[k].append(T)
         gt.append(T_gt)
     G = np.stack(gt)
-    return {
-        k: _summary(
-            position_error_cm(E, G),
-            angular_error_deg(E, G, tool.symmetry, tool.axis),
-            add_cm(E, G, tool.model_points),
-            adds_cm(E, G, tool.model_points),
-        )
-        for k, E in ((k, np.stack(v)) for k, v in est.items())
-    }
+    return {k: _score(np.stack(v), G, tool) for k, v in est.items()}
 
 
 def perframe(
@@ -175,12 +177,7 @@ def perframe(
     out = {}
     for ratio, E in [("hypothesis", np.stack(hyp))] + [(r, np.stack(est[r])) for r in ratios]:
         key = ratio if isinstance(ratio, str) else f"{ratio:.1f}"
-        out[key] = _summary(
-            position_error_cm(E, G),
-            angular_error_deg(E, G, tool.symmetry, tool.axis),
-            add_cm(E, G, tool.model_points),
-            adds_cm(E, G, tool.model_points),
-        )
+        out[key] = _score(E, G, tool)
     return out
 
 
