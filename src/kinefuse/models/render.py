@@ -1,6 +1,6 @@
 """Hypothesis rendering: the object alone at a pose hypothesis, straight into a crop window (MuJoCo).
 
-A MuJoCo scene holds only the tool's visual meshes (one per face colour, `kinefuse.objects.mjspec_meshes`) on
+A MuJoCo scene holds only the tool's visual meshes (one per face colour, `objects.mjspec.add_to_spec`) on
 a mocap body, and a camera at the world origin whose axes are OpenCV's (x right, y down, looking along +z), so
 the world frame IS the OpenCV camera frame and `T_cam_obj` is the body pose. Each render sets the camera's
 intrinsics to the crop's K_crop (MuJoCo's `cam_intrinsic` with `cam_sensorsize` = the crop size in pixels, so
@@ -35,7 +35,7 @@ HEADLIGHT_SPECULAR = (0.1, 0.1, 0.1)
 def _build_model(tool, size_px: int):
     import mujoco
 
-    from kinefuse.objects import mjspec_meshes
+    from kinefuse.objects.mjspec import add_to_spec
 
     spec = mujoco.MjSpec()
     spec.modelname = f"hypothesis_{tool.name}"
@@ -53,28 +53,7 @@ def _build_model(tool, size_px: int):
     cam.resolution = [size_px, size_px]
     cam.intrinsic = [float(size_px), float(size_px), 0.0, 0.0]
     body = spec.worldbody.add_body(name=BODY, mocap=True)
-    n_visual = 0
-    for mesh in mjspec_meshes(tool, prefix="hyp_"):
-        if mesh.collision:
-            continue
-        spec.add_mesh(
-            name=mesh.name,
-            uservert=mesh.vertices.ravel().tolist(),
-            userface=mesh.faces.ravel().tolist(),
-            inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,
-        )
-        body.add_geom(
-            name=mesh.name,
-            type=mujoco.mjtGeom.mjGEOM_MESH,
-            meshname=mesh.name,
-            contype=0,
-            conaffinity=0,
-            mass=0.0,
-            density=0.0,
-            rgba=mesh.rgba.tolist(),
-        )
-        n_visual += 1
-    if n_visual == 0:
+    if not add_to_spec(spec, body, tool, prefix="hyp_", collision=False):
         raise InputError(f"tool {tool.name!r}: no visual mesh to render")
     model = spec.compile()
     model.stat.extent = EXTENT_M

@@ -75,13 +75,20 @@ def mjspec_meshes(tool: Tool, prefix: str = "") -> list[MjMesh]:
 
 
 def add_to_spec(
-    spec, body, tool: Tool, prefix: str = "", density: float = 700.0, visual: bool = True
+    spec,
+    body,
+    tool: Tool,
+    prefix: str = "",
+    density: float = 700.0,
+    visual: bool = True,
+    collision: bool = True,
 ) -> list:
     """Add the tool's meshes to `spec` (mujoco.MjSpec) and its geoms to `body` (mujoco.MjsBody).
 
     The body frame is the tool's object frame. Collision geoms (group COLLISION_GROUP) carry the mass with
     `density` kg/m^3 (700: wood/plastic); visual geoms (group VISUAL_GROUP) do not collide and weigh nothing.
-    Add the joint (e.g. `body.add_freejoint()`) yourself.
+    Add the joint (e.g. `body.add_freejoint()`) yourself. visual / collision: add those meshes (a renderer
+    needs only the visual ones).
 
     Returns:
         the added MjsGeom objects, collision geoms first.
@@ -92,7 +99,7 @@ def add_to_spec(
         raise InputError(f"density: must be > 0 kg/m^3, got {density}")
     geoms = []
     for mesh in mjspec_meshes(tool, prefix):
-        if not mesh.collision and not visual:
+        if (mesh.collision and not collision) or (not mesh.collision and not visual):
             continue
         spec.add_mesh(
             name=mesh.name,
