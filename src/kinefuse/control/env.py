@@ -129,6 +129,9 @@ class ToolTipReorientEnv(gym.Env):
         self._dt = 1.0 / (CONTROL_HZ * SUBSTEPS)
         J = self.hand.n_joints
         self._J = J
+        self._finger_joints = [
+            np.array([self.hand.joint_names.index(j) for j in f.joints]) for f in self.hand.fingers
+        ]
         self._tip_local = np.asarray(self.tool.tip_point, dtype=np.float64)
         self._axis_local = np.asarray(self.tool.axis, dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(J,), dtype=np.float32)
@@ -209,7 +212,6 @@ class ToolTipReorientEnv(gym.Env):
         d, b = self.data, self.scene.tool_body
         R, p = d.xmat[b].reshape(3, 3), d.xpos[b]
         self._anchors = (self._tips_world(d) - p) @ R  # tool frame
-        self._grasp_on = True
 
     def _grasp_target(self) -> tuple[np.ndarray, np.ndarray] | None:
         """World pose the grasp pulls the tool to, or None when the grasp is not held."""
@@ -229,11 +231,11 @@ class ToolTipReorientEnv(gym.Env):
             return p.copy(), R.copy()
         return dR @ (p - ca) + cb, dR @ R
 
-    def _step_physics(self, n: int, grasp: bool = True) -> None:
+    def _step_physics(self, n: int) -> None:
         from kinefuse.sim.motions import apply_guide
 
         m, d = self.model, self.data
-        target = self._grasp_target() if grasp else None
+        target = self._grasp_target()
         if target is None:
             d.xfrc_applied[:] = 0.0
         for _ in range(n):
@@ -430,8 +432,7 @@ class ToolTipReorientEnv(gym.Env):
         ctrl = d.ctrl[sc.actuator_ids]
         contact = np.zeros(self.hand.n_fingers)
         h = self.reader.read(d)
-        for i, f in enumerate(self.hand.fingers):
-            idx = [self.hand.joint_names.index(j) for j in f.joints]
+        for i, idx in enumerate(self._finger_joints):
             contact[i] = float(h.contact[idx].max())
         T = self._T_est
         tip, axis = self.tip_and_axis(T)
