@@ -137,18 +137,17 @@ class TrackerSource(PoseSource):
             np.random.default_rng(s) for s in np.random.SeedSequence(self._seed).spawn(2)
         )
         self._ft_sigma = float(self._rng_force.uniform(*C.FT_NOISE_STD_RANGE_N))
-        self._t = 0
-        self._T_cam_palm = env.T_cam_palm()
-        self._tracker.reset(self._T_cam_palm @ env.T_palm_tool())
-        self._tracker.update(*self._frame(env), self._haptics(env), 0.0)
-        self._t = 1
+        self._t = 0  # frames tracked; the env's first estimate (at reset) tracks frame 0
+        T_cam_palm = env.T_cam_palm()
+        self._T_palm_cam = np.linalg.inv(T_cam_palm)
+        self._tracker.reset(T_cam_palm @ env.T_palm_tool())
 
     def estimate(self, env) -> np.ndarray:
-        if self._t == 1 and env._steps == 0:  # right after reset: the first frame is already tracked
-            return np.linalg.inv(self._T_cam_palm) @ self._tracker.T
-        out = self._tracker.update(*self._frame(env), self._haptics(env), self._t / 30.0)
+        from kinefuse.control.env import CONTROL_HZ
+
+        out = self._tracker.update(*self._frame(env), self._haptics(env), self._t / CONTROL_HZ)
         self._t += 1
-        return np.linalg.inv(self._T_cam_palm) @ out.T_cam_obj
+        return self._T_palm_cam @ out.T_cam_obj
 
 
 def make_pose_source(spec, occlusion: float = 0.0) -> PoseSource:
