@@ -256,8 +256,11 @@ class Experiment:
         report["wall_s_total_this_call"] = round(time.time() - t0, 1)
         return report
 
-    def _eval_stage(self, name: str, upstream: str, inputs: dict, fn) -> None:
-        inputs = {"upstream": self.records[upstream]["key"], **inputs}
+    def _eval_stage(self, name: str, upstream: str | None, inputs: dict, fn) -> None:
+        """A stage whose work is `fn() -> dict`, written to result.json; keyed on `inputs` and the upstream
+        stage's key (None: no upstream stage)."""
+        if upstream is not None:
+            inputs = {"upstream": self.records[upstream]["key"], **inputs}
 
         def work(d: Path) -> list[str]:
             from kinefuse.data.io import atomic_write_json
@@ -385,16 +388,14 @@ class Experiment:
         base = {**pkey, "episodes": p.manip_episodes, "max_steps": p.manip_max_steps}
         image = (p.data.get("width", 640), p.data.get("height", 480))
 
-        def work_gt(d: Path) -> list[str]:
-            from kinefuse.data.io import atomic_write_json
-
-            r = evaluate_source(
+        self._eval_stage(
+            "manip-gt",
+            None,
+            {**base, "seeds": list(self.seeds)},
+            lambda: evaluate_source(
                 policy, "gt", 0.0, p.manip_episodes, list(self.seeds), p.manip_max_steps, image, self.progress
-            )
-            atomic_write_json(d / "result.json", r)
-            return ["result.json"]
-
-        self.records["manip-gt"] = self.cache.run("manip-gt", {**base, "seeds": list(self.seeds)}, work_gt)
+            ),
+        )
         for enc in self.manip_encoders():
             for seed in self.seeds:
                 run = self.run_dir(f"{enc}-s{seed}")
@@ -417,18 +418,11 @@ class Experiment:
                     },
                 )
         cms, degs, n_ep = p.manip_tolerance
-
-        def work_tol(d: Path) -> list[str]:
-            from kinefuse.data.io import atomic_write_json
-
-            tol = tolerance_grid(policy, cms, degs, n_ep, 1, p.manip_max_steps, self.progress)
-            atomic_write_json(d / "result.json", tol)
-            return ["result.json"]
-
-        self.records["manip-tolerance"] = self.cache.run(
+        self._eval_stage(
             "manip-tolerance",
+            None,
             {**pkey, "grid": [list(cms), list(degs), n_ep], "max_steps": p.manip_max_steps},
-            work_tol,
+            lambda: tolerance_grid(policy, cms, degs, n_ep, 1, p.manip_max_steps, self.progress),
         )
 
 
