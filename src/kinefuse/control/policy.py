@@ -82,12 +82,10 @@ def _build_policy(env_or_spaces, net_arch, log_std_init):
 
 
 def save_policy(policy, out: Path, meta: dict) -> None:
-    from safetensors.torch import save_file
+    from kinefuse.train.checkpoint import save_weights
 
     out.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
-    with atomic_output(out / "policy.safetensors") as tmp:
-        save_file(state, str(tmp))
+    save_weights(out / "policy.safetensors", policy)
     atomic_write_json(out / "policy.json", meta)
 
 
@@ -206,11 +204,10 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
         }
 
     def checkpoint(steps: int) -> None:
-        from safetensors.torch import save_file
+        from kinefuse.train.checkpoint import save_weights
 
         state_dir.mkdir(parents=True, exist_ok=True)
-        with atomic_output(state_dir / "policy.safetensors") as tmp:
-            save_file({k: v.detach().contiguous() for k, v in model.policy.state_dict().items()}, str(tmp))
+        save_weights(state_dir / "policy.safetensors", model.policy)
         with atomic_output(state_dir / "optimizer.pt") as tmp:
             torch.save(model.policy.optimizer.state_dict(), tmp)
         with atomic_output(out / "curve.jsonl") as tmp:

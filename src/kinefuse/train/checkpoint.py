@@ -47,12 +47,17 @@ def git_revision() -> str:
         return "unknown"
 
 
+def save_weights(path: Path, module: torch.nn.Module) -> None:
+    """Write `module`'s state dict to `path` as safetensors (CPU tensors), atomically."""
+    state = {k: v.detach().contiguous().cpu() for k, v in module.state_dict().items()}
+    with atomic_output(path) as tmp:
+        save_file(state, tmp)
+
+
 def save_model(run_dir: Path, model: torch.nn.Module, config: dict) -> None:
     """Write `model.safetensors` and `config.json` (atomically, weights first)."""
-    state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
     Path(run_dir).mkdir(parents=True, exist_ok=True)
-    with atomic_output(Path(run_dir) / MODEL_FILE) as tmp:
-        save_file(state, tmp)
+    save_weights(Path(run_dir) / MODEL_FILE, model)
     atomic_write_json(Path(run_dir) / CONFIG_FILE, config)
 
 
