@@ -72,8 +72,8 @@ def evaluate_source(
         raise InputError(f"pose_source: {len(specs)} specs for {len(seed_list)} seeds")
     from kinefuse.control.pose_sources import make_pose_source
 
-    for spec in dict.fromkeys(specs):  # bad specs fail here, before any progress output
-        make_pose_source(spec, occlusion)
+    # built once per spec (a tracker is loaded once), so a bad spec fails before any progress output
+    sources = {spec: make_pose_source(spec, occlusion) for spec in dict.fromkeys(specs)}
     per_seed = []
     bar = tqdm(
         total=len(seed_list) * episodes,
@@ -82,7 +82,7 @@ def evaluate_source(
         leave=False,
     )
     for seed, spec in zip(seed_list, specs, strict=True):
-        env = ToolTipReorientEnv(spec, occlusion=occlusion, max_steps=max_steps, image_size=image_size)
+        env = ToolTipReorientEnv(sources[spec], max_steps=max_steps, image_size=image_size)
         try:
             eps = []
             for e in range(episodes):
