@@ -8,6 +8,7 @@ case, which the models are trained for by force-channel dropout.
 
 from __future__ import annotations
 
+import numbers
 import warnings
 from collections import deque
 from dataclasses import dataclass
@@ -31,6 +32,67 @@ class HapticStreamWarning(UserWarning):
 def _finite(name: str, a: np.ndarray) -> None:
     if not np.all(np.isfinite(a)):
         raise TrackerInputError(f"{name}: contains NaN or Inf")
+
+
+def _describe(x) -> str:
+    """A short description of a bad value for an error message: its type, and the value when it is small."""
+    text = repr(x)
+    return type(x).__name__ + (f" {text}" if len(text) <= 40 else "")
+
+
+def _float_array(name: str, x, what: str) -> np.ndarray:
+    """`x` as a float64 array, or TrackerInputError naming the input (strings, ragged lists, None...)."""
+    if isinstance(x, str | bytes) or x is None:
+        raise TrackerInputError(f"{name}: expected {what}, got {_describe(x)}")
+    try:
+        return np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TrackerInputError(f"{name}: expected {what}, got {_describe(x)}") from None
+
+
+def check_seconds(name: str, value) -> float:
+    """A finite time in seconds: a real number (int, float, a numpy scalar; not bool, str or an array)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
+        value = value.item()
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise TrackerInputError(f"{name}: expected a number of seconds, got {_describe(value)}")
+    t = float(value)
+    if not np.isfinite(t):
+        raise TrackerInputError(f"{name}: {value!r} is not finite")
+    return t
+
+
+def check_iterations(iterations) -> int:
+    """Refinement passes per frame: an integer >= 1 (2.7 is refused, not truncated)."""
+    if isinstance(iterations, bool | np.bool_) or not isinstance(iterations, numbers.Integral):
+        raise TrackerInputError(f"iterations: expected an integer >= 1, got {_describe(iterations)}")
+    if iterations < 1:
+        raise TrackerInputError(f"iterations: expected an integer >= 1, got {iterations}")
+    return int(iterations)
+
+
+def check_image_hw(image_hw) -> tuple[int, int]:
+    """(H, W) of the camera's images: two integers >= 1."""
+    try:
+        hw = tuple(image_hw)
+    except TypeError:
+        raise TrackerInputError(f"image_hw: expected (H, W), got {_describe(image_hw)}") from None
+    if len(hw) != 2 or not all(
+        isinstance(v, numbers.Integral) and not isinstance(v, bool | np.bool_) and v >= 1 for v in hw
+    ):
+        raise TrackerInputError(f"image_hw: expected (H, W), two integers >= 1, got {image_hw!r}")
+    return int(hw[0]), int(hw[1])
+
+
+def check_principal_point(K: np.ndarray, hw: tuple[int, int], source: str = "image") -> None:
+    """The principal point (cx, cy) of K must lie inside the H x W image."""
+    cx, cy = float(K[0, 2]), float(K[1, 2])
+    H, W = hw
+    if not (0 <= cx <= W and 0 <= cy <= H):
+        raise TrackerInputError(
+            f"K: principal point (cx, cy) = ({cx:g}, {cy:g}) lies outside the {W}x{H} {source} "
+            "(intrinsics of another resolution?)"
+        )
 
 
 def check_rgb(rgb: np.ndarray, hw: tuple[int, int] | None = None) -> np.ndarray:
@@ -73,7 +135,7 @@ def check_depth(depth_m: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
 
 def check_pose(name: str, T: np.ndarray, atol: float = 1e-4) -> np.ndarray:
     """A 4x4 rigid transform with an orthonormal rotation (det +1) and last row 0 0 0 1."""
-    a = np.asarray(T, dtype=np.float64)
+    a = _float_array(name, T, "a 4x4 pose")
     if a.shape != (4, 4):
         raise TrackerInputError(f"{name}: expected a 4x4 pose, got shape {a.shape}")
     _finite(name, a)
@@ -85,14 +147,37 @@ def check_pose(name: str, T: np.ndarray, atol: float = 1e-4) -> np.ndarray:
     return a
 
 
-def check_K(K: np.ndarray) -> np.ndarray:
-    """A 3x3 pinhole intrinsic matrix with positive focal lengths."""
-    a = np.asarray(K, dtype=np.float64)
+def check_pose_in_front(name: str, T: np.ndarray) -> np.ndarray:
+    """A valid pose (check_pose) whose centre lies in front of the camera (t_z > MIN_DEPTH_M)."""
+    from kinefuse.models.crops import MIN_DEPTH_M
+
+    a = check_pose(name, T)
+    if a[2, 3] <= MIN_DEPTH_M:
+        raise TrackerInputError(
+            f"{name}: the tool's centre is at z = {a[2, 3]:.3f} m, behind the camera (z must be > "
+            f"{MIN_DEPTH_M * 1000:g} mm; a pose of the camera in the tool frame? invert it)"
+        )
+    return a
+
+
+def check_K(K: np.ndarray, hw: tuple[int, int] | None = None) -> np.ndarray:
+    """A 3x3 pinhole intrinsic matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with positive focal lengths and a
+    non-negative principal point; with `hw`, the principal point must also lie inside the H x W image."""
+    a = _float_array("K", K, "3x3 intrinsics")
     if a.shape != (3, 3):
         raise TrackerInputError(f"K: expected 3x3 intrinsics, got shape {a.shape}")
     _finite("K", a)
-    if a[0, 0] <= 0 or a[1, 1] <= 0 or not np.allclose(a[2], [0, 0, 1]):
-        raise TrackerInputError("K: expected positive fx, fy and last row 0 0 1")
+    if a[0, 0] <= 0 or a[1, 1] <= 0 or a[1, 0] != 0 or not np.allclose(a[2], [0, 0, 1]):
+        raise TrackerInputError(
+            "K: expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with positive fx, fy and last row 0 0 1"
+        )
+    if a[0, 2] < 0 or a[1, 2] < 0:
+        raise TrackerInputError(
+            f"K: principal point (cx, cy) = ({a[0, 2]:g}, {a[1, 2]:g}) is negative; it is in pixels from the "
+            "image's top-left corner"
+        )
+    if hw is not None:
+        check_principal_point(a, hw)
     return a
 
 
@@ -125,7 +210,12 @@ class HapticRecord:
         }
         out = {}
         for name, shape in shapes.items():
-            a = np.asarray(getattr(self, name))
+            try:
+                a = np.asarray(getattr(self, name))
+            except (TypeError, ValueError):
+                got = _describe(getattr(self, name))
+                msg = f"haptics.{name}: expected an array of shape {shape}, got {got}"
+                raise TrackerInputError(msg) from None
             if a.shape != shape:
                 raise TrackerInputError(f"haptics.{name}: expected shape {shape}, got {a.shape}")
             if a.dtype.kind not in "biuf":
@@ -186,7 +276,11 @@ class HapticHistory:
 
 
 class TimestampCheck:
-    """Timestamps (s) must be finite and strictly increasing."""
+    """Timestamps (s) must be finite numbers, strictly increasing.
+
+    `check` validates without advancing the clock and `commit` advances it, so that a frame refused for any
+    reason does not consume its timestamp; calling the object does both.
+    """
 
     def __init__(self) -> None:
         self.last: float | None = None
@@ -194,11 +288,16 @@ class TimestampCheck:
     def reset(self) -> None:
         self.last = None
 
-    def __call__(self, timestamp: float) -> float:
-        t = float(timestamp)
-        if not np.isfinite(t):
-            raise TrackerInputError(f"timestamp: {timestamp!r} is not finite")
+    def check(self, timestamp: float) -> float:
+        t = check_seconds("timestamp", timestamp)
         if self.last is not None and t <= self.last:
             raise TrackerInputError(f"timestamp: {t:.6f} s is not after the previous {self.last:.6f} s")
-        self.last = t
+        return t
+
+    def commit(self, t: float) -> None:
+        self.last = float(t)
+
+    def __call__(self, timestamp: float) -> float:
+        t = self.check(timestamp)
+        self.commit(t)
         return t

@@ -5,7 +5,8 @@
     out = tracker.update(rgb, depth_m, HapticRecord(...), timestamp_s)
     out.T_cam_obj, out.iterations, out.timings_ms
 
-Every input is validated (`kinefuse.track.inputs`); a bad one raises `TrackerInputError` naming it. A haptic
+Every input is validated (`kinefuse.track.inputs`); a bad one raises `TrackerInputError` naming it, before any
+state changes (a refused frame does not consume its timestamp, so the corrected frame can be sent). A haptic
 stream that stops degrades to zeros with ft_available = 0 and a warning. The tracker never returns a NaN pose:
 if a refinement produces a non-finite or implausible pose it keeps the previous estimate and says so in
 `TrackResult.status`.
@@ -25,9 +26,13 @@ from kinefuse.track.inputs import (
     TimestampCheck,
     TrackerInputError,
     check_depth,
+    check_image_hw,
+    check_iterations,
     check_K,
-    check_pose,
+    check_pose_in_front,
+    check_principal_point,
     check_rgb,
+    check_seconds,
 )
 
 # A refined pose that moved more than this in one frame is implausible at camera rate (a diverged step).
@@ -63,9 +68,10 @@ class Tracker:
         model: a trained `kinefuse.models.Refiner`.
         tool: the `kinefuse.objects.Tool` being tracked (or a built-in tool name).
         hand: the `kinefuse.hand.HandSpec` whose joints the haptic records list (None: our hand).
-        K: 3x3 camera intrinsics (px) of the colour image (depth aligned to it).
-        image_hw: (H, W) of the images; None = taken from the principal point (2 cx + 1, 2 cy + 1).
-        iterations: refinement passes per frame (the paper: 2).
+        K: 3x3 camera intrinsics (px) of the colour image (depth aligned to it); the principal point must lie
+            inside the image.
+        image_hw: (H, W) of the images; None = taken from the first frame (every later frame must match).
+        iterations: refinement passes per frame, an integer >= 1 (the paper: 2).
         bf16: bfloat16 autocast of the network; None = where it measurably helps: on CUDA, and on CPUs with
             AMX/AVX512-BF16 for models of width >= 256 (paper preset: 2.2x; cpu preset: no gain, see
             docs/benchmarks.md).
@@ -82,11 +88,9 @@ class Tracker:
         self.model = model.eval()
         self.tool = get_tool(tool) if isinstance(tool, str) else tool
         self.hand = hand if hand is not None else load_hand()
-        self.K = check_K(K)
-        if image_hw is None:
-            image_hw = (int(round(2 * self.K[1, 2] + 1)), int(round(2 * self.K[0, 2] + 1)))
-        self.image_hw = tuple(int(v) for v in image_hw)
-        self.iterations = int(iterations)
+        self.image_hw = None if image_hw is None else check_image_hw(image_hw)
+        self.K = check_K(K, self.image_hw)
+        self.iterations = check_iterations(iterations)
         if bf16 is None:
             from kinefuse.train.trainer import cpu_has_bf16
 
@@ -115,8 +119,8 @@ class Tracker:
         return cls(model, tool if tool is not None else config["tool"], hand, K, **kw)
 
     def reset(self, T_cam_obj: np.ndarray) -> None:
-        """Start a new track at a known pose (4x4, the tool in the camera frame, m)."""
-        self.T = check_pose("T_cam_obj", T_cam_obj).copy()
+        """Start a new track at a known pose (4x4, the tool in the camera frame, m; in front of it)."""
+        self.T = check_pose_in_front("T_cam_obj", T_cam_obj).copy()
         self.history.reset()
         self.clock.reset()
         self._last_haptic_t = None
@@ -136,16 +140,40 @@ class Tracker:
             rgb: HxWx3 uint8 colour image; depth_m: HxW float depth in metres aligned to it (0 = invalid).
             haptics: this step's HapticRecord, or None when none arrived (sensor failure).
             timestamp: the frame's time (s), strictly increasing.
-            haptics_timestamp: when the haptic record was measured (s); a record older than 0.1 s is stale.
+            haptics_timestamp: when the haptic record was measured (s); a record older than 0.1 s is stale,
+                one more than 0.1 s after the frame is refused.
             return_attention: also return the attention shares of the heads.
+
+        Raises:
+            TrackerInputError: naming the bad input; nothing of the tracker's state has changed then.
         """
         if self.T is None:
             raise TrackerInputError("update: call reset(T_cam_obj) first")
         t0 = time.perf_counter()
-        t = self.clock(timestamp)
+        # validate everything first: a refused frame changes nothing (clock, image size, haptic history)
+        t = self.clock.check(timestamp)
         rgb = check_rgb(rgb, self.image_hw)
-        depth_m = check_depth(depth_m, self.image_hw)
-        age = 0.0 if haptics_timestamp is None else t - float(haptics_timestamp)
+        hw = self.image_hw if self.image_hw is not None else rgb.shape[:2]
+        if self.image_hw is None:
+            check_principal_point(self.K, hw, source="first frame's image")
+        depth_m = check_depth(depth_m, hw)
+        if haptics is not None and not isinstance(haptics, HapticRecord):
+            raise TrackerInputError(
+                "haptics: expected a HapticRecord(joint_pos, joint_vel, contact, force, ft_available) or "
+                f"None, got {type(haptics).__name__}"
+            )
+        age = 0.0
+        if haptics_timestamp is not None:
+            age = t - check_seconds("haptics_timestamp", haptics_timestamp)
+            if age < -self.history.stale_after_s:
+                raise TrackerInputError(
+                    f"haptics_timestamp: {t - age:.6f} s is {-age:.3f} s after the frame's timestamp "
+                    f"{t:.6f} s (another clock?)"
+                )
+        if haptics is not None:
+            haptics = haptics.check(self.hand.n_joints)
+        self.clock.commit(t)
+        self.image_hw = tuple(hw)
         window = self.history.push(haptics, age)
         t1 = time.perf_counter()
         parts: dict[str, list[float]] = {}
