@@ -65,5 +65,6 @@ def test_shipped_checkpoints_load_into_trackers():
     K = np.array([[615.0, 0, 319.5], [0, 615.0, 239.5], [0, 0, 1]])
     for name, haptic in (("vonly-cpu", False), ("kinefuse-cpu", True)):
         trk = Tracker.from_run(name, K=K)
-        assert trk.model.uses_haptics is haptic and trk.model.cfg.crop_px == 64 and trk.image_hw == (480, 640)
+        assert trk.model.uses_haptics is haptic and trk.model.cfg.crop_px == 64
+        assert trk.image_hw is None  # taken from the first frame
         assert (pretrained(name) / "config.json").is_file()
