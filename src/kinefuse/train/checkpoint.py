@@ -13,10 +13,13 @@ A run folder holds (DESIGN.md, "Files"):
 from __future__ import annotations
 
 import json
+import pickle
 import subprocess
+import zipfile
 from pathlib import Path
 
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from kinefuse.data.io import atomic_output, atomic_write_json, file_sha256
@@ -67,9 +70,23 @@ def load_config(run_dir: Path) -> dict:
     if not path.is_file():
         raise InputError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: broken JSON ({exc})") from exc
+        config = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: broken JSON ({exc})") from None
+    if not isinstance(config, dict):
+        raise InputError(f"{path}: expected a JSON object, got {type(config).__name__}")
+    return config
+
+
+def read_weights(path: Path) -> dict[str, torch.Tensor]:
+    """The tensors of a safetensors file; a garbage, truncated or empty file is an InputError naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such weights file")
+    try:
+        return load_file(path)
+    except (SafetensorError, OSError) as exc:
+        raise InputError(f"{path}: not a readable safetensors file, corrupt or truncated ({exc})") from None
 
 
 def load_weights(run_dir: Path, model: torch.nn.Module, strict: bool = True) -> None:
@@ -77,7 +94,12 @@ def load_weights(run_dir: Path, model: torch.nn.Module, strict: bool = True) -> 
     path = Path(run_dir) / MODEL_FILE
     if not path.is_file():
         raise InputError(f"{run_dir}: no {MODEL_FILE}")
-    missing, unexpected = model.load_state_dict(load_file(path), strict=strict)
+    try:
+        missing, unexpected = model.load_state_dict(read_weights(path), strict=strict)
+    except RuntimeError as exc:  # missing, unexpected or mis-shaped tensors
+        first = str(exc).strip().splitlines()
+        why = " ".join(line.strip() for line in first[:2])[:200]
+        raise InputError(f"{path}: weights do not match the model in config.json ({why})") from None
     if strict and (missing or unexpected):  # pragma: no cover - load_state_dict raises first when strict
         raise InputError(f"{path}: weights do not match the model")
 
@@ -101,13 +123,30 @@ def save_train_state(run_dir: Path, step: int, state: dict) -> None:
 
 
 def load_train_state(run_dir: Path) -> dict | None:
-    """Read `train_state.pt` with `weights_only=True`; None when the run has no complete checkpoint yet."""
+    """Read `train_state.pt` with `weights_only=True`; None when the run has no complete checkpoint yet.
+
+    Raises:
+        InputError: a corrupt, truncated or foreign `train_state.pt` or `checkpoint.json`, naming the file.
+    """
     run_dir = Path(run_dir)
     if not (run_dir / POINTER_FILE).is_file() or not (run_dir / STATE_FILE).is_file():
         return None
-    state = torch.load(run_dir / STATE_FILE, map_location="cpu", weights_only=True)
-    pointer = json.loads((run_dir / POINTER_FILE).read_text())
-    if int(state.get("step", -1)) != int(pointer["step"]):
+    path = run_dir / STATE_FILE
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, EOFError, OSError, RuntimeError, KeyError, zipfile.BadZipFile) as exc:
+        why = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+        raise InputError(
+            f"{path}: corrupt or truncated training state ({why}); delete it to start over"
+        ) from None
+    if not isinstance(state, dict) or "step" not in state:
+        raise InputError(f"{path}: not a kinefuse training state (no step)")
+    try:
+        pointer = json.loads((run_dir / POINTER_FILE).read_text())
+        pointer_step = int(pointer["step"])
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{run_dir / POINTER_FILE}: corrupt checkpoint pointer ({exc})") from None
+    if int(state.get("step", -1)) != pointer_step:
         raise InputError(
             f"{run_dir}: {STATE_FILE} is at step {state.get('step')}, pointer says {pointer['step']}"
         )
