@@ -33,7 +33,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, default=4, help="frames on the contact sheet (default 4)")
     s = cmds.add_parser("stats", help="counts, motion ranges, visibility, contacts, forces, drops")
     s.add_argument("dir", help="dataset folder")
-    s.add_argument("--verify", action="store_true", help="also check the manifest's checksums")
+    s.add_argument(
+        "--verify",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="check every file's sha256 against the manifest first (default; --no-verify skips it)",
+    )
     s.add_argument("--json", action="store_true", help="machine-readable figures on stdout")
     s = cmds.add_parser("check", help="verify checksums and validate every episode file")
     s.add_argument("dir", help="dataset folder")

@@ -5,6 +5,11 @@ image; each worker process opens the HDF5 files it needs on first use and keeps 
 them open. Nothing but one frame's images and the episode's small per-frame arrays (joint state, poses: ~100
 kB) is ever in memory.
 
+What is read is verified first: the sha256 of every episode file the dataset serves (those of its split) is
+checked against the dataset's manifest when it is opened, so a corrupt or modified file (a flipped byte in an
+image included) is refused before a training step or an evaluation runs (~1 s per GB). Episode files given
+directly, without a manifest, have no checksum to compare with; their layout is checked when they are opened.
+
 Splits come from the manifest (or each file's `split` attribute): "train", "val", "test"; `kinefuse generate`
 derives the three splits from disjoint seed streams, so test episodes never share a seed with training ones.
 """
@@ -33,7 +38,8 @@ class FrameDataset(torch.utils.data.Dataset):
         split: "train", "val", "test", or None for every episode.
         tau: haptic history length (camera-rate steps).
         max_open_files: HDF5 files each process keeps open (least recently used are closed).
-        verify: check the manifest's sha256 checksums before use (reads every file once).
+        verify: check the sha256 checksums of the selected episodes against the manifest before use (reads
+            each of their files once); False skips it.
 
     Items (dicts of tensors; floats are float32, as models use):
         rgb (H, W, 3) uint8; depth (H, W) float32 m (0 = invalid); mask (H, W) uint8 0/1;
@@ -49,7 +55,7 @@ class FrameDataset(torch.utils.data.Dataset):
         split: str | None = "train",
         tau: int = TAU,
         max_open_files: int = 8,
-        verify: bool = False,
+        verify: bool = True,
     ):
         if split is not None and split not in S.SPLITS:
             raise InputError(f"split: {split!r} is not one of {', '.join(S.SPLITS)} (or None for all)")
@@ -63,10 +69,14 @@ class FrameDataset(torch.utils.data.Dataset):
             raise InputError("source: no dataset folder or episode file given")
         records: list[dict] = []
         for src in sources:
-            records.extend(_records(Path(src), verify))
+            records.extend(_records(Path(src)))
         self.episodes = [r for r in records if split is None or r["split"] == split]
         if not self.episodes:
             raise InputError(f"source: no episodes in split {split!r} under {', '.join(map(str, sources))}")
+        if verify:
+            for r in self.episodes:
+                if "sha256" in r:  # listed in a manifest
+                    io.check_episode_files(r["path"].parent, [r])
         self._offsets = np.cumsum([0] + [r["frames"] for r in self.episodes])
         self._readers: OrderedDict[Path, io.EpisodeReader] = OrderedDict()
         self._pid = os.getpid()
@@ -141,10 +151,10 @@ class FrameDataset(torch.utils.data.Dataset):
             pass
 
 
-def _records(src: Path, verify: bool) -> list[dict]:
+def _records(src: Path) -> list[dict]:
     """Episode records (with an absolute `path`) of a dataset folder or a single episode file."""
     if src.is_dir():
-        manifest = io.check_manifest(src, checksums=True) if verify else io.read_manifest(src)
+        manifest = io.read_manifest(src)
         out = []
         for e in manifest["episodes"]:
             p = src / e["file"]

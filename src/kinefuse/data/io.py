@@ -18,7 +18,8 @@ import hashlib
 import json
 import os
 import secrets
-from collections.abc import Iterator
+import tempfile
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -94,6 +95,33 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
     """Write `obj` as indented JSON to `path` atomically."""
     atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode("utf-8"))
+
+
+def check_output_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
+    """Check that `path` can be (or already is) a writable output folder; creates nothing.
+
+    The folder itself, or its nearest existing parent when it does not exist yet, must be a folder in which a
+    file can be created (probed with a temporary file, so that read-only mounts are caught too).
+
+    Raises:
+        InputError: `flag` and the path, with the problem: an existing file, a file among the parents, or a
+            folder that is not writable.
+    """
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{flag} {out}: exists and is not a folder")
+    base = out
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        raise InputError(f"{flag} {out}: {base} is a file, not a folder")
+    try:
+        with tempfile.NamedTemporaryFile(dir=base, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        what = "folder" if base == out else f"parent folder {base}"
+        raise InputError(f"{flag} {out}: {what} is not writable ({exc.strerror})") from None
+    return out
 
 
 def file_sha256(path: str | os.PathLike) -> str:
@@ -359,7 +387,11 @@ def scan_episode(path: Path) -> dict:
     """Open one episode (metadata only), hash it, and return its manifest record."""
     with EpisodeReader(path) as r:
         attrs, n = r.attrs, r.n_frames
-    return episode_record(path, attrs, n, file_sha256(path))
+    try:
+        digest = file_sha256(path)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the episode file ({exc.strerror})") from None
+    return episode_record(path, attrs, n, digest)
 
 
 def write_manifest(
@@ -377,13 +409,18 @@ def write_manifest(
         complete: False while `kinefuse generate` is still running (the manifest then doubles as its journal).
     """
     root = Path(root)
+    if not root.is_dir():
+        raise InputError(f"{root}: no such dataset folder")
     if records is None:
         records = [scan_episode(p) for p in list_episode_files(root)]
     if generate_args is None and (root / MANIFEST_NAME).is_file():
         with contextlib.suppress(InputError):
             generate_args = read_manifest(root).get("generate_args")
     manifest = build_manifest(records, generate_args, complete)
-    atomic_write_json(root / MANIFEST_NAME, manifest)
+    try:
+        atomic_write_json(root / MANIFEST_NAME, manifest)
+    except OSError as exc:  # a read-only dataset, a full disk
+        raise InputError(f"{root}: cannot write {MANIFEST_NAME} ({exc.strerror or exc})") from None
     return manifest
 
 
@@ -419,6 +456,33 @@ def read_manifest(root: str | os.PathLike) -> dict:
     return manifest
 
 
+def check_episode_files(root: str | os.PathLike, entries: Iterable[dict], checksums: bool = True) -> None:
+    """Check that each manifest entry's file exists with the recorded size and (when `checksums`) sha256.
+
+    This is what `FrameDataset` runs on the episodes it serves: a flipped byte anywhere in a file (image data
+    included) changes its sha256; about 1 s per GB read (docs/dataset.md).
+
+    Raises:
+        InputError: naming the first file that does not match.
+    """
+    root = Path(root)
+    for e in entries:
+        p = root / e["file"]
+        if not p.is_file():
+            raise InputError(f"{p}: listed in the manifest but missing")
+        if p.stat().st_size != e["bytes"]:
+            raise InputError(f"{p}: size {p.stat().st_size} B differs from the manifest ({e['bytes']} B)")
+        try:
+            digest = file_sha256(p) if checksums else None
+        except OSError as exc:
+            raise InputError(f"{p}: cannot read the episode file ({exc.strerror})") from None
+        if checksums and digest != e["sha256"]:
+            raise InputError(
+                f"{p}: sha256 differs from the manifest (modified or corrupt file; `kinefuse data check` "
+                "names every problem, `kinefuse data index` accepts a deliberate change)"
+            )
+
+
 def check_manifest(root: str | os.PathLike, checksums: bool = True) -> dict:
     """Check that a dataset folder matches its manifest; return the manifest.
 
@@ -434,14 +498,7 @@ def check_manifest(root: str | os.PathLike, checksums: bool = True) -> dict:
     if not manifest.get("complete", False):
         raise InputError(f"{where}: incomplete dataset (generation was interrupted; rerun it with --resume)")
     listed = {e["file"] for e in manifest["episodes"]}
-    for e in manifest["episodes"]:
-        p = root / e["file"]
-        if not p.is_file():
-            raise InputError(f"{p}: listed in the manifest but missing")
-        if p.stat().st_size != e["bytes"]:
-            raise InputError(f"{p}: size {p.stat().st_size} B differs from the manifest ({e['bytes']} B)")
-        if checksums and file_sha256(p) != e["sha256"]:
-            raise InputError(f"{p}: sha256 differs from the manifest (modified or corrupt file)")
+    check_episode_files(root, manifest["episodes"], checksums)
     for p in list_episode_files(root):
         if p.name not in listed:
             raise InputError(f"{p}: episode file not listed in the manifest")

@@ -22,11 +22,12 @@ AXIS_LENGTH_M = 0.04  # (m) length of the drawn tool axes
 AXIS_COLOURS_RGB = ((230, 40, 40), (40, 200, 40), (40, 90, 255))  # x, y, z
 
 
-def resolve_episode(root: str | os.PathLike, episode: str | int | None) -> Path:
+def resolve_episode(root: str | os.PathLike, episode: str | int | None, verify: bool = True) -> Path:
     """The episode file for `episode` in dataset folder `root`.
 
     `episode` is a position in the manifest's episode list (int or digits), an episode id ("test_00002") or a
-    file name; `root` may also be an episode file itself (then `episode` must be None or 0).
+    file name; `root` may also be an episode file itself (then `episode` must be None or 0). With `verify`,
+    the file's sha256 is checked against the manifest (a corrupt or modified file is refused).
     """
     root = Path(root)
     if root.is_file():
@@ -42,11 +43,29 @@ def resolve_episode(root: str | os.PathLike, episode: str | int | None) -> Path:
         k = int(key)
         if not 0 <= k < len(eps):
             raise InputError(f"--episode: {k} out of range (the dataset has {len(eps)} episodes)")
-        return root / eps[k]["file"]
-    for e in eps:
-        if key in (e["file"], e.get("episode_id"), Path(e["file"]).stem):
-            return root / e["file"]
-    raise InputError(f"--episode: no episode {key!r} in {root}")
+        entry = eps[k]
+    else:
+        entry = next((e for e in eps if key in (e["file"], e.get("episode_id"), Path(e["file"]).stem)), None)
+        if entry is None:
+            raise InputError(f"--episode: no episode {key!r} in {root}")
+    io.check_episode_files(root, [entry], checksums=verify)
+    return root / entry["file"]
+
+
+def _checked_lowdim(r: io.EpisodeReader) -> dict[str, np.ndarray]:
+    """The reader's small per-frame arrays, validated against the schema (an episode file given without a
+    manifest has no checksum, so what is drawn is checked instead)."""
+    low = r.lowdim()
+    dims: dict[str, int] = {}
+    for key, a in {**low, S.K: r.K, S.T_CAM_PALM: r.T_cam_palm}.items():
+        S.validate_array(key, a, dims, str(r.path))
+    return low
+
+
+def _checked_image(r: io.EpisodeReader, key: str, t: int) -> np.ndarray:
+    a = r.image(key, t)
+    S.validate_array(key, a[None], {"T": 1, "H": r.height, "W": r.width}, f"{r.path} frame {t}")
+    return a
 
 
 def axes_pixels(K: np.ndarray, T_cam_obj: np.ndarray, length_m: float = AXIS_LENGTH_M) -> np.ndarray | None:
@@ -85,8 +104,8 @@ def contact_sheet(path: Path, out: Path, n_frames: int = 4) -> None:
     with io.EpisodeReader(path) as r:
         T = r.n_frames
         ts = np.unique(np.linspace(0, T - 1, min(n_frames, T)).round().astype(int))
-        K, low, attrs = r.K, r.lowdim(), r.attrs
-        imgs = [(t, r.image(S.RGB, t), r.image(S.DEPTH, t), r.image(S.MASK, t)) for t in ts]
+        K, low, attrs = r.K, _checked_lowdim(r), r.attrs
+        imgs = [tuple([t] + [_checked_image(r, k, t) for k in (S.RGB, S.DEPTH, S.MASK)]) for t in ts]
     n = len(imgs)
     fig = plt.figure(figsize=(4 * n, 13), dpi=80)
     gs = GridSpec(6, n, figure=fig, height_ratios=[1, 1, 1, 0.8, 0.8, 0.8])
@@ -153,7 +172,7 @@ def video(path: Path, out: Path) -> None:
     import cv2
 
     with io.EpisodeReader(path) as r, io.atomic_output(out) as tmp:
-        K, low = r.K, r.lowdim()
+        K, low = r.K, _checked_lowdim(r)
         fps = float(r.attrs[S.ATTR_FPS])
         writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (r.width, r.height))
         if not writer.isOpened():

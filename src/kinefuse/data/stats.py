@@ -1,6 +1,7 @@
 """`dataset_stats`: what a dataset folder holds (counts, motion ranges, visibility, contacts, forces, drops).
 
-Reads only the manifest and each episode's small per-frame arrays (never an image): quick on any size.
+Reads the manifest and each episode's small per-frame arrays (never an image), after checking every file's
+sha256 against the manifest (~1 s per GB; `verify=False` skips it).
 """
 
 from __future__ import annotations
@@ -129,12 +130,12 @@ class _Acc:
         }
 
 
-def dataset_stats(root: str | os.PathLike, verify: bool = False) -> dict:
+def dataset_stats(root: str | os.PathLike, verify: bool = True) -> dict:
     """Figures of a dataset folder, for all episodes and per split.
 
     Args:
         root: dataset folder (with manifest.json).
-        verify: also check the manifest's checksums (reads every file once).
+        verify: check every file's sha256 against the manifest first (reads every file once).
 
     Returns:
         {"root", "generate_args", "all": {...}, "train": {...}, "val": {...}, "test": {...}} where each split
