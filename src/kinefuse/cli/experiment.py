@@ -34,8 +34,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from kinefuse.data.io import check_output_dir
     from kinefuse.eval.experiment import run_experiment
 
+    check_output_dir(args.out)
     encoders = tuple(e for e in args.encoders.split(",") if e)
     if args.with_manipulation:
         from kinefuse.control.policy import resolve_policy

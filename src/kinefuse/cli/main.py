@@ -1,14 +1,33 @@
 """`kinefuse` console script: parses arguments and dispatches to one module per subcommand.
 
 Each subcommand module defines `add_parser(subparsers)` and `run(args) -> int`. Bad input raises
-`kinefuse.errors.InputError`; it is printed as one line and the process exits with code 2.
+`kinefuse.errors.InputError`; it is printed as one line and the process exits with code 2. So is an operating
+system error about a named file that the checks up front could not foresee (a folder made read-only during a
+run, a full disk): `kinefuse CMD: error: PATH: Permission denied`.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import sys
+
+# OSErrors about a file that are the user's environment, not a bug: reported in one line with exit code 2
+_USER_ERRNOS = frozenset(
+    {
+        errno.EACCES,
+        errno.EPERM,
+        errno.EROFS,
+        errno.ENOSPC,
+        errno.EDQUOT,
+        errno.ENOENT,
+        errno.ENOTDIR,
+        errno.EISDIR,
+        errno.EEXIST,
+        errno.ENAMETOOLONG,
+    }
+)
 
 # name -> module under kinefuse.cli; adding a subcommand is one module and one line here.
 SUBCOMMANDS: dict[str, str] = {
@@ -50,6 +69,11 @@ def main(argv: list[str] | None = None) -> int:
         return int(args._run(args) or 0)
     except InputError as exc:
         print(f"kinefuse {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if exc.errno not in _USER_ERRNOS or not exc.filename:
+            raise
+        print(f"kinefuse {args.command}: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"kinefuse {args.command}: interrupted", file=sys.stderr)

@@ -64,7 +64,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.manip_command == "train":
         from kinefuse.control.policy import PPOConfig, train_policy
+        from kinefuse.data.io import check_output_dir
 
+        check_output_dir(args.out)
         kw = {"seed": args.seed}
         if args.timesteps is not None:
             kw["timesteps"] = args.timesteps

@@ -20,8 +20,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from kinefuse.data.io import check_output_dir
     from kinefuse.track.demo import run_track
 
+    check_output_dir(args.out)
     s = run_track(args.episode, args.checkpoint, args.out)
     print(s["table"])
     return 0

@@ -43,10 +43,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from kinefuse.config import get_preset
+    from kinefuse.data.io import check_output_dir
     from kinefuse.errors import InputError
     from kinefuse.train.trainer import TrainConfig, train
 
     get_preset(args.preset)
+    check_output_dir(args.out)
     cfg = TrainConfig(
         encoder=args.encoder,
         preset=args.preset,

@@ -104,10 +104,22 @@ class TrainConfig:
             raise InputError("give exactly one of --steps and --epochs")
         if self.steps is not None and self.steps <= 0:
             raise InputError(f"--steps {self.steps}: must be > 0")
-        if self.epochs is not None and self.epochs <= 0:
-            raise InputError(f"--epochs {self.epochs}: must be > 0")
-        if self.batch_size <= 0 or self.lr <= 0 or self.workers < 0:
-            raise InputError("--batch-size and --lr must be > 0, --workers >= 0")
+        if self.epochs is not None and not (math.isfinite(self.epochs) and self.epochs > 0):
+            raise InputError(f"--epochs {self.epochs}: must be a finite number > 0")
+        if self.batch_size <= 0 or self.workers < 0:
+            raise InputError("--batch-size must be > 0, --workers >= 0")
+        # `not x > 0` also refuses NaN (which would otherwise fail deep inside the first training step)
+        for name, positive in (
+            ("lr", True),
+            ("haptic_lr_mult", True),
+            ("grad_clip", True),
+            ("weight_decay", False),
+            ("frozen_epochs", False),
+        ):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and (v > 0 if positive else v >= 0)):
+                flag = "--lr" if name == "lr" else name
+                raise InputError(f"{flag} {v}: must be a finite number {'>' if positive else '>='} 0")
         if self.resolved_stage == "finetune" and self.init is None:
             raise InputError("--stage finetune needs --init RUN (a V-only pretrain run)")
         if self.resolved_stage == "haptic" and self.encoder == "vonly":
