@@ -1,4 +1,4 @@
-"""`kinefuse data show|stats|check|index`: look at a dataset folder (docs/dataset.md).
+"""`kinefuse data show|stats|check|index|export`: look at a dataset folder (docs/dataset.md), export to ROS 2.
 
 Examples:
     kinefuse data show data/tiny --episode 0 --out sheet.png
@@ -6,6 +6,7 @@ Examples:
     kinefuse data stats data/tiny --json
     kinefuse data check data/tiny          # manifest checksums and full validation of every file
     kinefuse data index data/merged        # rebuild manifest.json from the files (e.g. after merging shards)
+    kinefuse data export data/tiny --episode test_00000 --format mcap --out test_00000.mcap  # ROS 2
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from tqdm import tqdm
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "data",
-        help="show, summarise, check or index a dataset folder",
+        help="show, summarise, check, index or export (ROS 2) a dataset folder",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -45,6 +46,17 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="machine-readable result on stdout")
     s = cmds.add_parser("index", help="rebuild manifest.json by scanning the episode files")
     s.add_argument("dir", help="dataset folder")
+    s = cmds.add_parser("export", help="one episode as a ROS 2 recording (MCAP file or rosbag2 folder)")
+    s.add_argument("dir", help="dataset folder (or one episode file)")
+    s.add_argument("--episode", help="position in the manifest, episode id (train_00003) or file name")
+    s.add_argument("--format", default="mcap", choices=("mcap", "rosbag2"), help="FILE.mcap or a bag folder")
+    s.add_argument(
+        "--depth-encoding",
+        default="32FC1",
+        choices=("32FC1", "16UC1"),
+        help="32FC1 metres (lossless, default) or 16UC1 millimetres (as a RealSense records)",
+    )
+    s.add_argument("--out", required=True, help="FILE.mcap (--format mcap) or a new folder (rosbag2)")
     return p
 
 
@@ -71,6 +83,11 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             json.dump({"ok": True, "counts": c}, sys.stdout, indent=2)
             sys.stdout.write("\n")
+    elif args.data_command == "export":
+        from kinefuse.data.ros import export_episode
+
+        out = export_episode(args.dir, args.episode, args.out, args.format, args.depth_encoding)
+        print(f"wrote {out}", file=sys.stderr)
     elif args.data_command == "index":
         m = io.write_manifest(args.dir)
         print(f"{args.dir}: manifest of {m['counts']['episodes']} episodes written", file=sys.stderr)

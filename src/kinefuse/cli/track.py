@@ -1,7 +1,9 @@
-"""`kinefuse track --episode FILE.h5 --checkpoint NAME|PATH --out DIR`: track a recorded episode offline.
+"""`kinefuse track --episode FILE.h5|FILE.mcap|BAG_DIR --checkpoint NAME|PATH --out DIR`: track offline.
 
-The episode is ours or a user's in the documented schema (docs/dataset.md); tracking starts from its first
-ground-truth pose. Writes the same outputs as `kinefuse demo`: table, video, error plot, Rerun recording.
+The episode is an HDF5 file in the documented schema (docs/dataset.md) or a ROS 2 recording (an MCAP file or
+a rosbag2 folder; topics per `--topics MAP`, see docs/ros.md). Tracking starts from the first ground-truth
+pose (or a recording's initial-pose topic). Writes the same outputs as `kinefuse demo`: table, video, error
+plot, Rerun recording, and summary.json with the proxy metrics (temporal jitter in mm, tracking failures).
 """
 
 from __future__ import annotations
@@ -11,7 +13,14 @@ import argparse
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("track", help="track a recorded episode with one checkpoint", description=__doc__)
-    p.add_argument("--episode", required=True, help="episode file (.h5)")
+    p.add_argument("--episode", required=True, help="episode file (.h5), ROS 2 .mcap file or rosbag2 folder")
+    p.add_argument("--topics", help="topic map (YAML or JSON) of a ROS 2 recording; default: docs/ros.md")
+    p.add_argument(
+        "--jump-mm",
+        type=float,
+        default=None,
+        help="a frame-to-frame position jump above this counts as a tracking failure (default 10 mm)",
+    )
     p.add_argument(
         "--checkpoint", required=True, help="shipped checkpoint name (e.g. kinefuse-cpu) or run folder"
     )
@@ -24,6 +33,6 @@ def run(args: argparse.Namespace) -> int:
     from kinefuse.track.demo import run_track
 
     check_output_dir(args.out)
-    s = run_track(args.episode, args.checkpoint, args.out)
+    s = run_track(args.episode, args.checkpoint, args.out, topics=args.topics, jump_mm=args.jump_mm)
     print(s["table"])
     return 0

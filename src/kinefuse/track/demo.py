@@ -14,7 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from kinefuse.data.io import atomic_write_json
-from kinefuse.track.offline import summary_table, track_frames, write_error_plot, write_rerun, write_video
+from kinefuse.track.offline import (
+    has_truth,
+    summary_table,
+    track_frames,
+    write_error_plot,
+    write_rerun,
+    write_video,
+)
 from kinefuse.track.pretrained import pretrained
 from kinefuse.track.tracker import Tracker
 
@@ -40,9 +47,24 @@ def frames_of(arrays: dict) -> list[dict]:
 
 
 def track_and_report(
-    checkpoints: dict[str, str], frames: list[dict], T_cam_palm: np.ndarray, out: Path, title: str, log=print
+    checkpoints: dict[str, str],
+    frames: list[dict],
+    T_cam_palm: np.ndarray,
+    out: Path,
+    title: str,
+    log=print,
+    T_init: np.ndarray | None = None,
+    jump_mm: float | None = None,
 ) -> dict:
-    """Track `frames` with each checkpoint and write every output; returns the summary."""
+    """Track `frames` with each checkpoint and write every output; returns the summary.
+
+    `T_init` starts the tracks (default: frame 0's true pose). Every model's summary has the proxy metrics
+    (`kinefuse.track.proxy`: jitter, failures with jumps over `jump_mm`, status counts); the error means are
+    None for frames without ground truth.
+    """
+    from kinefuse.track.proxy import FAILURE_JUMP_MM, proxy_metrics
+
+    jump_mm = FAILURE_JUMP_MM if jump_mm is None else float(jump_mm)
     from kinefuse.hand import load_hand
 
     out = Path(out)
@@ -53,9 +75,9 @@ def track_and_report(
         name: Tracker.from_run(pretrained(ckpt), K=K, image_hw=hw) for name, ckpt in checkpoints.items()
     }
     t0 = time.perf_counter()
-    results = track_frames(trackers, frames)
+    results = track_frames(trackers, frames, T_init=T_init)
     t_track = time.perf_counter() - t0
-    table = summary_table(results)
+    table = summary_table(results, jump_mm)
     tool = next(iter(trackers.values())).tool
     files = {
         "video": write_video(results, frames, tool, out / "tracking.mp4"),
@@ -65,15 +87,17 @@ def track_and_report(
     summary = {
         "title": title,
         "frames": len(frames),
+        "ground_truth": has_truth(frames),
         "track_wall_s": round(t_track, 2),
         "models": {
             name: {
                 "checkpoint": str(checkpoints[name]),
-                "pos_cm_mean": float(r["pos_cm"].mean()),
-                "ang_deg_mean": float(r["ang_deg"].mean()),
+                "pos_cm_mean": _mean_or_none(r["pos_cm"]),
+                "ang_deg_mean": _mean_or_none(r["ang_deg"]),
                 "update_ms_median": float(np.median(r["ms"])),
                 "hz": float(1000.0 / np.median(r["ms"])),
                 "kept_previous": int(sum(s != "ok" for s in r["status"])),
+                **proxy_metrics(r["T"], r["status"], jump_mm),
             }
             for name, r in results.items()
         },
@@ -126,12 +150,55 @@ def run_demo(
     return summary
 
 
-def run_track(episode: str | Path, checkpoint: str, out: str | Path, log=print) -> dict:
-    """Track a recorded episode file (ours or a user's in the documented schema) with one checkpoint."""
+def _mean_or_none(a: np.ndarray) -> float | None:
+    return float(a.mean()) if np.all(np.isfinite(a)) else None
+
+
+def run_track(
+    episode: str | Path,
+    checkpoint: str,
+    out: str | Path,
+    log=print,
+    topics: str | Path | None = None,
+    jump_mm: float | None = None,
+) -> dict:
+    """Track a recorded episode with one checkpoint: an HDF5 file in the documented schema, or a ROS 2
+    recording (an .mcap file or a rosbag2 folder, topics per `topics`; `kinefuse.data.ros`)."""
+    from kinefuse.data import ros
+
+    name = Path(str(checkpoint)).name
+    if ros.is_recording(episode):
+        arrays, info = ros.read_recording(episode, ros.load_topic_map(topics))
+        log(
+            f"{episode}: {info['frames']} frames at {info['fps']:.1f} Hz, depth {info['depth_encoding']}, "
+            f"ground truth {'yes' if info['ground_truth'] else 'no'}"
+        )
+        summary = track_and_report(
+            {name: checkpoint},
+            ros.frames_of_recording(arrays),
+            arrays["T_cam_palm"],
+            Path(out),
+            Path(episode).name,
+            log,
+            T_init=arrays["T_init"],
+            jump_mm=jump_mm,
+        )
+        summary["recording"] = info
+        atomic_write_json(Path(out) / "summary.json", summary)
+        return summary
+    if topics is not None:
+        from kinefuse.errors import InputError
+
+        raise InputError(f"--topics: only for ROS 2 recordings (.mcap or a rosbag2 folder), not {episode}")
     from kinefuse.data.io import read_episode
 
     arrays, _ = read_episode(episode)
-    name = Path(str(checkpoint)).name
     return track_and_report(
-        {name: checkpoint}, frames_of(arrays), arrays["T_cam_palm"], Path(out), Path(episode).name, log
+        {name: checkpoint},
+        frames_of(arrays),
+        arrays["T_cam_palm"],
+        Path(out),
+        Path(episode).name,
+        log,
+        jump_mm=jump_mm,
     )

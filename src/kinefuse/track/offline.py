@@ -28,39 +28,62 @@ def record_of(frame: dict) -> HapticRecord:
     return HapticRecord(h[:, 0], h[:, 1], h[:, 2], h[:, 3:6], h[:, 6])
 
 
-def track_frames(trackers: dict[str, Tracker], frames: list[dict], fps: float = 30.0) -> dict:
-    """Run every tracker over the frames from the first frame's true pose.
+def has_truth(frames: list[dict]) -> bool:
+    """True when every frame carries a ground-truth pose (a recording without one has T_cam_obj None)."""
+    return all(f.get("T_cam_obj") is not None for f in frames)
+
+
+def track_frames(
+    trackers: dict[str, Tracker], frames: list[dict], fps: float = 30.0, T_init: np.ndarray | None = None
+) -> dict:
+    """Run every tracker over the frames from `T_init` (default: the first frame's true pose).
+
+    A frame's "timestamp" (s) is used when present, else t / fps. Without ground truth the errors are NaN.
 
     Returns {name: {"T": T,4,4, "pos_cm": T, "ang_deg": T, "ms": T, "status": [str]}}.
     """
     out = {}
+    truth = has_truth(frames)
     for name, trk in trackers.items():
-        trk.reset(frames[0]["T_cam_obj"])
+        trk.reset(frames[0]["T_cam_obj"] if T_init is None else T_init)
         T, ms, status = [], [], []
         for t, fr in enumerate(frames):
             t0 = time.perf_counter()
-            res = trk.update(fr["rgb"], fr["depth"], record_of(fr), timestamp=t / fps)
+            res = trk.update(fr["rgb"], fr["depth"], record_of(fr), timestamp=fr.get("timestamp", t / fps))
             ms.append((time.perf_counter() - t0) * 1e3)
             T.append(res.T_cam_obj)
             status.append(res.status)
         T = np.stack(T)
-        G = np.stack([f["T_cam_obj"] for f in frames])
+        nan = np.full(len(T), np.nan)
+        G = np.stack([f["T_cam_obj"] for f in frames]) if truth else None
         out[name] = {
             "T": T,
-            "pos_cm": position_error_cm(T, G),
-            "ang_deg": angular_error_deg(T, G, trk.tool.symmetry, trk.tool.axis),
+            "pos_cm": position_error_cm(T, G) if truth else nan,
+            "ang_deg": angular_error_deg(T, G, trk.tool.symmetry, trk.tool.axis) if truth else nan,
             "ms": np.array(ms),
             "status": status,
         }
     return out
 
 
-def summary_table(results: dict) -> str:
-    """A short text table: mean position and angular error and update rate per model."""
-    lines = [f"{'model':<12} {'pos err (cm)':>12} {'ang err (deg)':>13} {'Hz':>7}"]
+def summary_table(results: dict, jump_mm: float | None = None) -> str:
+    """A short text table per model: mean position and angular error (n/a without ground truth), update rate,
+    and the proxy metrics: temporal jitter (mm) and tracking failures (jumps > FAILURE_JUMP_MM)."""
+    from kinefuse.track.proxy import FAILURE_JUMP_MM, proxy_metrics
+
+    jump_mm = FAILURE_JUMP_MM if jump_mm is None else jump_mm
+    lines = [
+        f"{'model':<12} {'pos err (cm)':>12} {'ang err (deg)':>13} {'Hz':>7} {'jitter (mm)':>11} "
+        f"{f'fails >{jump_mm:g}mm':>12}"
+    ]
     for name, r in results.items():
         hz = 1000.0 / float(np.median(r["ms"]))
-        lines.append(f"{name:<12} {r['pos_cm'].mean():>12.2f} {r['ang_deg'].mean():>13.1f} {hz:>7.1f}")
+        px = proxy_metrics(r["T"], jump_mm=jump_mm)
+        pos = f"{r['pos_cm'].mean():.2f}" if np.all(np.isfinite(r["pos_cm"])) else "n/a"
+        ang = f"{r['ang_deg'].mean():.1f}" if np.all(np.isfinite(r["ang_deg"])) else "n/a"
+        lines.append(
+            f"{name:<12} {pos:>12} {ang:>13} {hz:>7.1f} {px['jitter_mm']:>11.2f} {px['failures']:>12d}"
+        )
     return "\n".join(lines)
 
 
@@ -73,9 +96,12 @@ def write_video(results: dict, frames: list[dict], tool, path: Path) -> Path:
         row = []
         for name, r in results.items():
             img = np.ascontiguousarray(fr["rgb"]).copy()
-            draw_pose(img, fr["K"], fr["T_cam_obj"], tool, COLOURS["truth"])
+            if fr.get("T_cam_obj") is not None:
+                draw_pose(img, fr["K"], fr["T_cam_obj"], tool, COLOURS["truth"])
             draw_pose(img, fr["K"], r["T"][t], tool, COLOURS.get(name, (255, 200, 0)), 2)
             text = f"{name}  step {t}  {r['pos_cm'][t]:.1f} cm  {r['ang_deg'][t]:.0f} deg"
+            if not np.isfinite(r["pos_cm"][t]):
+                text = f"{name}  step {t}  (no ground truth)"
             cv2.putText(img, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
             row.append(img)
         panels.append(np.concatenate(row, axis=1))
@@ -94,19 +120,34 @@ def write_video(results: dict, frames: list[dict], tool, path: Path) -> Path:
 
 
 def write_error_plot(results: dict, path: Path, title: str) -> Path:
-    """Position and angular error versus tracking step, one line per model."""
+    """Position and angular error versus tracking step, one line per model; without ground truth, the
+    frame-to-frame position jump (mm, the failure threshold dashed) and rotation step (deg) instead."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from kinefuse.track.proxy import FAILURE_JUMP_MM, jumps_mm
+
+    truth = all(np.all(np.isfinite(r["pos_cm"])) for r in results.values())
     fig, axs = plt.subplots(1, 2, figsize=(10, 3.4))
     for name, r in results.items():
         colour = np.array(COLOURS.get(name, (255, 200, 0))) / 255.0
-        axs[0].plot(r["pos_cm"], label=name, color=colour)
-        axs[1].plot(r["ang_deg"], label=name, color=colour)
-    axs[0].set(xlabel="tracking step", ylabel="position error (cm)", title=title)
-    axs[1].set(xlabel="tracking step", ylabel="angular error (deg)", title=title)
+        if truth:
+            axs[0].plot(r["pos_cm"], label=name, color=colour)
+            axs[1].plot(r["ang_deg"], label=name, color=colour)
+        else:
+            R = r["T"][:, :3, :3]
+            cos = (np.einsum("tij,tij->t", R[:-1], R[1:]) - 1.0) / 2.0
+            axs[0].plot(jumps_mm(r["T"]), label=name, color=colour)
+            axs[1].plot(np.degrees(np.arccos(np.clip(np.r_[1.0, cos], -1, 1))), label=name, color=colour)
+    if truth:
+        axs[0].set(xlabel="tracking step", ylabel="position error (cm)", title=title)
+        axs[1].set(xlabel="tracking step", ylabel="angular error (deg)", title=title)
+    else:
+        axs[0].axhline(FAILURE_JUMP_MM, color="grey", linestyle="--", linewidth=1)
+        axs[0].set(xlabel="tracking step", ylabel="position step (mm)", title=f"{title} (no ground truth)")
+        axs[1].set(xlabel="tracking step", ylabel="rotation step (deg)", title=f"{title} (no ground truth)")
     axs[0].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -140,12 +181,14 @@ def write_rerun(
         tips = [f.tip_link for f in hand.fingers]
         for t, fr in enumerate(frames):
             rec.set_time("frame", sequence=t)
-            rec.set_time("time", duration=t / fps)
+            rec.set_time("time", duration=fr.get("timestamp", t / fps))
             rec.log("camera/rgb", rr.Image(fr["rgb"]).compress(jpeg_quality=90))
             rec.log(
                 "camera/depth", rr.DepthImage(np.round(fr["depth"] * 1000).astype(np.uint16), meter=1000.0)
             )
-            poses = {"truth": fr["T_cam_obj"], **{name: r["T"][t] for name, r in results.items()}}
+            poses = {name: r["T"][t] for name, r in results.items()}
+            if fr.get("T_cam_obj") is not None:
+                poses = {"truth": fr["T_cam_obj"], **poses}
             for name, T in poses.items():
                 rec.log(
                     f"world/tool/{name}",
@@ -175,8 +218,9 @@ def write_rerun(
             for f, c in zip(hand.fingers, contact, strict=True):
                 rec.log(f"haptics/contact/{f.name}", rr.Scalars(float(c)))
             for name, r in results.items():
-                rec.log(f"errors/pos_cm/{name}", rr.Scalars(float(r["pos_cm"][t])))
-                rec.log(f"errors/ang_deg/{name}", rr.Scalars(float(r["ang_deg"][t])))
+                if np.isfinite(r["pos_cm"][t]):
+                    rec.log(f"errors/pos_cm/{name}", rr.Scalars(float(r["pos_cm"][t])))
+                    rec.log(f"errors/ang_deg/{name}", rr.Scalars(float(r["ang_deg"][t])))
         rec.flush()
         rec.disconnect()
     return Path(path)
