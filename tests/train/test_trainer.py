@@ -33,14 +33,20 @@ def _cfg(data, out, **kw):
     return TrainConfig(**(base | kw))
 
 
-def test_a_few_steps_lower_the_loss_on_a_fixed_batch(tiny_data):
+def test_the_refiner_overfits_one_fixed_batch(tiny_data):
+    """The learning regression check: on one fixed batch of smoke-preset pairs, the predicted pose's ADD must
+    fall by a large factor and the object focus must find the tool. A broken target, update convention,
+    BatchNorm mode or mask label fails this long before a full training run would show it."""
     from kinefuse.data.dataset import FrameDataset
+    from kinefuse.train.losses import add_loss
 
     torch.manual_seed(0)
     hand, tool = load_hand(), get_tool("pencil")
-    model = make_model("kinefuse", "smoke", hand)
-    pairs = PairDataset(FrameDataset(tiny_data), tool, hand, model.cfg.crop_px, 1.2, PairConfig())
-    batch = collate([pairs[(i, i)] for i in range(6)])
+    model = make_model("vonly", "smoke", hand)
+    pairs = PairDataset(
+        FrameDataset(tiny_data), tool, hand, model.cfg.crop_px, 1.2, PairConfig(occlusion_max=0.0)
+    )
+    batch = collate([pairs[(i, i)] for i in range(8)])
     pts, normals = surface_samples(tool, 1000)
     geom = {
         "model_pts": torch.as_tensor(tool.model_points.copy()),
@@ -48,17 +54,23 @@ def test_a_few_steps_lower_the_loss_on_a_fixed_batch(tiny_data):
         "tip_radius": torch.full((4,), 0.012, dtype=torch.float64),
         "hand_pt_radius": torch.zeros(256),
     }
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
-    losses = []
-    for _ in range(15):
-        out = total_loss(
-            model(batch["A"], batch["B"], batch["haptics"], batch["T_hyp"]), batch, geom, LossConfig()
-        )
+
+    def add_eval() -> float:  # in eval mode, as the refiner is used
+        model.eval()
+        with torch.no_grad():
+            out = model(batch["A"], batch["B"], None, batch["T_hyp"])
+        model.train()
+        return add_loss(out["T_new"], batch["T_gt"], geom["model_pts"], 0.01).item()
+
+    before = add_eval()
+    opt = torch.optim.AdamW(model.parameters(), lr=2e-3)
+    for _ in range(100):
+        out = total_loss(model(batch["A"], batch["B"], None, batch["T_hyp"]), batch, geom, LossConfig())
         opt.zero_grad()
         out["loss"].backward()
         opt.step()
-        losses.append(out["loss"].item())
-    assert losses[-1] < 0.7 * losses[0]
+    assert add_eval() < 0.2 * before
+    assert out["mask_iou"].item() > 0.8
 
 
 def test_interrupted_and_resumed_run_matches_uninterrupted(tiny_data, tmp_path):

@@ -25,7 +25,11 @@ def _ratios(text: str) -> tuple[float, ...]:
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="score one trained model on held-out data", description=__doc__)
-    p.add_argument("--run", required=True, help="run folder from `kinefuse train`")
+    p.add_argument(
+        "--run",
+        required=True,
+        help="run folder from `kinefuse train`, or a shipped checkpoint's name (vonly-cpu, kinefuse-cpu)",
+    )
     p.add_argument("--data", required=True, help="dataset folder from `kinefuse generate`")
     p.add_argument(
         "--mode",
@@ -50,7 +54,9 @@ def run(args: argparse.Namespace) -> int:
 
     ratios = _ratios(args.occlusion)
     zero = tuple(m for m in args.zero_haptics.split(",") if m)
-    model, config = load_run(args.run)
+    from kinefuse.track.pretrained import pretrained
+
+    model, config = load_run(pretrained(args.run))
     tool = get_tool(config["tool"])
     frames = FrameDataset(args.data, split=args.split)
     if args.mode == "perframe":
@@ -74,12 +80,19 @@ def run(args: argparse.Namespace) -> int:
         f"{args.mode} evaluation of {args.run} ({out['encoder']}) on {args.data} [{args.split}]",
         file=sys.stderr,
     )
+    seq = args.mode == "sequential"
     print(
-        f"{'occl.':>6} {'pos cm':>8} {'ang deg':>8} {'ADD cm':>8} {'ADD-S cm':>9} {'AUC %':>6}",
+        f"{'occl.':>6} {'pos cm':>8} {'ang deg':>8} {'axis deg':>8} {'roll deg':>8} {'ADD cm':>8} "
+        f"{'ADD-S cm':>9} {'AUC %':>6}" + (f" {'diverged':>8}" if seq else ""),
         file=sys.stderr,
     )
     for r, m in res.items():
-        cells = f"{m['pos_cm']:>8.3f} {m['ang_deg']:>8.2f} {m['add_cm']:>8.3f} {m['adds_cm']:>9.3f}"
+        cells = (
+            f"{m['pos_cm']:>8.3f} {m['ang_deg']:>8.2f} {m['axis_deg']:>8.2f} {m['roll_deg']:>8.2f} "
+            f"{m['add_cm']:>8.3f} {m['adds_cm']:>9.3f} {m['adds_auc']:>6.1f}"
+        )
+        if seq:
+            cells += f" {m['diverged_share']:>8.0%}"
         label = "unref." if r == "hypothesis" else r if args.mode == "components" else f"{float(r):.0%}"
-        print(f"{label:>6} {cells} {m['adds_auc']:>6.1f}", file=sys.stderr)
+        print(f"{label:>6} {cells}", file=sys.stderr)
     return 0

@@ -35,10 +35,46 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="DataLoader processes rendering pairs (default 1)")
     p.add_argument("--val-every", type=int, default=200)
     p.add_argument("--ckpt-every", type=int, default=100)
+    p.add_argument("--val-frames", type=int, default=64, help="held-out frames per validation (default 64)")
+    p.add_argument(
+        "--patience",
+        type=int,
+        default=0,
+        help="stop after this many validations without a better val ADD (default 0: never)",
+    )
+    p.add_argument(
+        "--occluded-share",
+        type=float,
+        default=1.0,
+        help="share of pairs with synthetic occlusion (default 1: every pair, as the paper)",
+    )
+    p.add_argument(
+        "--fine-share",
+        type=float,
+        default=0.0,
+        help="share of pairs with second-iteration-sized hypothesis errors (0-3 deg, 0-3 mm; default 0)",
+    )
+    p.add_argument(
+        "--focus",
+        default="seg",
+        choices=("seg", "none"),
+        help="object focus: seg (a learned tool mask gates the observed crop; default) or none",
+    )
     p.add_argument("--no-bf16", action="store_true", help="train in fp32 even where bf16 is available")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
     p.add_argument("--json", action="store_true", help="print the training summary as JSON on stdout")
     return p
+
+
+def _pair_config(args: argparse.Namespace):
+    from kinefuse.errors import InputError
+    from kinefuse.train.pairs import PairConfig
+
+    for name in ("occluded_share", "fine_share"):
+        v = getattr(args, name)
+        if not 0.0 <= v <= 1.0:  # also refuses NaN
+            raise InputError(f"--{name.replace('_', '-')} {v}: must be in [0, 1]")
+    return PairConfig(occluded_share=args.occluded_share, fine_share=args.fine_share)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,6 +102,10 @@ def run(args: argparse.Namespace) -> int:
         val_every=args.val_every,
         ckpt_every=args.ckpt_every,
         bf16=False if args.no_bf16 else None,
+        val_frames=args.val_frames,
+        patience=args.patience,
+        focus=args.focus,
+        pairs=_pair_config(args),
     )
     if args.resume:
         from kinefuse.train.checkpoint import load_config

@@ -17,7 +17,15 @@ import torch
 
 from kinefuse.data.augment import eval_occlusion_rng, occlude_frame
 from kinefuse.errors import InputError
-from kinefuse.eval.metrics import add_auc, add_cm, adds_cm, angular_error_deg, position_error_cm
+from kinefuse.eval.metrics import (
+    add_auc,
+    add_cm,
+    adds_cm,
+    angular_error_deg,
+    axis_error_deg,
+    position_error_cm,
+    roll_error_deg,
+)
 from kinefuse.eval.sequential import occluded_frames, track_sequence
 from kinefuse.geometry.se3 import perturb_pose
 
@@ -41,9 +49,11 @@ def load_run(run_dir: str | Path):
     return model, config
 
 
-def _summary(pos, ang, add, adds) -> dict:
+def _summary(pos, ang, add, adds, axis=None, roll=None) -> dict:
+    """Mean errors; `ang_deg` is the geodesic angle, `axis_deg` the long-axis angle and `roll_deg` the roll
+    about the axis (both when given)."""
     pos, ang, add, adds = (np.asarray(x, dtype=np.float64) for x in (pos, ang, add, adds))
-    return {
+    out = {
         "pos_cm": float(pos.mean()),
         "ang_deg": float(ang.mean()),
         "add_cm": float(add.mean()),
@@ -51,6 +61,10 @@ def _summary(pos, ang, add, adds) -> dict:
         "adds_auc": float(add_auc(adds)),
         "n": int(pos.size),
     }
+    for key, x in (("axis_deg", axis), ("roll_deg", roll)):
+        if x is not None:
+            out[key] = float(np.mean(x))
+    return out
 
 
 def _score(E: np.ndarray, G: np.ndarray, tool) -> dict:
@@ -60,6 +74,8 @@ def _score(E: np.ndarray, G: np.ndarray, tool) -> dict:
         angular_error_deg(E, G, tool.symmetry, tool.axis),
         add_cm(E, G, tool.model_points),
         adds_cm(E, G, tool.model_points),
+        axis_error_deg(E, G, tool.axis),
+        roll_error_deg(E, G, tool.axis),
     )
 
 
@@ -240,7 +256,7 @@ def sequential(
         T = min(len(r.pos_cm) for r in results)
         errors = (
             np.concatenate([getattr(r, a) for r in results])
-            for a in ("pos_cm", "ang_deg", "add_cm", "adds_cm")
+            for a in ("pos_cm", "ang_deg", "add_cm", "adds_cm", "axis_deg", "roll_deg")
         )
         summary = _summary(*errors)
         diverged = [r.diverged_at for r in results]
@@ -249,6 +265,7 @@ def sequential(
             diverged_at=diverged,
             curve_pos_cm=np.mean([r.pos_cm[:T] for r in results], axis=0).round(4).tolist(),
             curve_ang_deg=np.mean([r.ang_deg[:T] for r in results], axis=0).round(3).tolist(),
+            curve_axis_deg=np.mean([r.axis_deg[:T] for r in results], axis=0).round(3).tolist(),
         )
         out[f"{ratio:.1f}"] = summary
     return out

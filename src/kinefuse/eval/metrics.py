@@ -10,11 +10,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from kinefuse.errors import InputError
-from kinefuse.geometry import geodesic_angle
+from kinefuse.geometry import geodesic_angle, matrix_to_quat_wxyz
 
 __all__ = [
     "position_error_cm",
     "angular_error_deg",
+    "axis_error_deg",
+    "roll_error_deg",
     "add_cm",
     "adds_cm",
     "add_or_adds_cm",
@@ -107,6 +109,26 @@ def angular_error_deg(
     else:
         raise InputError(f"angular_error_deg: symmetry must be one of {SYMMETRIES}, got {symmetry!r}")
     return _out(np.degrees(err), single)
+
+
+def axis_error_deg(T_est: np.ndarray, T_gt: np.ndarray, axis: np.ndarray) -> float | np.ndarray:
+    """Angle between the tool's long axis under both poses, degrees in [0, 180]: the rotation error that does
+    not count roll about the axis (what a 64 px crop of a thin tool can observe)."""
+    return angular_error_deg(T_est, T_gt, "axis", axis)
+
+
+def roll_error_deg(T_est: np.ndarray, T_gt: np.ndarray, axis: np.ndarray) -> float | np.ndarray:
+    """Roll about the tool's axis left in the error, degrees in [0, 180]: the twist angle of the swing-twist
+    decomposition of R_gt^T R_est about the object-frame `axis` (the geodesic angle counts swing and roll
+    together; for a pure roll it equals this, for a pure tilt this is 0)."""
+    A, B, single = _poses(T_est, T_gt)
+    a = np.asarray(axis, dtype=np.float64)
+    n = np.linalg.norm(a) if a.shape == (3,) else 0.0
+    if a.shape != (3,) or not np.isfinite(n) or n < 1e-12:
+        raise InputError(f"roll_error_deg: axis must be a non-zero finite 3-vector, got {axis!r}")
+    q = np.asarray(matrix_to_quat_wxyz(np.swapaxes(B[:, :3, :3], -1, -2) @ A[:, :3, :3]))
+    twist = q[:, 1:] @ (a / n)
+    return _out(np.degrees(2.0 * np.arctan2(np.abs(twist), np.abs(q[:, 0]))), single)
 
 
 def add_cm(T_est: np.ndarray, T_gt: np.ndarray, model_points_m: np.ndarray) -> float | np.ndarray:

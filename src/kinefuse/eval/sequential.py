@@ -14,7 +14,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinefuse.data.augment import eval_occlusion_rng, occlude_frame
-from kinefuse.eval.metrics import add_cm, adds_cm, angular_error_deg, position_error_cm
+from kinefuse.eval.metrics import (
+    add_cm,
+    adds_cm,
+    angular_error_deg,
+    axis_error_deg,
+    position_error_cm,
+    roll_error_deg,
+)
 
 # Divergence thresholds of the report: an episode diverges once either error passes its limit.
 DIVERGE_POS_CM = 5.0  # (cm)
@@ -32,6 +39,7 @@ class SequenceResult:
         T_est: T,4,4 estimated T_cam_obj; T_gt: T,4,4 ground truth.
         pos_cm, ang_deg, add_cm, adds_cm: T per-frame errors.
         diverged_at: first frame whose error passed the divergence thresholds, or None.
+        axis_deg, roll_deg: T long-axis angle and roll about the axis (None without the tool's axis).
     """
 
     T_est: np.ndarray
@@ -41,6 +49,8 @@ class SequenceResult:
     add_cm: np.ndarray
     adds_cm: np.ndarray
     diverged_at: int | None
+    axis_deg: np.ndarray | None = None
+    roll_deg: np.ndarray | None = None
 
 
 def occluded_frames(frames: Iterable[dict], ratio: float, seed: int, episode: int) -> Iterable[dict]:
@@ -94,4 +104,6 @@ def track_sequence(
         add_cm=add_cm(T_est, T_gt, model_points),
         adds_cm=adds_cm(T_est, T_gt, model_points),
         diverged_at=int(bad[0]) if bad.size else None,
+        axis_deg=None if axis is None else axis_error_deg(T_est, T_gt, axis),
+        roll_deg=None if axis is None else roll_error_deg(T_est, T_gt, axis),
     )

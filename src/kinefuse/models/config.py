@@ -16,11 +16,12 @@ import numpy as np
 from kinefuse.config import get_preset
 from kinefuse.errors import InputError
 
-__all__ = ["RefinerConfig", "HAPTIC_CHANNELS", "TAU_DEFAULT"]
+__all__ = ["RefinerConfig", "HAPTIC_CHANNELS", "TAU_DEFAULT", "FOCUS_MODES"]
 
 #: Per-joint haptic channels of DESIGN.md, in order.
 HAPTIC_CHANNELS = ("q", "qdot", "contact", "fx", "fy", "fz", "ft_available")
 TAU_DEFAULT = 4  # past steps per haptic sample, at the camera rate
+FOCUS_MODES = ("none", "seg")
 
 
 def _int_tuple(value, name: str) -> tuple[int, ...]:
@@ -63,6 +64,11 @@ class RefinerConfig:
         normalizer_per_joint: haptic statistics per joint and channel (True) or per channel only.
         gated: the gated dual-head variant (paper III-D, not used for its results): a haptic-only head and a
             per-sample confidence gate g blending fused and haptic-only updates, g * fused + (1 - g) * haptic.
+        focus: how the visual stream finds the tool in the observed crop. "seg" (the default of
+            `from_preset`): a small segmentation network predicts the tool's mask from the rendered and
+            observed crops (vision only; supervised by the simulator's mask in training) and the observed
+            crop is multiplied by it before the encoder. "none": the observed crop as it is (checkpoints
+            from before the focus existed).
     """
 
     encoder: str
@@ -90,6 +96,7 @@ class RefinerConfig:
     masked_modalities: tuple[str, ...] = ()
     normalizer_per_joint: bool = True
     gated: bool = False
+    focus: str = "none"
 
     def __post_init__(self) -> None:
         from kinefuse.models.haptic import HAPTIC_ENCODERS
@@ -182,6 +189,8 @@ class RefinerConfig:
                 f"RefinerConfig.masked_modalities: unknown {bad} (choose from {', '.join(MODALITIES)})"
             )
         object.__setattr__(self, "masked_modalities", mods)
+        if self.focus not in FOCUS_MODES:
+            raise InputError(f"RefinerConfig.focus: {self.focus!r} (choose from {', '.join(FOCUS_MODES)})")
         if self.gated and self.encoder == "vonly":
             raise InputError(
                 "RefinerConfig.gated: the gated dual-head variant needs a haptic encoder, not vonly"
@@ -242,6 +251,7 @@ class RefinerConfig:
             joint_index_in_finger=tuple(int(v) for v in np.asarray(hand_spec.joint_index_in_finger)),
             pair_features=np.asarray(hand_spec.pair_features, dtype=np.float64).tolist(),
             pair_feature_names=tuple(hand_spec.pair_feature_names),
+            focus="seg",
         )
         unknown = set(overrides) - {f.name for f in fields(cls)}
         if unknown:

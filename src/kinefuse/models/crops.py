@@ -93,7 +93,7 @@ def xyz_map(
     return xyz.masked_fill(bad[..., None], 0.0).permute(0, 3, 1, 2)
 
 
-def _translation(u0: float, v0: float) -> np.ndarray:
+def subimage_map(u0: float, v0: float) -> np.ndarray:
     """3x3 map from sub-image pixels to the pixels of the image it was cut from at (u0, v0)."""
     return np.array([[1.0, 0.0, u0], [0.0, 1.0, v0], [0.0, 0.0, 1.0]])
 
@@ -171,7 +171,7 @@ def make_crops(
     for i in range(n):
         j = 0 if rgb.ndim == 3 or len(rgb) == 1 else i
         img, dep = (rgb, depth) if rgb.ndim == 3 else (rgb[j], depth[j])
-        S_src = S_map[i] if offset_uv is None else S_map[i] @ _translation(*offset_uv)
+        S_src = S_map[i] if offset_uv is None else S_map[i] @ subimage_map(*offset_uv)
         rgb_o[i], depth_o[i] = warp_observed(img, dep, S_src, crop_px)
     Kc = torch.from_numpy(K_crop).float()
     t = torch.from_numpy(T[:, :3, 3]).float()

@@ -116,15 +116,19 @@ class Refiner(nn.Module):
 
     def tokens(self, A: torch.Tensor, B_obs: torch.Tensor, haptics=None, zero_modalities=()) -> torch.Tensor:
         """Fused sequence [v; h]: B, L + n_haptic, D (haptics ignored by V-only, required otherwise)."""
-        v = self.visual(A, B_obs)
+        return self._tokens(A, B_obs, haptics, zero_modalities)[0]
+
+    def _tokens(self, A, B_obs, haptics=None, zero_modalities=()) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(fused tokens, the object focus' mask logits or None)."""
+        v, mask_logits = self.visual(A, B_obs)
         if self.haptic is None:
-            return v
+            return v, mask_logits
         if haptics is None:
             raise ValueError(f"haptics: required by the {self.cfg.encoder!r} refiner")
         if haptics.shape[0] != v.shape[0]:
             raise ValueError(f"haptics: batch {haptics.shape[0]} differs from the crops' batch {v.shape[0]}")
         h = self.haptic_tokens(haptics.to(v.device), zero_modalities)
-        return torch.cat((v, h.to(v.dtype)), dim=1)
+        return torch.cat((v, h.to(v.dtype)), dim=1), mask_logits
 
     def heads(self, z: torch.Tensor, T_hyp: torch.Tensor, return_attention: bool = False) -> dict:
         """Translation/rotation heads on tokens z (B,N,D) and the egocentric update of T_hyp (B,4,4)."""
@@ -195,10 +199,13 @@ class Refiner(nn.Module):
             return_attention, "attn": {"trans", "rot": B,H,2 [visual, haptic] shares of attention mass
             (averaged over queries, summing to 1 per head); "trans_keys", "rot_keys": B,H,N per token;
             "n_visual": L}. A gated model also returns "gate" (B,) and the branches' "dt_fused", "dr6d_fused",
-            "dt_haptic", "dr6d_haptic".
+            "dt_haptic", "dr6d_haptic"; a model with an object focus "mask_logits" (B,1,S,S).
         """
-        z = self.tokens(A, B_obs, haptics, zero_modalities)
-        return self.heads(z, T_hyp, return_attention)
+        z, mask_logits = self._tokens(A, B_obs, haptics, zero_modalities)
+        out = self.heads(z, T_hyp, return_attention)
+        if mask_logits is not None:
+            out["mask_logits"] = mask_logits
+        return out
 
     # --- inference ------------------------------------------------------------------------------------------
     @torch.no_grad()

@@ -1,6 +1,6 @@
 """Training losses of the paper (section III-E):
 
-    L = L_pose + λ_ADD · L_ADD + λ_attr · L_attr + λ_pen · L_pen
+    L = L_pose + λ_ADD · L_ADD + λ_attr · L_attr + λ_pen · L_pen (+ λ_mask · L_mask)
 
 All distances are expressed in units of the translation normaliser n (1 cm by default), so the four terms are
 of comparable size and the λ defaults are simple.
@@ -39,6 +39,7 @@ class LossConfig:
         lambda_pen: weight of L_pen.
         trans_norm_m: translation normaliser n (m), the unit of every distance term.
         contact_tol_m: tolerance of the contact and penetration hinges (m).
+        lambda_mask: weight of L_mask (object focus).
     """
 
     lambda_add: float = 1.0
@@ -46,9 +47,10 @@ class LossConfig:
     lambda_pen: float = 0.1
     trans_norm_m: float = 0.01
     contact_tol_m: float = 0.002
+    lambda_mask: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("lambda_add", "lambda_attr", "lambda_pen", "contact_tol_m"):
+        for name in ("lambda_add", "lambda_attr", "lambda_pen", "contact_tol_m", "lambda_mask"):
             if getattr(self, name) < 0:
                 raise ValueError(f"LossConfig.{name} must be >= 0")
         if self.trans_norm_m <= 0:
@@ -135,6 +137,24 @@ def penetration_loss(
     return torch.relu(depth / cfg.trans_norm_m).pow(2).mean()
 
 
+def mask_loss(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy plus soft Dice (1 - 2|p t| / (|p| + |t|), per crop) of B,1,S,S logits."""
+    logits, target = logits.float(), target.to(logits.device).float()
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, target)
+    p = torch.sigmoid(logits).flatten(1)
+    t = target.flatten(1)
+    dice = 1.0 - (2.0 * (p * t).sum(1) + 1.0) / (p.sum(1) + t.sum(1) + 1.0)
+    return bce + dice.mean()
+
+
+def mask_iou(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean intersection over union of the thresholded (p > 0.5) masks; crops with neither count as 1."""
+    p = (logits > 0).flatten(1)
+    t = (target.to(logits.device) > 0.5).flatten(1)
+    inter, union = (p & t).sum(1).float(), (p | t).sum(1).float()
+    return torch.where(union > 0, inter / union.clamp_min(1), torch.ones_like(union)).mean()
+
+
 def total_loss(
     pred: dict[str, torch.Tensor],
     batch: dict[str, torch.Tensor],
@@ -150,7 +170,8 @@ def total_loss(
         geom: `model_pts` (N,3), `sdf` (SurfaceSDF), `tip_radius` (F,), `hand_pt_radius` (P,).
 
     Returns:
-        dict with `loss`, `pose`, `add`, `attr`, `pen` (scalar tensors).
+        dict with `loss`, `pose`, `add`, `attr`, `pen` (scalar tensors), and `mask`, `mask_iou` for a model
+        with an object focus (pred `mask_logits`, batch `mask`).
     """
     n = cfg.trans_norm_m
     out = {
@@ -187,4 +208,9 @@ def total_loss(
         + cfg.lambda_attr * out["attr"]
         + cfg.lambda_pen * out["pen"]
     )
+    if "mask_logits" in pred and "mask" in batch:
+        out["mask"] = mask_loss(pred["mask_logits"], batch["mask"])
+        with torch.no_grad():
+            out["mask_iou"] = mask_iou(pred["mask_logits"], batch["mask"])
+        out["loss"] = out["loss"] + cfg.lambda_mask * out["mask"]
     return out

@@ -36,6 +36,11 @@ class PairConfig:
         depth_noise_m: std of Gaussian noise on the observed depth (m), applied to the XYZ channels.
         force: force-channel domain randomisation.
         render: build crops (False for the haptic-only stage, which needs none).
+        occluded_share: share of pairs that get synthetic occlusion at all (the occlusion curriculum:
+            1.0 = every pair, as the paper; lower keeps more pairs with the whole tool visible).
+        fine_share: share of pairs whose hypothesis error is drawn from the fine ranges instead, the size
+            of the error left after a first refinement iteration (what the second iteration sees).
+        fine_rot_deg, fine_trans_m: those ranges (deg, m).
     """
 
     rot_deg: tuple[float, float] = (1.0, 10.0)
@@ -45,12 +50,31 @@ class PairConfig:
     depth_noise_m: float = 0.001
     force: ForceAugment = field(default_factory=ForceAugment)
     render: bool = True
+    occluded_share: float = 1.0
+    fine_share: float = 0.0
+    fine_rot_deg: tuple[float, float] = (0.0, 3.0)
+    fine_trans_m: tuple[float, float] = (0.0, 0.003)
 
     def __post_init__(self) -> None:
         if not (0 <= self.rot_deg[0] <= self.rot_deg[1]) or not (0 <= self.trans_m[0] <= self.trans_m[1]):
             raise ValueError("PairConfig: rot_deg and trans_m must be ranges lo <= hi, lo >= 0")
         if not 0 <= self.occlusion_max < 1:
             raise ValueError("PairConfig.occlusion_max must be in [0, 1)")
+        for name in ("occluded_share", "fine_share"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"PairConfig.{name} must be in [0, 1]")
+
+    def hypothesis_ranges(self, rng: np.random.Generator) -> tuple[tuple, tuple]:
+        """(rot_deg, trans_m) ranges of one pair's hypothesis error."""
+        if self.fine_share > 0 and rng.uniform() < self.fine_share:
+            return self.fine_rot_deg, self.fine_trans_m
+        return self.rot_deg, self.trans_m
+
+    def occlusion_ratio(self, rng: np.random.Generator) -> float:
+        """One pair's synthetic occlusion ratio."""
+        if self.occluded_share < 1 and rng.uniform() >= self.occluded_share:
+            return 0.0
+        return float(rng.uniform(0.0, self.occlusion_max))
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -66,7 +90,8 @@ class PairDataset(torch.utils.data.Dataset):
         crop_px, crop_ratio: the model's crop size and ratio.
         cfg: PairConfig.
 
-    Items: A, B (6,S,S) float32 crops (absent when cfg.render is False); haptics (J,TAU,7) float32;
+    Items: A, B (6,S,S) float32 crops and mask (1,S,S) float32, the tool's visible pixels in B (absent when
+    cfg.render is False); haptics (J,TAU,7) float32;
     T_hyp, T_gt (4,4) float64; T_palm_obj (4,4) float64 (haptic-only target); tips_cam (F,3) float64;
     tip_contact (F,) float32; hand_pts_cam (P,3) float64 points on the hand's collision surfaces.
     """
@@ -89,9 +114,8 @@ class PairDataset(torch.utils.data.Dataset):
         rng = np.random.default_rng(seed)
         fr = self.frames[index]
         T_gt = fr["T_cam_obj"].to(torch.float64)
-        T_hyp = perturb_pose(
-            T_gt, self.cfg.rot_deg, self.cfg.trans_m, torch.Generator().manual_seed(int(rng.integers(2**62)))
-        )
+        rot_deg, trans_m = self.cfg.hypothesis_ranges(rng)
+        T_hyp = perturb_pose(T_gt, rot_deg, trans_m, torch.Generator().manual_seed(int(rng.integers(2**62))))
         h = self.cfg.force(fr["haptics"].numpy(), rng)
         T_cam_palm = fr["T_cam_palm"].to(torch.float64)
         q = fr["joint_pos"].numpy().astype(np.float64)
@@ -120,12 +144,16 @@ class PairDataset(torch.utils.data.Dataset):
         return item
 
     def _crops(self, fr: dict, T_hyp: torch.Tensor, rng: np.random.Generator) -> dict:
-        from kinefuse.models.crops import crop_windows, make_crops
+        import cv2
+
+        from kinefuse.models.crops import crop_windows, make_crops, subimage_map
 
         K = _np(fr["K"]).astype(np.float64)
         # Only the hypothesis window (plus a 2 px margin for interpolation) is copied out of the frame:
         # make_crops(offset_uv=...) then gives exactly the crops of the full image.
-        center, radius, _, _ = crop_windows(K, T_hyp[None], self.tool.diameter, self.crop_px, self.crop_ratio)
+        center, radius, S_map, _ = crop_windows(
+            K, T_hyp[None], self.tool.diameter, self.crop_px, self.crop_ratio
+        )
         H, W = fr["rgb"].shape[:2]
         (cu, cv), r = center[0], float(radius[0]) + 2.0
         u0, v0 = int(np.clip(np.floor(cu - r), 0, W)), int(np.clip(np.floor(cv - r), 0, H))
@@ -137,8 +165,12 @@ class PairDataset(torch.utils.data.Dataset):
         if "box" in fr:  # the object's box in full-image pixels, shifted into the sub-image
             bu0, bv0, bu1, bv1 = (int(x) for x in fr["box"])
             box = (bu0 - u0, bv0 - v0, bu1 - u0, bv1 - v0) if bu0 >= 0 else (-1, -1, -1, -1)
-        ratio = float(rng.uniform(0.0, self.cfg.occlusion_max))
-        rgb, depth, _ = occlude_frame(rgb, depth, mask, ratio, rng, box=box)
+        ratio = self.cfg.occlusion_ratio(rng)
+        rgb, depth, rect = occlude_frame(rgb, depth, mask, ratio, rng, box=box)
+        visible = np.array(mask, dtype=np.uint8)  # the label of the object focus: the tool where it is seen
+        if rect is not None:
+            ru0, rv0, ru1, rv1 = rect
+            visible[rv0:rv1, ru0:ru1] = 0
         A, B, _ = make_crops(
             rgb,
             depth,
@@ -150,12 +182,16 @@ class PairDataset(torch.utils.data.Dataset):
             offset_uv=(u0, v0),
         )
         A, B = A[0].float(), B[0].float().clone()
+        M = (S_map[0] @ subimage_map(u0, v0))[:2]
+        mask_crop = cv2.warpAffine(
+            visible, M, (self.crop_px, self.crop_px), flags=cv2.INTER_NEAREST, borderValue=0
+        )
         valid = (B[3:].abs().sum(0, keepdim=True) > 0).float()
         g = torch.Generator().manual_seed(int(rng.integers(2**62)))
         B[:3] = (B[:3] + self.cfg.rgb_noise * torch.randn(B[:3].shape, generator=g)).clamp(0, 1)
         xyz_std = self.cfg.depth_noise_m / float(self.tool.radius)
         B[3:] = B[3:] + valid * xyz_std * torch.randn(B[3:].shape, generator=g)
-        return {"A": A, "B": B}
+        return {"A": A, "B": B, "mask": torch.from_numpy(mask_crop[None].astype(np.float32))}
 
 
 def _np(x) -> np.ndarray:

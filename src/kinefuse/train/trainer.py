@@ -68,6 +68,10 @@ class TrainConfig:
         grad_clip: gradient-norm clip.
         cache: read training images from a decompressed cache of the split (`kinefuse.train.cache`).
         threads: intra-op threads of the training process (None = the cores left over by the workers).
+        focus: the refiner's object focus ("seg" or "none", `RefinerConfig.focus`).
+        patience: stop early after this many validations in a row without a better validation ADD (0 =
+            never). Either way model.safetensors holds the weights of the best validation (checkpoint
+            selection), train_state.pt the latest ones.
     """
 
     encoder: str
@@ -94,6 +98,8 @@ class TrainConfig:
     grad_clip: float = 1.0
     cache: bool = True
     threads: int | None = None
+    patience: int = 0
+    focus: str = "seg"
     loss: LossConfig = field(default_factory=LossConfig)
     pairs: PairConfig = field(default_factory=PairConfig)
 
@@ -120,6 +126,8 @@ class TrainConfig:
             if not (math.isfinite(v) and (v > 0 if positive else v >= 0)):
                 flag = "--lr" if name == "lr" else name
                 raise InputError(f"{flag} {v}: must be a finite number {'>' if positive else '>='} 0")
+        if self.patience < 0:
+            raise InputError(f"--patience {self.patience}: must be >= 0 (0 = no early stopping)")
         if self.resolved_stage == "finetune" and self.init is None:
             raise InputError("--stage finetune needs --init RUN (a V-only pretrain run)")
         if self.resolved_stage == "haptic" and self.encoder == "vonly":
@@ -250,13 +258,14 @@ def _trim_metrics(run_dir: Path, step: int) -> None:
 
 @torch.no_grad()
 def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> dict:
-    """Per-frame ADD (cm) on `n_frames` held-out frames from fixed perturbed hypotheses: unrefined, after one
-    and after two iterations."""
-    from kinefuse.eval.metrics import add_cm
+    """Per-frame ADD (cm) and long-axis angle (deg) on `n_frames` held-out frames from fixed perturbed
+    hypotheses: unrefined, after one and after two iterations."""
+    from kinefuse.eval.metrics import add_cm, angular_error_deg
 
     idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
     g = torch.Generator().manual_seed(seed)
     errs = {0: [], 1: [], 2: []}
+    axis = {0: [], 1: [], 2: []}
     for i in idx:
         fr = frames[int(i)]
         T_gt = fr["T_cam_obj"].to(torch.float64)
@@ -271,12 +280,16 @@ def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> d
             iterations=2,
             autocast=bf16,
         )
+        poses = poses + poses[-1:] * (2 - len(poses))  # a diverged first iteration stays where it was
         for k, T in enumerate([T0.numpy(), *poses]):
             errs[k].append(add_cm(T, T_gt.numpy(), tool.model_points))
+            axis[k].append(angular_error_deg(T, T_gt.numpy(), "axis", tool.axis))
     return {
         "val_add_cm_unrefined": float(np.mean(errs[0])),
         "val_add_cm_it1": float(np.mean(errs[1])),
         "val_add_cm": float(np.mean(errs[2])),
+        "val_axis_deg_unrefined": float(np.mean(axis[0])),
+        "val_axis_deg": float(np.mean(axis[2])),
     }
 
 
@@ -356,7 +369,7 @@ def train(
     val_frames = FrameDataset(cfg.data, split="val")
     tool = get_tool(_single_tool(frames))
     torch.manual_seed(cfg.seed)
-    model = make_model(cfg.encoder, cfg.preset, hand, seed=cfg.seed)
+    model = make_model(cfg.encoder, cfg.preset, hand, seed=cfg.seed, focus=cfg.focus)
     module: nn.Module = HapticOnly(model) if stage == "haptic" else model
 
     spe = len(frames) // (cfg.batch_size * world)
@@ -377,11 +390,13 @@ def train(
     module.to(device)
     opt = torch.optim.AdamW(param_groups(module, cfg.lr, cfg.haptic_lr_mult, cfg.weight_decay))
     step = 0
+    best = {"val_add_cm": None, "step": None, "bad": 0}  # checkpoint selection and early stopping
     if state is not None:
         module.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         ck.set_rng_state(state["rng"])
         step = int(state["step"])
+        best.update(state.get("best", {}))
         _trim_metrics(run_dir, step)
     config = {
         "train": cfg.to_dict(),
@@ -443,6 +458,7 @@ def train(
 
     t_start, wait_s, pairs_done = time.time(), 0.0, 0
     last: dict = {}
+    early_stopped = bool(state and state.get("early_stopped"))  # a resumed run that had stopped early
     stop_at = total if max_steps_this_call is None else min(total, step + max_steps_this_call)
     bar = tqdm(
         total=total,
@@ -454,7 +470,7 @@ def train(
     )
     it = iter(loader)
     module.train()
-    while step < stop_at:
+    while step < stop_at and not early_stopped:
         t0 = time.time()
         batch = next(it)
         t_wait = time.time() - t0
@@ -502,11 +518,24 @@ def train(
                 module.train()
                 for k in ("val_add_cm", "val_add_cm_it1"):
                     writer.add_scalar(f"val/{k}", row[k], step)
+                writer.add_scalar("val/val_axis_deg", row["val_axis_deg"], step)
                 v1, v2 = row["val_add_cm_it1"], row["val_add_cm"]
-                bar.write(f"step {step}: val ADD {v2:.3f} cm (after 1 iteration: {v1:.3f})")
+                improved = best["val_add_cm"] is None or v2 < best["val_add_cm"]
+                if improved:
+                    best.update(val_add_cm=v2, step=step, bad=0)
+                    ck.save_model(run_dir, model, config)  # model.safetensors = the best validation
+                else:
+                    best["bad"] += 1
+                bar.write(
+                    f"step {step}: val ADD {v2:.3f} cm (after 1 iteration: {v1:.3f}; unrefined "
+                    f"{row['val_add_cm_unrefined']:.3f}), long axis {row['val_axis_deg']:.2f} deg"
+                    + (" *best*" if improved else f" (best {best['val_add_cm']:.3f} at {best['step']})")
+                )
+                early_stopped = bool(cfg.patience) and best["bad"] >= cfg.patience
             _append_metrics(run_dir, row)
-            if step % cfg.ckpt_every == 0 or step == stop_at:
-                ck.save_model(run_dir, module if stage == "haptic" else model, config)
+            if step % cfg.ckpt_every == 0 or step == stop_at or early_stopped:
+                if best["val_add_cm"] is None:  # nothing validated yet: the latest weights
+                    ck.save_model(run_dir, module if stage == "haptic" else model, config)
                 ck.save_train_state(
                     run_dir,
                     step,
@@ -515,9 +544,19 @@ def train(
                         "model": module.state_dict(),
                         "optimizer": opt.state_dict(),
                         "rng": ck.rng_state(),
+                        "best": dict(best),
+                        "early_stopped": early_stopped,
                     },
                 )
         last = row
+        if world > 1 and cfg.patience:  # every process stops at the same step
+            flag = torch.tensor([float(early_stopped)], device=device)
+            torch.distributed.broadcast(flag, 0)
+            early_stopped = bool(flag.item())
+        if early_stopped:
+            if rank == 0:
+                bar.write(f"early stop at step {step}: {cfg.patience} validations without a better ADD")
+            break
     bar.close()
     if writer is not None:
         writer.close()
@@ -531,7 +570,10 @@ def train(
         "pairs_per_s_this_call": round(pairs_done / max(time.time() - t_start, 1e-9), 1),
         "data_wait_share": round(wait_s / max(time.time() - t_start, 1e-9), 3),
         "last": last,
-        "finished": step >= total,
+        "best_val_add_cm": best["val_add_cm"],
+        "best_step": best["step"],
+        "early_stopped": early_stopped,
+        "finished": step >= total or early_stopped,
     }
     if rank == 0:
         ck.atomic_write_json(run_dir / SUMMARY_FILE, summary)
