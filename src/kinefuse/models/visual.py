@@ -6,11 +6,11 @@ a conv 3x3/2 (stride 8 in all), two residual blocks and a 1x1 conv to D; the S/8
 L = (S/8)^2 tokens of width D plus learnable positional embeddings.
 
 Object focus (`RefinerConfig.focus = "seg"`): the tool is a few pixels wide in a crop full of hand and
-background, and a refiner fed the raw observed crop learns the context, not the tool (docs/training.md). A small
-U-Net (`ToolSegmenter`, ~30k parameters) reads A and B together (the render says where to look) and predicts
-the tool's visible mask in B; B is multiplied by the predicted probability before the encoder. It is vision
-only, so every encoder, V-only included, sees the same visual input; the simulator's mask is only its training
-label (`kinefuse.train.losses.mask_loss`).
+background, and a refiner fed the raw observed crop learns the context, not the tool (docs/training.md). A
+small U-Net (`ToolSegmenter`, 62k parameters) reads A and B together (the render says where to look) and
+predicts the tool's visible mask in B; B is multiplied by the predicted probability before the encoder. It
+is vision only, so every encoder, V-only included, sees the same visual input; the simulator's mask is only
+its training label (`kinefuse.train.losses.mask_loss`).
 """
 
 from __future__ import annotations
