@@ -57,6 +57,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="32FC1 metres (lossless, default) or 16UC1 millimetres (as a RealSense records)",
     )
     s.add_argument("--out", required=True, help="FILE.mcap (--format mcap) or a new folder (rosbag2)")
+    s.add_argument(
+        "--tag-plate",
+        help="draw an AprilTag plate on the tool: 'auto' or a plate file (JSON); writes FILE.tag.json",
+    )
     return p
 
 
@@ -86,7 +90,9 @@ def run(args: argparse.Namespace) -> int:
     elif args.data_command == "export":
         from kinefuse.data.ros import export_episode
 
-        out = export_episode(args.dir, args.episode, args.out, args.format, args.depth_encoding)
+        out = export_episode(
+            args.dir, args.episode, args.out, args.format, args.depth_encoding, args.tag_plate
+        )
         print(f"wrote {out}", file=sys.stderr)
     elif args.data_command == "index":
         m = io.write_manifest(args.dir)

@@ -21,6 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         default=None,
         help="a frame-to-frame position jump above this counts as a tracking failure (default 10 mm)",
     )
+    p.add_argument("--tag", help="AprilTag plate (JSON, docs/ros.md): report errors against the tag's pose")
     p.add_argument(
         "--checkpoint", required=True, help="shipped checkpoint name (e.g. kinefuse-cpu) or run folder"
     )
@@ -33,6 +34,8 @@ def run(args: argparse.Namespace) -> int:
     from kinefuse.track.demo import run_track
 
     check_output_dir(args.out)
-    s = run_track(args.episode, args.checkpoint, args.out, topics=args.topics, jump_mm=args.jump_mm)
+    s = run_track(
+        args.episode, args.checkpoint, args.out, topics=args.topics, jump_mm=args.jump_mm, tag=args.tag
+    )
     print(s["table"])
     return 0

@@ -55,8 +55,13 @@ def track_and_report(
     log=print,
     T_init: np.ndarray | None = None,
     jump_mm: float | None = None,
+    tag_plate=None,
 ) -> dict:
     """Track `frames` with each checkpoint and write every output; returns the summary.
+
+    With `tag_plate` (a `kinefuse.track.apriltag.TagPlate`), the summary also has "apriltag": each model's
+    error against the tag's reference pose where the tag is seen (and the tag's error against the truth),
+    and its table is appended to the summary's table.
 
     `T_init` starts the tracks (default: frame 0's true pose). Every model's summary has the proxy metrics
     (`kinefuse.track.proxy`: jitter, failures with jumps over `jump_mm`, status counts); the error means are
@@ -104,6 +109,11 @@ def track_and_report(
         "files": {k: str(v) for k, v in files.items()},
         "table": table,
     }
+    if tag_plate is not None:
+        from kinefuse.track.apriltag import tag_report
+
+        summary["apriltag"] = tag_report(results, frames, tag_plate, tool)
+        summary["table"] = f"{table}\n\n{summary['apriltag']['table']}"
     atomic_write_json(out / "summary.json", summary)
     return summary
 
@@ -161,10 +171,15 @@ def run_track(
     log=print,
     topics: str | Path | None = None,
     jump_mm: float | None = None,
+    tag: str | Path | None = None,
 ) -> dict:
     """Track a recorded episode with one checkpoint: an HDF5 file in the documented schema, or a ROS 2
-    recording (an .mcap file or a rosbag2 folder, topics per `topics`; `kinefuse.data.ros`)."""
+    recording (an .mcap file or a rosbag2 folder, topics per `topics`; `kinefuse.data.ros`). `tag`: an
+    AprilTag plate file (`kinefuse.track.apriltag`) for tag-based errors."""
     from kinefuse.data import ros
+    from kinefuse.track.apriltag import load_plate
+
+    plate = None if tag is None else load_plate(tag)
 
     name = Path(str(checkpoint)).name
     if ros.is_recording(episode):
@@ -182,6 +197,7 @@ def run_track(
             log,
             T_init=arrays["T_init"],
             jump_mm=jump_mm,
+            tag_plate=plate,
         )
         summary["recording"] = info
         atomic_write_json(Path(out) / "summary.json", summary)
@@ -201,4 +217,5 @@ def run_track(
         Path(episode).name,
         log,
         jump_mm=jump_mm,
+        tag_plate=plate,
     )
