@@ -15,6 +15,8 @@ Constants (sim/constants.py, documented in docs/simulation.md):
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from kinefuse.errors import InputError
@@ -49,32 +51,65 @@ def _shift_or(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def _incidence_cos(z: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """cos of the view-ray/normal angle (HxW float32); 1 where not estimable (see grazing_angle_deg)."""
-    H, W = z.shape
-    fx, fy, cx, cy = (np.float32(v) for v in (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
+@functools.lru_cache(maxsize=8)
+def _ray_terms(H: int, W: int, fx: float, fy: float, cx: float, cy: float):
+    """Per-pixel ray terms of `_incidence_cos` for one image size and K (read-only float32 arrays): x (1, W),
+    y (H, 1) and the ray norm |r| = sqrt(x^2 + y^2 + 1) (H, W). They depend on K only, so one episode
+    computes them once."""
+    fx, fy, cx, cy = (np.float32(v) for v in (fx, fy, cx, cy))
     x = ((np.arange(W, dtype=np.float32) - cx) / fx)[None, :]
     y = ((np.arange(H, dtype=np.float32) - cy) / fy)[:, None]
+    r_norm = np.sqrt(x * x + y * y + np.float32(1.0))
+    for a in (x, y, r_norm):
+        a.flags.writeable = False
+    return x, y, r_norm
+
+
+def _incidence_cos(z: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """cos of the view-ray/normal angle (HxW float32); 1 where not estimable (see grazing_angle_deg).
+
+    The float32 operations are those of the closed form in grazing_angle_deg, in a fixed order, evaluated in
+    place (few temporaries) with the K-only terms cached: the result is bitwise that of the plain expression
+    `cos = (a b) / (|n| |r|)`, n = (z_u b, a z_v, n_x x + n_y y + a b), a = z / fx, b = z / fy.
+    """
+    H, W = z.shape
+    x, y, r_norm = _ray_terms(H, W, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+    fx, fy = np.float32(K[0, 0]), np.float32(K[1, 1])
     valid = z > 0
     ok = np.zeros((H, W), bool)
-    ok[1:-1, 1:-1] = (
-        valid[1:-1, 1:-1] & valid[:-2, 1:-1] & valid[2:, 1:-1] & valid[1:-1, :-2] & valid[1:-1, 2:]
-    )
-    zu = np.zeros_like(z)
-    zv = np.zeros_like(z)
-    zu[:, 1:-1] = 0.5 * (z[:, 2:] - z[:, :-2])
-    zv[1:-1, :] = 0.5 * (z[2:, :] - z[:-2, :])
+    core = ok[1:-1, 1:-1]
+    np.logical_and(valid[1:-1, 1:-1], valid[:-2, 1:-1], out=core)
+    core &= valid[2:, 1:-1]
+    core &= valid[1:-1, :-2]
+    core &= valid[1:-1, 2:]
+    half = np.float32(0.5)
+    nx = np.zeros_like(z)  # z_u, then n_x = z_u b
+    ny = np.zeros_like(z)  # z_v, then n_y = a z_v
+    np.subtract(z[:, 2:], z[:, :-2], out=nx[:, 1:-1])
+    nx[:, 1:-1] *= half
+    np.subtract(z[2:, :], z[:-2, :], out=ny[1:-1, :])
+    ny[1:-1, :] *= half
     a = z / fx
     b = z / fy
-    nx = zu * b
-    ny = a * zv
-    nz = nx * x + ny * y + a * b
-    n_norm = np.sqrt(nx * nx + ny * ny + nz * nz)
-    r_norm = np.sqrt(x * x + y * y + np.float32(1.0))
+    nx *= b
+    ny *= a
+    ab = a * b
+    nz = np.multiply(nx, x, out=a)  # a is not needed any more
+    tmp = np.multiply(ny, y, out=b)
+    nz += tmp
+    nz += ab
+    n2 = np.multiply(nx, nx, out=nx)
+    np.multiply(ny, ny, out=tmp)
+    n2 += tmp
+    np.multiply(nz, nz, out=tmp)
+    n2 += tmp
+    n_norm = np.sqrt(n2, out=n2)
     ok &= n_norm > 0
+    den = np.multiply(n_norm, r_norm, out=n_norm)
     with np.errstate(invalid="ignore", divide="ignore"):
-        cos = np.where(ok, (a * b) / (n_norm * r_norm), np.float32(1.0))
-    return np.clip(cos, 0.0, 1.0).astype(np.float32)
+        cos = np.divide(ab, den, out=ab)
+    np.copyto(cos, np.float32(1.0), where=~ok)
+    return np.clip(cos, np.float32(0.0), np.float32(1.0), out=cos)
 
 
 def grazing_angle_deg(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -100,12 +135,20 @@ def depth_edges(depth_m: np.ndarray) -> np.ndarray:
     z = np.asarray(depth_m, dtype=np.float32)
     valid = z > 0
     edge = ~valid
-    dx = np.abs(z[:, 1:] - z[:, :-1]) > C.DEPTH_EDGE_JUMP_M
-    dy = np.abs(z[1:, :] - z[:-1, :]) > C.DEPTH_EDGE_JUMP_M
-    edge[:, 1:] |= dx
-    edge[:, :-1] |= dx
-    edge[1:, :] |= dy
-    edge[:-1, :] |= dy
+    H, W = z.shape
+    buf = np.empty(max(H * (W - 1), (H - 1) * W), np.float32)
+    jump = np.empty(buf.shape, bool)
+    # |z[:, 1:] - z[:, :-1]| > jump, then the same down the columns (the threshold is compared as float32)
+    for a, b, lo, hi in (
+        (z[:, 1:], z[:, :-1], (slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+        (z[1:, :], z[:-1, :], (slice(1, None), slice(None)), (slice(None, -1), slice(None))),
+    ):
+        d = buf[: a.size].reshape(a.shape)
+        np.subtract(a, b, out=d)
+        np.abs(d, out=d)
+        j = np.greater(d, C.DEPTH_EDGE_JUMP_M, out=jump[: a.size].reshape(a.shape))
+        edge[lo] |= j
+        edge[hi] |= j
     return _shift_or(edge) & valid
 
 
@@ -138,7 +181,16 @@ def apply_depth_model(depth_m: np.ndarray, K: np.ndarray, rng: np.random.Generat
         ramp = (ang - C.DEPTH_GRAZING_START_DEG) / (C.DEPTH_GRAZING_FULL_DEG - C.DEPTH_GRAZING_START_DEG)
         p_hole[steep] = np.maximum(p_hole[steep], np.clip(ramp, 0.0, 1.0))
     holes = u < p_hole
-    z_noisy = z + noise * (np.float32(NOISE_K_PER_M) * z * z)
-    z_noisy = np.round(z_noisy / np.float32(C.DEPTH_QUANTUM_M)) * np.float32(C.DEPTH_QUANTUM_M)
-    out = np.where(in_range & ~holes & (z_noisy > 0), z_noisy, np.float32(0.0))
-    return out.astype(np.float32)
+    # z + noise * (k z z), rounded to the depth quantum; in place, the same float32 operations
+    z_noisy = np.multiply(np.float32(NOISE_K_PER_M), z)
+    z_noisy *= z
+    z_noisy *= noise
+    z_noisy += z
+    q = np.float32(C.DEPTH_QUANTUM_M)
+    z_noisy /= q
+    np.round(z_noisy, out=z_noisy)
+    z_noisy *= q
+    keep = in_range & ~holes
+    keep &= z_noisy > 0
+    np.copyto(z_noisy, np.float32(0.0), where=~keep)
+    return z_noisy

@@ -155,9 +155,7 @@ def simulate_episode(config: EpisodeConfig, seed: int) -> tuple[dict[str, np.nda
                 T_cam_palm = T_cam_world @ scene.T_world_palm
             out["T_cam_obj"][k] = T_cam_world @ _body_T(d, scene.tool_body)
 
-            frame = renderer.render(d)
-            out["rgb"][k] = frame.rgb
-            out["mask"][k] = frame.mask
+            frame = renderer.render(d, rgb_out=out["rgb"][k], mask_out=out["mask"][k])
             out["visible_fraction"][k] = frame.visible_fraction
             out["depth"][k] = (
                 apply_depth_model(frame.depth_m, scene.K, rng_depth) if config.depth_noise else frame.depth_m

@@ -97,6 +97,7 @@ class SceneRenderer:
         self._rgb = np.empty((self.height, self.width, 3), np.uint8)
         self._ids = np.empty((self.height, self.width, 3), np.uint8)
         self._zbuf = np.empty((self.height, self.width), np.float32)
+        self._z64 = np.empty((self.height, self.width), np.float64)
 
     def close(self) -> None:
         if self._gl is not None:
@@ -140,25 +141,57 @@ class SceneRenderer:
         return lut
 
     def _linear_depth(self, zbuf: np.ndarray) -> np.ndarray:
-        depth = (self._d / (zbuf.astype(np.float64) + self._c)).astype(np.float32)
-        depth[~(depth < self._far_m * 0.999)] = 0.0
+        """Metric depth (HxW float32, rows flipped to image order, 0 = no surface) of a depth buffer as read.
+
+        float64 d / (z + c), rounded to float32, as `mujoco.Renderer` does; in preallocated buffers."""
+        z64 = self._z64
+        np.copyto(z64, zbuf)  # float32 -> float64 is exact
+        z64 += self._c
+        np.divide(self._d, z64, out=z64)
+        depth = np.empty(zbuf.shape, np.float32)
+        np.copyto(depth, z64[::-1], casting="same_kind")  # rounds like astype(float32)
+        np.copyto(depth, np.float32(0.0), where=~(depth < self._far_m * 0.999))
         return depth
 
-    def render(self, data: mujoco.MjData) -> Frame:
-        """All passes for the current state of `data` (call mj_forward / mj_step first)."""
+    def _mask(self, out: np.ndarray | None) -> np.ndarray:
+        """Tool-visible mask (HxW uint8, image row order) of the segmentation read into self._ids."""
+        lut = self._tool_lut()
+        if self._scene.ngeom < 255:  # ids fit in the red channel: one 256-entry table (ids >= len(lut): 0)
+            lut8 = np.zeros(256, np.uint8)
+            lut8[: len(lut)] = lut
+            if out is None:
+                out = np.empty((self.height, self.width), np.uint8)
+            return np.take(lut8, self._ids[::-1, :, 0], out=out, mode="clip")
+        seg = np.flipud(self._segids(self._ids))
+        mask = lut[np.clip(seg, 0, len(lut) - 1)].view(np.uint8)
+        if out is None:
+            return np.ascontiguousarray(mask)
+        np.copyto(out, mask)
+        return out
+
+    def render(
+        self, data: mujoco.MjData, rgb_out: np.ndarray | None = None, mask_out: np.ndarray | None = None
+    ) -> Frame:
+        """All passes for the current state of `data` (call mj_forward / mj_step first).
+
+        rgb_out (HxWx3 uint8) and mask_out (HxW uint8), when given, receive the RGB image and the mask (the
+        Frame then refers to them), sparing a copy.
+        """
         self._gl.make_current()
         self._update(data, self._opt_full, segment=False)
         mujoco.mjr_render(self._rect, self._scene, self._con)
         mujoco.mjr_readPixels(self._rgb, None, self._rect, self._con)
-        rgb = np.flipud(self._rgb).copy()
+        if rgb_out is None:
+            rgb = self._rgb[::-1].copy()
+        else:
+            np.copyto(rgb_out, self._rgb[::-1])
+            rgb = rgb_out
 
         self._update(data, self._opt_full, segment=True)
         mujoco.mjr_render(self._rect, self._scene, self._con)
         mujoco.mjr_readPixels(self._ids, self._zbuf, self._rect, self._con)
-        seg = np.flipud(self._segids(self._ids))
-        lut = self._tool_lut()
-        mask = lut[np.clip(seg, 0, len(lut) - 1)]
-        depth = np.flipud(self._linear_depth(self._zbuf)).copy()
+        mask = self._mask(mask_out)
+        depth = self._linear_depth(self._zbuf)
 
         self._update(data, self._opt_tool, segment=True)
         mujoco.mjr_render(self._rect_alone, self._scene, self._con)
@@ -166,14 +199,16 @@ class SceneRenderer:
         ids = self._ids_alone
         mask_alone = np.flipud((ids[..., 0] | ids[..., 1] | ids[..., 2]) != 0).copy()
         if self._half:  # visible at half resolution: a 2x2 block counts when most of it shows the tool
-            h2, w2 = mask_alone.shape
-            mask_vis = mask.reshape(h2, 2, w2, 2).sum(axis=(1, 3)) >= 2
+            blocks = mask[0::2, 0::2] + mask[0::2, 1::2]  # uint8 0/1 values: at most 4
+            blocks += mask[1::2, 0::2]
+            blocks += mask[1::2, 1::2]
+            mask_vis = blocks >= 2
         else:
-            mask_vis = mask
+            mask_vis = mask.view(bool)
         n_alone = int(np.count_nonzero(mask_alone))
         visible = float(np.count_nonzero(mask_vis & mask_alone)) / n_alone if n_alone > 0 else 0.0
         visible = min(visible, 1.0)
-        return Frame(rgb, depth, np.ascontiguousarray(mask, dtype=np.uint8), mask_alone, visible)
+        return Frame(rgb, depth, mask, mask_alone, visible)
 
     def render_depth(self, data: mujoco.MjData) -> np.ndarray:
         """Clean depth only (HxW float32, m, 0 = no surface) of the full scene."""
@@ -181,4 +216,4 @@ class SceneRenderer:
         self._update(data, self._opt_full, segment=True)
         mujoco.mjr_render(self._rect, self._scene, self._con)
         mujoco.mjr_readPixels(self._ids, self._zbuf, self._rect, self._con)
-        return np.flipud(self._linear_depth(self._zbuf)).copy()
+        return self._linear_depth(self._zbuf)
