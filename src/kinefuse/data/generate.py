@@ -281,7 +281,8 @@ def run_episode(task: EpisodeTask) -> dict:
     path = Path(task.path)
     t0 = time.perf_counter()
     try:
-        arrays, sim_attrs = simulate_episode(EpisodeConfig(**task.sim_config), task.seed)
+        # the image stacks of the previous episode of this process are reused: it is written and dropped
+        arrays, sim_attrs = simulate_episode(EpisodeConfig(**task.sim_config), task.seed, reuse_buffers=True)
     except InputError:
         raise
     except Exception as exc:  # name the episode: the traceback alone does not say which one failed

@@ -60,12 +60,41 @@ def _body_T(data: mujoco.MjData, body: int) -> np.ndarray:
     return T
 
 
-def simulate_episode(config: EpisodeConfig, seed: int) -> tuple[dict[str, np.ndarray], dict]:
+# image stacks kept for simulate_episode(..., reuse_buffers=True): (T, H, W) -> (rgb, depth, mask)
+_IMAGE_BUFFERS: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _image_stacks(T: int, height: int, width: int, reuse: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """rgb (T,H,W,3) uint8, depth (T,H,W) float32 and mask (T,H,W) uint8 stacks for one episode.
+
+    Fresh ones cost a page fault on every page at first write (2.4 MB per 640x480 frame, several ms per frame
+    in a VM); with `reuse` the stacks of the previous call of the same size are handed out again (each
+    recorded frame is overwritten whole, the rest is cut off, so the content does not depend on it).
+    """
+    if not reuse:
+        return (
+            np.zeros((T, height, width, 3), np.uint8),
+            np.zeros((T, height, width), np.float32),
+            np.zeros((T, height, width), np.uint8),
+        )
+    key = (T, height, width)
+    if key not in _IMAGE_BUFFERS:
+        _IMAGE_BUFFERS.clear()  # one size at a time
+        _IMAGE_BUFFERS[key] = _image_stacks(T, height, width, False)
+    return _IMAGE_BUFFERS[key]
+
+
+def simulate_episode(
+    config: EpisodeConfig, seed: int, *, reuse_buffers: bool = False
+) -> tuple[dict[str, np.ndarray], dict]:
     """Simulate one episode.
 
     Args:
         config: the EpisodeConfig.
         seed: int >= 0; same config + seed -> bitwise identical arrays.
+        reuse_buffers: write the rgb, depth and mask stacks into those of the previous call with
+            reuse_buffers=True (same size), which that call's arrays then no longer own: for a caller that is
+            done with each episode before it simulates the next (the generate worker: write, then forget).
 
     Returns:
         arrays: rgb (T,H,W,3) uint8; depth (T,H,W) float32 m (0 = invalid); mask (T,H,W) uint8;
@@ -120,10 +149,11 @@ def simulate_episode(config: EpisodeConfig, seed: int) -> tuple[dict[str, np.nda
         mujoco.mj_step(m, d)
 
     J = hand.n_joints
+    rgb_stack, depth_stack, mask_stack = _image_stacks(T, height, width, reuse_buffers)
     out = {
-        "rgb": np.zeros((T, height, width, 3), np.uint8),
-        "depth": np.zeros((T, height, width), np.float32),
-        "mask": np.zeros((T, height, width), np.uint8),
+        "rgb": rgb_stack,
+        "depth": depth_stack,
+        "mask": mask_stack,
         "visible_fraction": np.zeros(T, np.float32),
         "T_cam_obj": np.zeros((T, 4, 4)),
         "joint_pos": np.zeros((T, J)),
