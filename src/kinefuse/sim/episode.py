@@ -24,7 +24,7 @@ import numpy as np
 
 from kinefuse.data import schema as S
 from kinefuse.errors import InputError
-from kinefuse.geometry import T_world_cam_from_mujoco
+from kinefuse.geometry import R_CV_FROM_MJCAM
 from kinefuse.sim import constants as C
 from kinefuse.sim.config import EpisodeConfig
 from kinefuse.sim.depth import apply_depth_model
@@ -51,6 +51,19 @@ def _inv(T: np.ndarray) -> np.ndarray:
     out[:3, :3] = T[:3, :3].T
     out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
     return out
+
+
+_FLIP_T = np.asarray(R_CV_FROM_MJCAM, dtype=np.float64).T
+
+
+def _T_world_cam(data: mujoco.MjData, cam: int) -> np.ndarray:
+    """OpenCV camera pose in the world: kinefuse.geometry.T_world_cam_from_mujoco in numpy (bitwise the same:
+    a product with a signed permutation is exact, whatever the summation order), without its per-call tensor
+    conversions (~1 ms per frame)."""
+    T = np.eye(4)
+    T[:3, :3] = data.cam_xmat[cam].reshape(3, 3) @ _FLIP_T
+    T[:3, 3] = data.cam_xpos[cam]
+    return T
 
 
 def _body_T(data: mujoco.MjData, body: int) -> np.ndarray:
@@ -179,8 +192,7 @@ def simulate_episode(
             pen_now, n_contacts = hand_tool_contacts(d, hand_mask, tool_mask)
             out["penetration_m"][k] = max(pen, pen_now)
 
-            T_world_cam = T_world_cam_from_mujoco(d.cam_xpos[cam_id].copy(), d.cam_xmat[cam_id].copy())
-            T_cam_world = _inv(np.asarray(T_world_cam, dtype=np.float64))
+            T_cam_world = _inv(_T_world_cam(d, cam_id))
             if T_cam_palm is None:
                 T_cam_palm = T_cam_world @ scene.T_world_palm
             out["T_cam_obj"][k] = T_cam_world @ _body_T(d, scene.tool_body)

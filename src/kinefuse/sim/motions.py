@@ -64,8 +64,26 @@ def _min_jerk(tau: float) -> tuple[float, float]:
     return s, ds
 
 
+def _norm(v: np.ndarray) -> float:
+    """float(np.linalg.norm(v)) of a vector, bitwise (numpy computes sqrt(v.ravel().dot(v.ravel()))), without
+    the wrapper's overhead: this runs ~25,000 times per 150-frame episode."""
+    v = v.ravel(order="K")
+    return math.sqrt(float(v.dot(v)))
+
+
+try:  # the LAPACK inverse behind np.linalg.inv, without its per-call checks and errstate (~15 us)
+    from numpy.linalg import _umath_linalg
+
+    def _inv(a: np.ndarray) -> np.ndarray:
+        """np.linalg.inv of a non-singular float64 matrix (here always positive definite)."""
+        return _umath_linalg.inv(a, signature="d->d")
+
+except ImportError:  # pragma: no cover - numpy's private module moved
+    _inv = np.linalg.inv
+
+
 def _rotvec_to_mat(w: np.ndarray) -> np.ndarray:
-    ang = float(np.linalg.norm(w))
+    ang = _norm(w)
     if ang < 1e-15:
         return np.eye(3)
     q = np.zeros(4)
@@ -84,7 +102,7 @@ def _mat_to_rotvec(R: np.ndarray) -> np.ndarray:
 
 
 def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
-    n = float(np.linalg.norm(v))
+    n = _norm(v)
     return v * (vmax / n) if n > vmax else v
 
 
@@ -140,6 +158,20 @@ class GuidedMotion:
         self._fromto = np.zeros(6)
         self._targets = self._q_pre.copy()
         self._step_count = 0
+        # per finger, what _finger_ik needs that does not change during the episode
+        self._ik_fingers = [
+            (
+                i,
+                sl,
+                int(scene.tip_bodies[i]),
+                [int(g) for g in scene.tip_geoms[i]],
+                scene.joint_dof[sl],
+                np.eye(len(scene.joint_dof[sl])),
+            )
+            for i, sl in enumerate(self._slices)
+        ]
+        self._tool_geoms = [int(g) for g in scene.tool_collision_geoms]
+        self._damping_eye = IK_DAMPING_M**2 * np.eye(3)
         self.reset(np.random.default_rng(0))
 
     # ------------------------------------------------------------------------------------------- trajectory
@@ -212,34 +244,32 @@ class GuidedMotion:
         sc = self.scene
         R_move = R_des @ R.T
         q_all = data.qpos[sc.joint_qpos]
-        for i, sl in enumerate(self._slices):
-            body = int(sc.tip_bodies[i])
+        fromto, tool_geoms = self._fromto, self._tool_geoms
+        geom_distance = mujoco.mj_geomDistance
+        for i, sl, body, tip_geoms, dofs, eye_dofs in self._ik_fingers:
             c = data.xpos[body] + data.xmat[body].reshape(3, 3) @ self._tip_centre_local[i]
             best, p_tool = np.inf, None
-            for g1 in sc.tip_geoms[i]:
-                for g2 in sc.tool_collision_geoms:
-                    dist = mujoco.mj_geomDistance(
-                        model, data, int(g1), int(g2), GEOM_DISTANCE_MAX_M, self._fromto
-                    )
+            for g1 in tip_geoms:
+                for g2 in tool_geoms:
+                    dist = geom_distance(model, data, g1, g2, GEOM_DISTANCE_MAX_M, fromto)
                     if dist < best:
-                        best, p_tool = dist, self._fromto[3:].copy()
+                        best, p_tool = dist, fromto[3:].copy()
             if p_tool is None or best >= GEOM_DISTANCE_MAX_M:
                 target = p
             else:
                 n = c - p_tool
-                nn = float(np.linalg.norm(n))
-                n = n / nn if nn > 1e-9 else (c - p) / max(float(np.linalg.norm(c - p)), 1e-9)
+                nn = _norm(n)
+                n = n / nn if nn > 1e-9 else (c - p) / max(_norm(c - p), 1e-9)
                 target = p_tool + n * (self._tip_radius[i] - self._squeeze[i])
             target = R_move @ (target - p) + p_des
             e = _clip_norm(target - c, IK_MAX_STEP_M)
             mujoco.mj_jac(model, data, self._jacp, None, c, body)
-            dofs = sc.joint_dof[sl]
             Jf = self._jacp[:, dofs]
-            A = Jf @ Jf.T + IK_DAMPING_M**2 * np.eye(3)
-            J_pinv = Jf.T @ np.linalg.inv(A)
+            A = Jf @ Jf.T + self._damping_eye
+            J_pinv = Jf.T @ _inv(A)
             q = q_all[sl]
             dq = J_pinv @ e
-            dq += NULL_PULL * (np.eye(len(dofs)) - J_pinv @ Jf) @ (self._q_pre[sl] - q)
+            dq += NULL_PULL * (eye_dofs - J_pinv @ Jf) @ (self._q_pre[sl] - q)
             self._targets[sl] = np.clip(q + dq, self._lower[sl], self._upper[sl])
 
 
