@@ -174,48 +174,34 @@ def run_track(
     tag: str | Path | None = None,
 ) -> dict:
     """Track a recorded episode with one checkpoint: an HDF5 file in the documented schema, or a ROS 2
-    recording (an .mcap file or a rosbag2 folder, topics per `topics`; `kinefuse.data.ros`). `tag`: an
-    AprilTag plate file (`kinefuse.track.apriltag`) for tag-based errors."""
-    from kinefuse.data import ros
+    recording (an .mcap file or a rosbag2 folder, topics per `topics`; `kinefuse.data.ros`), read as a
+    `kinefuse.track.source` file source. `tag`: an AprilTag plate file (`kinefuse.track.apriltag`) for
+    tag-based errors."""
     from kinefuse.track.apriltag import load_plate
+    from kinefuse.track.source import RecordingSource, frames_of_source, open_source
 
     plate = None if tag is None else load_plate(tag)
-
     name = Path(str(checkpoint)).name
-    if ros.is_recording(episode):
-        arrays, info = ros.read_recording(episode, ros.load_topic_map(topics))
+    source = open_source(episode, topics)
+    recording = isinstance(source, RecordingSource)
+    if recording:
+        info = source.info
         log(
             f"{episode}: {info['frames']} frames at {info['fps']:.1f} Hz, depth {info['depth_encoding']}, "
             f"ground truth {'yes' if info['ground_truth'] else 'no'}"
         )
-        summary = track_and_report(
-            {name: checkpoint},
-            ros.frames_of_recording(arrays),
-            arrays["T_cam_palm"],
-            Path(out),
-            Path(episode).name,
-            log,
-            T_init=arrays["T_init"],
-            jump_mm=jump_mm,
-            tag_plate=plate,
-        )
-        summary["recording"] = info
-        atomic_write_json(Path(out) / "summary.json", summary)
-        return summary
-    if topics is not None:
-        from kinefuse.errors import InputError
-
-        raise InputError(f"--topics: only for ROS 2 recordings (.mcap or a rosbag2 folder), not {episode}")
-    from kinefuse.data.io import read_episode
-
-    arrays, _ = read_episode(episode)
-    return track_and_report(
+    summary = track_and_report(
         {name: checkpoint},
-        frames_of(arrays),
-        arrays["T_cam_palm"],
+        frames_of_source(source),
+        source.T_cam_palm,
         Path(out),
         Path(episode).name,
         log,
+        T_init=source.T_init,
         jump_mm=jump_mm,
         tag_plate=plate,
     )
+    if recording:
+        summary["recording"] = source.info
+        atomic_write_json(Path(out) / "summary.json", summary)
+    return summary

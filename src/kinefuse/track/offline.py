@@ -22,8 +22,11 @@ from kinefuse.track.tracker import Tracker
 VIDEO_FPS = 15  # (Hz) playback rate of the side-by-side video
 
 
-def record_of(frame: dict) -> HapticRecord:
-    """The haptic record of one episode frame (the newest step of its haptic window)."""
+def record_of(frame: dict) -> HapticRecord | None:
+    """The haptic record of one frame: its "record" (frames of a `kinefuse.track.source.Source`; None when
+    none arrived), else the newest step of its haptic window."""
+    if "record" in frame:
+        return frame["record"]
     h = frame["haptics"][:, -1]  # J,7
     return HapticRecord(h[:, 0], h[:, 1], h[:, 2], h[:, 3:6], h[:, 6])
 
@@ -49,7 +52,13 @@ def track_frames(
         T, ms, status = [], [], []
         for t, fr in enumerate(frames):
             t0 = time.perf_counter()
-            res = trk.update(fr["rgb"], fr["depth"], record_of(fr), timestamp=fr.get("timestamp", t / fps))
+            res = trk.update(
+                fr["rgb"],
+                fr["depth"],
+                record_of(fr),
+                timestamp=fr.get("timestamp", t / fps),
+                haptics_timestamp=fr.get("haptics_timestamp"),
+            )
             ms.append((time.perf_counter() - t0) * 1e3)
             T.append(res.T_cam_obj)
             status.append(res.status)
@@ -195,6 +204,12 @@ def write_rerun(
                     rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]),
                     rr.TransformAxes3D(0.05),
                 )
+            for name, r in results.items():
+                if np.isfinite(r["pos_cm"][t]):
+                    rec.log(f"errors/pos_cm/{name}", rr.Scalars(float(r["pos_cm"][t])))
+                    rec.log(f"errors/ang_deg/{name}", rr.Scalars(float(r["ang_deg"][t])))
+            if fr.get("haptics") is None:  # a source frame without a haptic record: nothing to draw
+                continue
             q = fr["haptics"][:, -1, 0].astype(np.float64)
             links = hand.fk(q)
             pts = np.stack([links[name][:3, 3] for name in hand.link_names])
@@ -217,10 +232,6 @@ def write_rerun(
                 )
             for f, c in zip(hand.fingers, contact, strict=True):
                 rec.log(f"haptics/contact/{f.name}", rr.Scalars(float(c)))
-            for name, r in results.items():
-                if np.isfinite(r["pos_cm"][t]):
-                    rec.log(f"errors/pos_cm/{name}", rr.Scalars(float(r["pos_cm"][t])))
-                    rec.log(f"errors/ang_deg/{name}", rr.Scalars(float(r["ang_deg"][t])))
         rec.flush()
         rec.disconnect()
     return Path(path)
