@@ -3,8 +3,9 @@
 Seeds: episode i of split s gets the simulator seed `episode_seed(seed, s, i)`, drawn from
 `numpy.random.SeedSequence(seed, spawn_key=(stream(s), i))` with a separate stream per split (train 0, val 1,
 test 2). A test episode therefore never shares a seed, nor a random stream, with a training one, and the
-result does not depend on the number of workers or the order episodes finish in: the same arguments give the
-same episode files, byte for byte.
+result does not depend on the number of workers or the order episodes finish in: the same arguments give
+bitwise the same arrays and attributes (not always the same file bytes: h5py's LZF filter leaves its hash
+table uninitialised, so the compressed bytes, and the files' sizes and sha256, can vary from run to run).
 
 Workers are fresh processes (multiprocessing "spawn"), so each creates its own GL context (EGL or OSMesa, from
 MUJOCO_GL, which is passed through). Episodes are written atomically (kinefuse.data.io); the manifest is
