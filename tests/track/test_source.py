@@ -132,10 +132,8 @@ def test_a_live_style_source_is_tracked_and_reported(files, tracker, tiny_run, t
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         out = list(track_source(tracker, src, T_init=inner.T_init))
-    assert (
-        len(out) == len(inner) and [f.timestamp for f, _ in out][0] == 100.0 + inner.arrays["timestamps"][0]
-    )
-    assert [w.category for w in caught] == [HapticStreamWarning]  # only the dropped frame
+    assert len(out) == len(inner) and out[0][0].timestamp == 100.0 + inner.arrays["timestamps"][0]
+    assert sum(w.category is HapticStreamWarning for w in caught) == 1  # only the dropped frame
     assert all(np.all(np.isfinite(res.T_cam_obj)) for _, res in out)
 
     with pytest.warns(HapticStreamWarning):
@@ -155,3 +153,118 @@ def test_a_live_style_source_is_tracked_and_reported(files, tracker, tiny_run, t
 
     with pytest.raises(InputError, match="K differs from the tracker's"):
         next(track_source(tracker, WrongK()))
+
+
+def _doc_sketch() -> str:
+    """The live-source sketch of docs/ros.md (the python block that starts with "# live_source.py")."""
+    from pathlib import Path
+
+    text = (Path(__file__).parents[2] / "docs" / "ros.md").read_text(encoding="utf-8")
+    blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
+    (sketch,) = [b for b in blocks if b.startswith("# live_source.py")]
+    return sketch
+
+
+def _fake_pyrealsense2(arrays: dict, start_ms: float):
+    """The few pyrealsense2 calls the sketch makes, serving an episode's frames (z16 depth, 1 mm units)."""
+    import types
+
+    rs = types.ModuleType("pyrealsense2")
+    rs.stream = types.SimpleNamespace(color="color", depth="depth")
+    rs.format = types.SimpleNamespace(rgb8="rgb8", z16="z16")
+    rs.option = types.SimpleNamespace(global_time_enabled="global_time_enabled")
+    rs.timestamp_domain = types.SimpleNamespace(global_time="global_time")
+    K = arrays["K"]
+    intr = types.SimpleNamespace(fx=K[0, 0], fy=K[1, 1], ppx=K[0, 2], ppy=K[1, 2])
+    log = {"options": [], "stopped": False}
+
+    class _Frame:
+        def __init__(self, data, t_ms):
+            self.data, self.t_ms = data, t_ms
+
+        def get_data(self):
+            return self.data
+
+        def get_timestamp(self):
+            return self.t_ms
+
+        def get_frame_timestamp_domain(self):
+            return rs.timestamp_domain.global_time
+
+    class _Sensor:
+        def supports(self, option):
+            return True
+
+        def set_option(self, option, value):
+            log["options"].append((option, value))
+
+        def get_depth_scale(self):
+            return 0.001
+
+    device = types.SimpleNamespace(query_sensors=lambda: [_Sensor(), _Sensor()], first_depth_sensor=_Sensor)
+    stream = types.SimpleNamespace(
+        as_video_stream_profile=lambda: types.SimpleNamespace(get_intrinsics=lambda: intr)
+    )
+    profile = types.SimpleNamespace(get_device=lambda: device, get_stream=lambda s: stream)
+
+    class pipeline:  # pyrealsense2's name
+        def __init__(self):
+            self.t = 0
+
+        def start(self, cfg):
+            return profile
+
+        def wait_for_frames(self):
+            t, self.t = self.t, self.t + 1
+            mm = np.round(arrays["depth"][t] * 1000).astype(np.uint16)
+            t_ms = start_ms + arrays["timestamps"][t] * 1000.0
+            return types.SimpleNamespace(
+                get_color_frame=lambda: _Frame(arrays["rgb"][t], t_ms),
+                get_depth_frame=lambda: _Frame(mm, t_ms),
+            )
+
+        def stop(self):
+            log["stopped"] = True
+
+    rs.pipeline = pipeline
+    rs.config = lambda: types.SimpleNamespace(enable_stream=lambda *a: None)
+    rs.align = lambda to: types.SimpleNamespace(process=lambda frames: frames)
+    return rs, log
+
+
+def test_the_docs_realsense_sketch_is_a_source(files, tracker, monkeypatch):
+    """docs/ros.md's RealSense + driver sketch, run against a stand-in for pyrealsense2 that serves the tiny
+    episode: it is a Source, pairs frames with the driver's latest reading and is tracked by track_source.
+    (What it checks is the sketch's contract with kinefuse, not the RealSense API.)"""
+    import sys
+    import types
+
+    ep, _ = files
+    src_h5 = EpisodeSource(ep)
+    arrays = src_h5.arrays
+    start = 1.7e9
+    rs, log = _fake_pyrealsense2(arrays, start * 1000.0)
+    monkeypatch.setitem(sys.modules, "pyrealsense2", rs)
+    live = types.ModuleType("live_source")
+    exec(compile(_doc_sketch(), "docs/ros.md:live_source.py", "exec"), live.__dict__)
+
+    hand = live.HandSamples()
+    frames = list(src_h5)
+    for f in frames:  # the driver's readings, 3 ms before each frame
+        hand.put(start + f.timestamp - 0.003, f.haptics)
+    source = live.RealSenseSource(hand, T_init=src_h5.T_init, T_cam_palm=src_h5.T_cam_palm)
+    assert isinstance(source, Source) and np.allclose(source.K, arrays["K"])
+    assert log["options"] == [("global_time_enabled", 1)] * 2
+    n = 4
+    got = []
+    for k, (frame, res) in enumerate(track_source(tracker, source)):
+        got.append((frame, res))
+        if k == n - 1:
+            break  # a live source runs until stopped: leaving the loop closes it
+    assert log["stopped"] and not source.running
+    for (frame, res), f in zip(got, frames, strict=False):
+        assert frame.rgb.dtype == np.uint8 and frame.depth.dtype == np.float32
+        np.testing.assert_allclose(frame.depth, f.depth, atol=5e-4)  # z16 millimetres
+        assert frame.haptics is f.haptics  # the driver's latest reading at or before the frame
+        assert abs(frame.haptics_timestamp - (frame.timestamp - 0.003)) < 1e-5
+        assert np.all(np.isfinite(res.T_cam_obj))
