@@ -181,3 +181,23 @@ def test_gated_dual_head_is_off_by_default_and_blends_when_on(hand):
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.parameters())
     with pytest.raises(InputError, match="gated"):
         make_model("vonly", "smoke", hand, gated=True)
+
+
+def test_inference_copy_folds_batchnorm_and_gives_the_same_updates():
+    torch.manual_seed(0)
+    model = make_model("kinefuse", "smoke", seed=0)
+    model.train()
+    A, B = torch.rand(3, 6, 32, 32), torch.rand(3, 6, 32, 32)
+    h = torch.rand(3, model.cfg.n_joints, model.cfg.tau, model.cfg.n_channels)
+    T = torch.eye(4).expand(3, 4, 4).clone()
+    T[:, 2, 3] = 0.3
+    model(A, B, h, T)  # one training-mode pass so the BatchNorm statistics are not the identity
+    model.eval()
+    fused = model.inference_copy()
+    assert model.training is False and fused is not model
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.visual.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.visual.modules())  # the original untouched
+    with torch.no_grad():
+        a, b = model(A, B, h, T), fused(A, B, h, T)
+    for k in ("dt", "dr6d", "mask_logits"):
+        assert torch.allclose(a[k], b[k], atol=1e-5), k

@@ -208,6 +208,15 @@ class Refiner(nn.Module):
         return out
 
     # --- inference ------------------------------------------------------------------------------------------
+    def inference_copy(self) -> Refiner:
+        """A copy in eval mode with the CNN's BatchNorms folded into their convolutions
+        (`visual.fuse_conv_bn`): the same refinement, faster; for the Tracker. Not for training."""
+        import copy
+
+        from kinefuse.models.visual import fuse_conv_bn
+
+        return fuse_conv_bn(copy.deepcopy(self).eval())
+
     @torch.no_grad()
     def refine(
         self,

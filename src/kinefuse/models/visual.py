@@ -20,7 +20,7 @@ from torch import nn
 
 from kinefuse.models.config import RefinerConfig
 
-__all__ = ["VisualEncoder", "ToolSegmenter", "ConvBNReLU", "ResBlock"]
+__all__ = ["VisualEncoder", "ToolSegmenter", "ConvBNReLU", "ResBlock", "fuse_conv_bn"]
 
 IN_CHANNELS = 6  # RGB/255 + XYZ
 
@@ -50,6 +50,23 @@ class ResBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.act(x + self.body(x))
+
+
+def fuse_conv_bn(module: nn.Module) -> nn.Module:
+    """Fold every BatchNorm2d that directly follows a Conv2d in an nn.Sequential into the convolution (eval
+    statistics; the BatchNorm becomes an Identity), in place: the same function of the input, about a fifth
+    fewer operations at batch 1. Only for inference: the module must be in eval mode."""
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    if module.training:
+        raise ValueError("fuse_conv_bn: the module must be in eval mode")
+    for seq in [m for m in module.modules() if isinstance(m, nn.Sequential)]:
+        for i in range(len(seq) - 1):
+            conv, bn = seq[i], seq[i + 1]
+            if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
+                seq[i] = fuse_conv_bn_eval(conv, bn)
+                seq[i + 1] = nn.Identity()
+    return module
 
 
 class ToolSegmenter(nn.Module):

@@ -85,7 +85,7 @@ class Tracker:
 
         if K is None:
             raise TrackerInputError("K: camera intrinsics are required")
-        self.model = model.eval()
+        self.model = model.inference_copy()  # the caller's model is left as it is
         self.tool = get_tool(tool) if isinstance(tool, str) else tool
         self.hand = hand if hand is not None else load_hand()
         self.image_hw = None if image_hw is None else check_image_hw(image_hw)

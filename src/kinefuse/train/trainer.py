@@ -295,10 +295,8 @@ def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> d
 
 def _load_init(model: nn.Module, cfg: TrainConfig) -> dict:
     """Stage 2: backbone and heads from the V-only run, haptic encoder and normaliser from the stage-1 run."""
-    from safetensors.torch import load_file
-
     loaded = {}
-    src = load_file(Path(cfg.init) / ck.MODEL_FILE)
+    src = ck.read_weights(Path(cfg.init) / ck.MODEL_FILE)
     own = model.state_dict()
     take = {
         k: v
@@ -308,7 +306,7 @@ def _load_init(model: nn.Module, cfg: TrainConfig) -> dict:
     model.load_state_dict(take, strict=False)
     loaded["init"] = len(take)
     if cfg.haptic_init is not None:
-        hs = load_file(Path(cfg.haptic_init) / ck.MODEL_FILE)
+        hs = ck.read_weights(Path(cfg.haptic_init) / ck.MODEL_FILE)
         take = {k: v for k, v in hs.items() if k.startswith(("haptic.", "normalizer."))}
         missing = [k for k in own if k.startswith(("haptic.", "normalizer.")) and k not in take]
         if missing:
