@@ -35,6 +35,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="DataLoader processes rendering pairs (default 1)")
     p.add_argument("--val-every", type=int, default=200)
     p.add_argument("--ckpt-every", type=int, default=100)
+    p.add_argument(
+        "--frozen-epochs",
+        type=float,
+        default=3.0,
+        help="stage 2: epochs with the visual backbone frozen (default 3)",
+    )
     p.add_argument("--val-frames", type=int, default=64, help="held-out frames per validation (default 64)")
     p.add_argument(
         "--patience",
@@ -103,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         ckpt_every=args.ckpt_every,
         bf16=False if args.no_bf16 else None,
         val_frames=args.val_frames,
+        frozen_epochs=args.frozen_epochs,
         patience=args.patience,
         focus=args.focus,
         pairs=_pair_config(args),

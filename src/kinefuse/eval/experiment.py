@@ -55,6 +55,9 @@ class ExperimentPreset:
         manip_encoders: models whose tracker drives the manipulation policy (--with-manipulation).
         manip_episodes: manipulation episodes per seed and occlusion ratio; manip_max_steps: their length.
         manip_tolerance: (cms, degs, episodes) of the noise-tolerance grid.
+        pairs: `kinefuse.train.pairs.PairConfig` fields of every image stage (occlusion curriculum, fine
+            hypotheses).
+        patience: early stopping of the image stages (validations without a better val ADD; 0 = never).
     """
 
     name: str
@@ -76,6 +79,8 @@ class ExperimentPreset:
     manip_episodes: int = 3
     manip_max_steps: int = 300
     manip_tolerance: tuple = ((0.0, 1.0, 2.0, 4.0, 8.0), (0.0, 10.0, 20.0, 40.0, 80.0), 4)
+    pairs: dict = field(default_factory=dict)
+    patience: int = 0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -91,6 +96,20 @@ PAPER_DATA = dict(
     width=640,
     height=480,
     workers=2,
+)
+
+# The cpu preset's dataset: many short episodes for variety (the refiner generalises with episodes, not
+# frames: docs/training.md), 90-frame held-out episodes for tracking; ~9 GB, plus a ~19 GB frame cache.
+CPU_DATA = dict(
+    episodes=120,
+    frames=90,
+    val_episodes=6,
+    test_episodes=10,
+    occluders="mixed",
+    width=640,
+    height=480,
+    workers=2,
+    seed=12,
 )
 
 PRESETS: dict[str, ExperimentPreset] = {
@@ -120,16 +139,20 @@ PRESETS: dict[str, ExperimentPreset] = {
         manip_max_steps=6,
         manip_tolerance=((0.0, 2.0), (0.0, 20.0), 1),
     ),
+    # The shipped pair's recipe (docs/training.md): object focus, half the pairs synthetically occluded,
+    # best-validation checkpoints; ~4,000 pretrain steps (~12 epochs of 10,800 frames) and ~1,000 per fine-tune.
     "cpu": ExperimentPreset(
         "cpu",
         "cpu",
-        data=PAPER_DATA,
-        pretrain_epochs=40,
-        haptic_epochs=20,
-        finetune_epochs=8,
-        frozen_epochs=3,
+        data=CPU_DATA,
+        pretrain_epochs=12,
+        haptic_epochs=4,
+        finetune_epochs=3,
+        frozen_epochs=1,
         batch_size=32,
         workers=1,
+        pairs=dict(occluded_share=0.5),
+        patience=4,
     ),
     "paper": ExperimentPreset(
         "paper",
@@ -179,6 +202,7 @@ class Experiment:
     def _train(
         self, name: str, encoder: str, seed: int, stage: str, epochs: float, upstream: dict, **kw
     ) -> None:
+        from kinefuse.train.pairs import PairConfig
         from kinefuse.train.trainer import TrainConfig, train
 
         p = self.preset
@@ -195,6 +219,8 @@ class Experiment:
             workers=p.workers,
             val_every=p.val_every,
             frozen_epochs=p.frozen_epochs,
+            pairs=PairConfig(**p.pairs),
+            patience=p.patience,
             **kw,
         )
         inputs = {"train": cfg.to_dict(), "upstream": upstream}

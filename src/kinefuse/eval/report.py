@@ -29,6 +29,8 @@ NAMES = {
 METRICS = {
     "pos_cm": "Pos (cm)",
     "ang_deg": "Ang (deg)",
+    "axis_deg": "Long axis (deg)",
+    "roll_deg": "Roll (deg)",
     "add_cm": "ADD (cm)",
     "adds_cm": "ADD-S (cm)",
     "adds_auc": "ADD-S AUC (%)",
@@ -69,7 +71,10 @@ def collect(exp) -> dict:
                 for r in ratios
             }
         if per_seed[0].get("physical"):
-            out["physical"][enc] = {m: _ms(ps["physical"]["0.0"][m] for ps in per_seed) for m in METRICS}
+            phys0 = per_seed[0]["physical"]["0.0"]
+            out["physical"][enc] = {
+                m: _ms(ps["physical"]["0.0"][m] for ps in per_seed) for m in METRICS if m in phys0
+            }
         out["curves"][enc] = {
             r: {
                 k: np.mean([ps["sequential"][r][k] for ps in per_seed], axis=0).tolist()
@@ -222,17 +227,23 @@ def render_markdown(report: dict) -> str:
         "",
     ]
     md += ["## Table I — sequential open-loop tracking (mean ± std over seeds)", ""]
+    md += [
+        "Ang is the geodesic angle; the long-axis angle leaves out roll about the tool's axis, which a 64 px "
+        "crop of a thin tool cannot observe, and Roll is that roll on its own.",
+        "",
+    ]
     rows = []
     for enc, per in seq.items():
-        for m in ("pos_cm", "ang_deg"):
-            rows.append(
-                [NAMES[enc], METRICS[m]] + [_fmt(per[r][m], 2 if m == "pos_cm" else 1) for r in ratios]
-            )
+        for m in ("pos_cm", "ang_deg", "axis_deg", "roll_deg", "diverged_share"):
+            if m in per[ratios[0]]:
+                rows.append(
+                    [NAMES[enc], METRICS[m]] + [_fmt(per[r][m], 2 if m == "pos_cm" else 1) for r in ratios]
+                )
     md += [_table(["Model", "Metric", *rh], rows), ""]
     md += ["### Further sequential metrics", ""]
     rows = []
     for enc, per in seq.items():
-        for m in ("add_cm", "adds_cm", "adds_auc", "diverged_share"):
+        for m in ("add_cm", "adds_cm", "adds_auc"):
             rows.append([NAMES[enc], METRICS[m]] + [_fmt(per[r][m], 2) for r in ratios])
     md += [_table(["Model", "Metric", *rh], rows), ""]
     md += [
@@ -246,6 +257,13 @@ def render_markdown(report: dict) -> str:
     if hyp is not None:  # the same hypotheses for every model: the bar a refiner has to beat
         rows.append(["(unrefined hypotheses)", _fmt(hyp, 3)] + ["" for _ in ratios[1:]])
     md += [_table(["Model", *rh], rows), ""]
+    if all("axis_deg" in per[r] for per in pf.values() for r in ratios):
+        md += ["Per-frame long-axis angle (deg):", ""]
+        rows = [[NAMES[enc]] + [_fmt(per[r]["axis_deg"], 2) for r in ratios] for enc, per in pf.items()]
+        hyp = next((per["hypothesis"].get("axis_deg") for per in pf.values() if "hypothesis" in per), None)
+        if hyp is not None and hyp.get("mean") is not None:
+            rows.append(["(unrefined hypotheses)", _fmt(hyp, 2)] + ["" for _ in ratios[1:]])
+        md += [_table(["Model", *rh], rows), ""]
     means = {enc: float(np.mean([per[r]["add_cm"]["mean"] for r in ratios])) for enc, per in pf.items()}
     if len(means) > 1:
         best, worst = min(means, key=means.get), max(means, key=means.get)
@@ -256,11 +274,13 @@ def render_markdown(report: dict) -> str:
         ]
     if agg["physical"]:
         md += ["## Physically occluded held-out episodes (sequential, no synthetic occlusion)", ""]
-        rows = [
-            [NAMES[enc]] + [_fmt(per[m], 2) for m in ("pos_cm", "ang_deg", "add_cm", "adds_auc")]
-            for enc, per in agg["physical"].items()
+        cols = [
+            m
+            for m in ("pos_cm", "ang_deg", "axis_deg", "roll_deg", "add_cm", "adds_auc")
+            if all(m in per for per in agg["physical"].values())
         ]
-        md += [_table(["Model", "Pos (cm)", "Ang (deg)", "ADD (cm)", "ADD-S AUC (%)"], rows), ""]
+        rows = [[NAMES[enc]] + [_fmt(per[m], 2) for m in cols] for enc, per in agg["physical"].items()]
+        md += [_table(["Model", *(METRICS[m] for m in cols)], rows), ""]
     if agg["ablation"]:
         ar = list(next(iter(agg["ablation"].values())).keys())
         md += ["## Haptic ablations at inference (KineFuse, sequential; pos cm / ang deg)", ""]
