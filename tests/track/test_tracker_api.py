@@ -177,7 +177,7 @@ def test_haptic_timestamps_in_the_future_are_refused(trk, episode):
     "pose, match",
     [
         ("eye", "T_cam_obj: expected a 4x4 pose, got str"),
-        (None, "T_cam_obj: expected a 4x4 pose"),
+        (None, r"reset\(None\): registration needs the hand-eye transform"),  # no T_cam_palm given
         ([[1, 0], [0, 1, 0]], "T_cam_obj: expected a 4x4 pose"),
         (np.diag([1.0, 1, 1, 1]), "behind the camera"),  # z = 0
     ],
@@ -215,7 +215,7 @@ def test_a_refused_frame_does_not_consume_its_timestamp(trk, episode):
     assert len(trk.history._steps) == n_steps
     assert np.array_equal(np.stack(list(trk.history._steps)), window_before)
     out = trk.update(fr["rgb"], fr["depth"], _record(fr), 0.1)  # the corrected frame, same timestamp
-    assert out.status == "ok" or "kept" in out.status
+    assert out.status in ("ok", "uncertain", "lost") and 0.0 <= out.score <= 1.0
 
 
 def test_tracker_input_error_is_the_library_input_error():

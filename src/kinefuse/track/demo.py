@@ -101,7 +101,8 @@ def track_and_report(
                 "ang_deg_mean": _mean_or_none(r["ang_deg"]),
                 "update_ms_median": float(np.median(r["ms"])),
                 "hz": float(1000.0 / np.median(r["ms"])),
-                "kept_previous": int(sum(s != "ok" for s in r["status"])),
+                "kept_previous": int(sum("kept" in n for n in r.get("note", ()))),
+                "score_mean": float(np.mean(r["score"])) if "score" in r else None,
                 **proxy_metrics(r["T"], r["status"], jump_mm),
             }
             for name, r in results.items()

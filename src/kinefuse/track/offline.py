@@ -20,6 +20,7 @@ from kinefuse.track.inputs import HapticRecord
 from kinefuse.track.tracker import Tracker
 
 VIDEO_FPS = 15  # (Hz) playback rate of the side-by-side video
+STATUS_COLOURS = {"ok": (60, 220, 60), "uncertain": (255, 190, 0), "lost": (255, 60, 60)}  # RGB
 
 
 def record_of(frame: dict) -> HapticRecord | None:
@@ -43,13 +44,14 @@ def track_frames(
 
     A frame's "timestamp" (s) is used when present, else t / fps. Without ground truth the errors are NaN.
 
-    Returns {name: {"T": T,4,4, "pos_cm": T, "ang_deg": T, "ms": T, "status": [str]}}.
+    Returns {name: {"T": T,4,4, "pos_cm": T, "ang_deg": T, "ms": T, "status": [str], "score": T,
+    "note": [str]}} (status, score and note of every `TrackResult`).
     """
     out = {}
     truth = has_truth(frames)
     for name, trk in trackers.items():
         trk.reset(frames[0]["T_cam_obj"] if T_init is None else T_init)
-        T, ms, status = [], [], []
+        T, ms, status, score, note = [], [], [], [], []
         for t, fr in enumerate(frames):
             t0 = time.perf_counter()
             res = trk.update(
@@ -62,6 +64,8 @@ def track_frames(
             ms.append((time.perf_counter() - t0) * 1e3)
             T.append(res.T_cam_obj)
             status.append(res.status)
+            score.append(res.score)
+            note.append(res.note)
         T = np.stack(T)
         nan = np.full(len(T), np.nan)
         G = np.stack([f["T_cam_obj"] for f in frames]) if truth else None
@@ -71,6 +75,8 @@ def track_frames(
             "ang_deg": angular_error_deg(T, G, trk.tool.symmetry, trk.tool.axis) if truth else nan,
             "ms": np.array(ms),
             "status": status,
+            "score": np.array(score),
+            "note": note,
         }
     return out
 
@@ -112,6 +118,19 @@ def write_video(results: dict, frames: list[dict], tool, path: Path) -> Path:
             if not np.isfinite(r["pos_cm"][t]):
                 text = f"{name}  step {t}  (no ground truth)"
             cv2.putText(img, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
+            if "status" in r:  # the tracker's confidence: green ok, amber uncertain, red lost
+                st = r["status"][t]
+                colour = STATUS_COLOURS.get(st, (255, 255, 255))
+                cv2.putText(
+                    img,
+                    f"{st} {r['score'][t]:.2f}",
+                    (8, 44),
+                    cv2.FONT_HERSHEY_SIMPLEX,
+                    0.55,
+                    colour,
+                    1,
+                    cv2.LINE_AA,
+                )
             row.append(img)
         panels.append(np.concatenate(row, axis=1))
     h, w = panels[0].shape[:2]
@@ -205,6 +224,8 @@ def write_rerun(
                     rr.TransformAxes3D(0.05),
                 )
             for name, r in results.items():
+                if "score" in r:
+                    rec.log(f"confidence/score/{name}", rr.Scalars(float(r["score"][t])))
                 if np.isfinite(r["pos_cm"][t]):
                     rec.log(f"errors/pos_cm/{name}", rr.Scalars(float(r["pos_cm"][t])))
                     rec.log(f"errors/ang_deg/{name}", rr.Scalars(float(r["ang_deg"][t])))

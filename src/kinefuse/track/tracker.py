@@ -1,15 +1,23 @@
 """`kinefuse.Tracker`: the streaming API a robot program calls at camera rate.
 
-    tracker = Tracker.from_run("runs/kinefuse", K=K)          # or Tracker(model, tool, hand, K)
-    tracker.reset(T_cam_obj_initial)
+    tracker = Tracker.from_run("runs/kinefuse", K=K, T_cam_palm=T_cam_palm)  # or Tracker(model, tool, ...)
+    tracker.reset(T_cam_obj_initial)     # or tracker.reset(None): register the pose from the next frame
     out = tracker.update(rgb, depth_m, HapticRecord(...), timestamp_s)
-    out.T_cam_obj, out.iterations, out.timings_ms
+    out.T_cam_obj, out.score, out.status, out.iterations, out.timings_ms
+
+Every update is scored (`kinefuse.track.confidence`): `score` in [0, 1] estimates the probability that the
+estimate is within 2 cm and 20 deg (long axis) of the truth, and `status` is "ok", "uncertain" or "lost" by
+the thresholds calibrated for the checkpoint (its tracking.json). `reset(None)` registers the first pose from
+the next frame (`kinefuse.track.register`: hypotheses around the fingertips, refined and scored); with
+`recovery=True` (the default) a "lost" update re-registers from the same frame, seeded with the last "ok"
+pose.
+The paper's open-loop protocol (`kinefuse evaluate`) calls the refiner directly and never recovers.
 
 Every input is validated (`kinefuse.track.inputs`); a bad one raises `TrackerInputError` naming it, before any
 state changes (a refused frame does not consume its timestamp, so the corrected frame can be sent). A haptic
 stream that stops degrades to zeros with ft_available = 0 and a warning. The tracker never returns a NaN pose:
-if a refinement produces a non-finite or implausible pose it keeps the previous estimate and says so in
-`TrackResult.status`.
+if a refinement produces a non-finite or implausible pose it keeps the previous estimate, reports the update
+as "lost" (score 0) and says why in `TrackResult.note`.
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ from kinefuse.track.inputs import (
     check_image_hw,
     check_iterations,
     check_K,
+    check_pose,
     check_pose_in_front,
     check_principal_point,
     check_rgb,
@@ -37,6 +46,9 @@ from kinefuse.track.inputs import (
 
 # A refined pose that moved more than this in one frame is implausible at camera rate (a diverged step).
 MAX_STEP_M = 0.05  # (m)
+# After a recovery that did not find the tool, re-register only every this many lost frames (a registration
+# costs ~20-40 updates' time; a tool out of view would otherwise make every frame a registration).
+RECOVERY_EVERY = 5
 BF16_MIN_DIM = (
     256  # bf16 autocast pays off on CPU from this token width on (bench track: paper 2.2x, cpu none)
 )
@@ -49,9 +61,13 @@ class TrackResult:
     Attributes:
         T_cam_obj: 4x4 float64 estimate after the last iteration.
         iterations: the pose after each refinement iteration (2 by default).
-        timings_ms: wall time of the update and its parts (ms).
-        status: "ok", or why the previous estimate was kept.
+        timings_ms: wall time of the update and its parts (ms; "register" when this update registered).
+        status: "ok", "uncertain" or "lost" (`kinefuse.track.confidence`).
         attention: per-head [visual, haptic] shares of the translation and rotation heads (when requested).
+        score: confidence in [0, 1] (the calibrated probability that the estimate is within the lost
+            tolerance), from the crops of the last refinement pass.
+        note: "" or what else happened: "registered", "recovered", "recovery failed", or why the previous
+            estimate was kept (a diverged refinement).
     """
 
     T_cam_obj: np.ndarray
@@ -59,6 +75,8 @@ class TrackResult:
     timings_ms: dict[str, float]
     status: str = "ok"
     attention: dict | None = field(default=None)
+    score: float = 1.0
+    note: str = ""
 
 
 class Tracker:
@@ -75,10 +93,25 @@ class Tracker:
         bf16: bfloat16 autocast of the network; None = where it measurably helps: on CUDA, and on CPUs with
             AMX/AVX512-BF16 for models of width >= 256 (paper preset: 2.2x; cpu preset: no gain, see
             docs/benchmarks.md).
+        T_cam_palm: the palm in the camera frame (4x4, m; a wrist camera's hand-eye calibration); needed by
+            `reset(None)` (the fingertip prior of the registration), used by recovery where given.
+        recovery: re-register when an update is "lost" (default); False = open loop, as the paper's protocol.
+        calibration: a `kinefuse.track.confidence.Calibration`, or a run folder to read its tracking.json
+            from; None = the documented default (with a CalibrationWarning). `from_run` reads the run's.
     """
 
     def __init__(
-        self, model, tool, hand=None, K=None, image_hw=None, iterations: int = 2, bf16: bool = False
+        self,
+        model,
+        tool,
+        hand=None,
+        K=None,
+        image_hw=None,
+        iterations: int = 2,
+        bf16: bool = False,
+        T_cam_palm: np.ndarray | None = None,
+        recovery: bool = True,
+        calibration=None,
     ):
         from kinefuse.hand import load_hand
         from kinefuse.objects import get_tool
@@ -105,6 +138,17 @@ class Tracker:
         self.clock = TimestampCheck()
         self.T: np.ndarray | None = None
         self._last_haptic_t: float | None = None
+        from kinefuse.track.confidence import Calibration, SignalTap, load_calibration
+
+        if not isinstance(calibration, Calibration):
+            calibration = load_calibration(calibration)
+        self.calibration = calibration
+        self.tap = SignalTap(self.model)
+        self.T_cam_palm = None if T_cam_palm is None else check_pose("T_cam_palm", T_cam_palm).copy()
+        self.recovery = bool(recovery)
+        self._register_next = False
+        self._last_ok: np.ndarray | None = None
+        self._lost_since_try = 0
 
     @classmethod
     def from_run(cls, run: str | Path, K, tool=None, hand=None, **kw) -> Tracker:
@@ -115,12 +159,25 @@ class Tracker:
         from kinefuse.eval.evaluate import load_run
         from kinefuse.track.pretrained import pretrained
 
-        model, config = load_run(pretrained(str(run)))
+        run_dir = pretrained(str(run))
+        model, config = load_run(run_dir)
+        kw.setdefault("calibration", run_dir)
         return cls(model, tool if tool is not None else config["tool"], hand, K, **kw)
 
-    def reset(self, T_cam_obj: np.ndarray) -> None:
-        """Start a new track at a known pose (4x4, the tool in the camera frame, m; in front of it)."""
-        self.T = check_pose_in_front("T_cam_obj", T_cam_obj).copy()
+    def reset(self, T_cam_obj: np.ndarray | None) -> None:
+        """Start a new track at a known pose (4x4, the tool in the camera frame, m; in front of it), or with
+        None at the pose registered from the next frame (needs T_cam_palm and that frame's haptic record)."""
+        if T_cam_obj is None:
+            if self.T_cam_palm is None:
+                raise TrackerInputError(
+                    "reset(None): registration needs the hand-eye transform: Tracker(..., T_cam_palm=...)"
+                )
+            self.T = None
+        else:
+            self.T = check_pose_in_front("T_cam_obj", T_cam_obj).copy()
+        self._register_next = T_cam_obj is None
+        self._last_ok = None if self.T is None else self.T.copy()
+        self._lost_since_try = 0
         self.history.reset()
         self.clock.reset()
         self._last_haptic_t = None
@@ -147,8 +204,10 @@ class Tracker:
         Raises:
             TrackerInputError: naming the bad input; nothing of the tracker's state has changed then.
         """
-        if self.T is None:
+        if self.T is None and not self._register_next:
             raise TrackerInputError("update: call reset(T_cam_obj) first")
+        if self._register_next and haptics is None:
+            raise TrackerInputError("haptics: reset(None) registers from the fingertips: this frame has none")
         t0 = time.perf_counter()
         # validate everything first: a refused frame changes nothing (clock, image size, haptic history)
         t = self.clock.check(timestamp)
@@ -177,42 +236,115 @@ class Tracker:
         window = self.history.push(haptics, age)
         t1 = time.perf_counter()
         parts: dict[str, list[float]] = {}
-        poses = self.model.refine(
-            rgb,
-            depth_m,
-            self.K,
-            self.T,
-            window if self.model.uses_haptics else None,
-            self.tool,
-            iterations=self.iterations,
-            autocast=self.bf16,
-            timings=parts,
-        )
-        t2 = time.perf_counter()
-        T_new = np.asarray(poses[-1], dtype=np.float64)
-        from kinefuse.models.crops import renderable
-
-        status = "ok"
-        if not np.all(np.isfinite(T_new)):
-            status = "non-finite refinement: kept the previous pose"
-        elif not renderable(T_new):
-            status = "refinement moved the tool behind the camera: kept the previous pose"
-        elif np.linalg.norm(T_new[:3, 3] - self.T[:3, 3]) > MAX_STEP_M:
-            status = f"refinement moved more than {MAX_STEP_M * 100:.0f} cm: kept the previous pose"
-        if status == "ok":
+        t_register = 0.0
+        if self._register_next:
+            self._register_next = False
+            T_new, score, note = self._register(rgb, depth_m, window, haptics, seeded=False)
             self.T = T_new
+            poses = [T_new]
+            t_register = time.perf_counter() - t1
+        else:
+            poses = self.model.refine(
+                rgb,
+                depth_m,
+                self.K,
+                self.T,
+                window if self.model.uses_haptics else None,
+                self.tool,
+                iterations=self.iterations,
+                autocast=self.bf16,
+                timings=parts,
+            )
+            T_new = np.asarray(poses[-1], dtype=np.float64)
+            score, note = self._score_refinement(T_new)
+            if not note:
+                self.T = T_new
+        t2 = time.perf_counter()
+        status = self.calibration.status(score)
+        if status == "lost" and self.recovery and note != "registered":
+            if self._lost_since_try % RECOVERY_EVERY == 0:
+                t_r = time.perf_counter()
+                T_r, s_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
+                t_register += time.perf_counter() - t_r
+                if s_r > score:
+                    self.T, score, note = T_r, s_r, "recovered"
+                    status = self.calibration.status(score)
+                else:
+                    note = (note + "; " if note else "") + "recovery failed"
+            self._lost_since_try = 0 if status != "lost" else self._lost_since_try + 1
+        else:
+            self._lost_since_try = 0
+        if status == "ok":
+            self._last_ok = self.T.copy()
+        t3 = time.perf_counter()
         attention = None
         if return_attention:
             attention = self._attention(rgb, depth_m, window)
         timings = {
             "validate": (t1 - t0) * 1e3,
-            "refine": (t2 - t1) * 1e3,
+            "refine": (t2 - t1 - (t_register if note == "registered" else 0.0)) * 1e3,
             **{f"{k}_per_iteration": float(np.mean(v)) for k, v in parts.items()},
             "total": (time.perf_counter() - t0) * 1e3,
         }
+        if t_register:
+            timings["register"] = t_register * 1e3
+        timings["score"] = (t3 - t2 - (t_register if note != "registered" else 0.0)) * 1e3
         return TrackResult(
-            self.T.copy(), [np.asarray(p, dtype=np.float64) for p in poses], timings, status, attention
+            self.T.copy(),
+            [np.asarray(p, dtype=np.float64) for p in poses],
+            timings,
+            status,
+            attention,
+            float(score),
+            note,
         )
+
+    def _score_refinement(self, T_new: np.ndarray) -> tuple[float, str]:
+        """(score, note) of a refinement: its last pass's crops scored; a diverged one scores 0 and notes why
+        the previous estimate is kept."""
+        from kinefuse.models.crops import renderable
+
+        if not np.all(np.isfinite(T_new)):
+            return 0.0, "non-finite refinement: kept the previous pose"
+        if not renderable(T_new):
+            return 0.0, "refinement moved the tool behind the camera: kept the previous pose"
+        if np.linalg.norm(T_new[:3, 3] - self.T[:3, 3]) > MAX_STEP_M:
+            return 0.0, f"refinement moved more than {MAX_STEP_M * 100:.0f} cm: kept the previous pose"
+        return float(self.calibration.score(self.tap.features()[0])), ""
+
+    def _priors(self, haptics: HapticRecord | None, seeded: bool) -> list:
+        """Registration priors [(centre, axis)]: the fingertips (with T_cam_palm and a haptic record), and
+        when `seeded` the last "ok" pose."""
+        from kinefuse.track.register import fingertip_prior
+
+        priors = []
+        if self.T_cam_palm is not None and haptics is not None:
+            priors.append(fingertip_prior(self.hand, haptics.joint_pos, self.T_cam_palm))
+        if seeded and self._last_ok is not None:
+            priors.append((self._last_ok[:3, 3], self._last_ok[:3, :3] @ np.asarray(self.tool.axis)))
+        return priors
+
+    def _register(self, rgb, depth_m, window, haptics, seeded: bool) -> tuple[np.ndarray, float, str]:
+        """(pose, score, note) registered from this frame; without a prior: the current estimate, score 0."""
+        from kinefuse.track.register import register
+
+        priors = self._priors(haptics, seeded)
+        if not priors:
+            return self.T.copy(), 0.0, "recovery failed: no prior (T_cam_palm or an ok pose)"
+        hint = None
+        if seeded and self._last_ok is not None:
+            hint = self._last_ok[:3, :3] @ np.asarray(self.tool.axis, np.float64)
+        window = window if self.model.uses_haptics else None
+        T, score, _, _ = register(self, rgb, depth_m, window, priors, axis_hint=hint)
+        return T, score, "registered"
+
+    def _refine_batch(self, rgb, depth_m, window, H: np.ndarray, iterations: int) -> np.ndarray:
+        """Refine N hypotheses (N,4,4) of one frame `iterations` passes: the last poses (N,4,4); the signal
+        tap then holds the crops of the last pass."""
+        poses = self.model.refine(
+            rgb, depth_m, self.K, H, window, self.tool, iterations=iterations, autocast=self.bf16
+        )
+        return np.asarray(poses[-1], dtype=np.float64)
 
     def _attention(self, rgb, depth_m, window) -> dict:
         import torch

@@ -1,0 +1,188 @@
+"""Calibrate a checkpoint's tracking confidence on validation episodes and store it as RUN/tracking.json.
+
+    python -m kinefuse.track.calibrate RUN --data DATASET [--episodes 3] [--every 3]
+
+For every `--every`-th frame of the first `--episodes` validation episodes, at a seeded synthetic occlusion of
+0, 0.3 or 0.5 of the tool, hypotheses around the true pose (small, medium, large and very large
+perturbations) are refined as the tracker refines one update (its `iterations` passes). The
+features of the last pass (`kinefuse.track.confidence.crop_signals`) and the final pose's error give the
+samples: "good" = position error <= 2 cm and long-axis angle <= 20 deg. A logistic model of the features is
+fitted (the score) and the thresholds chosen: `lost` maximises the F1 of "lost" against "not good", `ok` is
+the lowest score at or above it whose "ok" updates are >= 98 % good. tracking.json keeps the AUROC and the
+precision and recall at the thresholds (`info`).
+
+A pose flipped end for end is not among the samples: its silhouette and depth are those of the right pose,
+so no per-update score separates the two (measured: AUROC 0.75 with flips, 0.95 without); registration
+resolves it by comparing the pose with its flip (`kinefuse.track.register`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from itertools import islice
+from pathlib import Path
+
+import numpy as np
+
+from kinefuse.track.confidence import (
+    LOST_AXIS_DEG,
+    LOST_POS_CM,
+    Calibration,
+    auroc,
+    fit_logistic,
+    save_calibration,
+)
+
+# (rotation deg range, translation m range) of the calibration hypotheses
+PERTURBATIONS = (
+    ((0.0, 5.0), (0.0, 0.005)),
+    ((5.0, 15.0), (0.005, 0.015)),
+    ((15.0, 35.0), (0.015, 0.04)),
+    ((35.0, 90.0), (0.04, 0.10)),
+)
+OCCLUSIONS = (0.0, 0.3, 0.5)
+OK_PRECISION = 0.98
+
+
+def is_good(E: np.ndarray, G: np.ndarray, tool) -> np.ndarray:
+    """Estimates within the lost tolerance (position <= 2 cm and long-axis angle <= 20 deg): N bool."""
+    from kinefuse.eval.metrics import axis_error_deg, position_error_cm
+
+    return (position_error_cm(E, G) <= LOST_POS_CM) & (axis_error_deg(E, G, tool.axis) <= LOST_AXIS_DEG)
+
+
+def hypotheses_around(G: np.ndarray, seed: int) -> np.ndarray:
+    """One hypothesis per entry of PERTURBATIONS around the true pose G (seeded): (len, 4, 4)."""
+    import torch
+
+    from kinefuse.geometry.se3 import perturb_pose
+
+    g = torch.Generator().manual_seed(seed)
+    out = []
+    for p in PERTURBATIONS:
+        T = perturb_pose(torch.as_tensor(G), p[0], p[1], g).numpy()
+        T[2, 3] = max(T[2, 3], 0.05)
+        out.append(T)
+    return np.stack(out)
+
+
+def collect(tracker, episodes: list[dict], every: int = 3, max_frames: int | None = None, seed: int = 0):
+    """Samples (features N,F, good N bool, kind N int: the PERTURBATIONS index) from the episodes."""
+    from kinefuse.data.augment import eval_occlusion_rng, occlude_frame
+    from kinefuse.eval.evaluate import episode_frames
+
+    X, y, kind = [], [], []
+    for k, ep in enumerate(episodes):
+        for t, fr in enumerate(islice(episode_frames(Path(ep["path"])), max_frames)):
+            if t % every:
+                continue
+            ratio = OCCLUSIONS[(k + t // every) % len(OCCLUSIONS)]
+            rgb, depth = fr["rgb"], fr["depth"]
+            if ratio > 0:
+                rng = eval_occlusion_rng(seed, k, t, ratio)
+                rgb, depth, _ = occlude_frame(rgb, depth, fr["mask"], ratio, rng)
+            G = fr["T_cam_obj"].astype(np.float64)
+            H = hypotheses_around(G, seed * 1_000_003 + k * 1009 + t)
+            window = fr["haptics"] if tracker.model.uses_haptics else None
+            P = tracker._refine_batch(rgb, depth, window, H, tracker.iterations)
+            X.append(tracker.tap.features())
+            y.append(is_good(P, np.broadcast_to(G, P.shape), tracker.tool))
+            kind.append(np.arange(len(H)))
+    return np.concatenate(X), np.concatenate(y), np.concatenate(kind)
+
+
+def thresholds(score: np.ndarray, good: np.ndarray) -> tuple[float, float, dict]:
+    """(ok, lost, info) from scores and labels (see the module docstring)."""
+    cands = np.unique(np.r_[score, 0.0, 1.0])
+    lost_pos = ~good
+    best_f1, t_lost = -1.0, 0.0
+    for c in cands:
+        flagged = score < c
+        tp = np.sum(flagged & lost_pos)
+        if tp == 0:
+            continue
+        p, r = tp / flagged.sum(), tp / max(lost_pos.sum(), 1)
+        f1 = 2 * p * r / (p + r)
+        if f1 > best_f1:
+            best_f1, t_lost = f1, float(c)
+    t_ok = 1.0
+    for c in cands[cands >= t_lost]:
+        sel = score >= c
+        if sel.any() and good[sel].mean() >= OK_PRECISION:
+            t_ok = float(c)
+            break
+    flagged = score < t_lost
+    tp = int(np.sum(flagged & lost_pos))
+    oks = score >= t_ok
+    info = {
+        "auroc_good_vs_lost": auroc(score[good], score[~good]),
+        "lost_precision": tp / max(int(flagged.sum()), 1),
+        "lost_recall": tp / max(int(lost_pos.sum()), 1),
+        "ok_precision": float(good[oks].mean()) if oks.any() else float("nan"),
+        "ok_share_of_good": float(oks[good].mean()) if good.any() else float("nan"),
+        "uncertain_share": float(np.mean(~oks & ~flagged)),
+    }
+    return t_ok, t_lost, info
+
+
+def calibrate(
+    run: str | Path, data: str | Path, episodes: int = 3, every: int = 3, max_frames=None, log=print
+):
+    """Fit and save the calibration of `run` on the first `episodes` validation episodes of `data`."""
+    from kinefuse.data.dataset import FrameDataset
+    from kinefuse.track.confidence import DEFAULT_CALIBRATION
+    from kinefuse.track.pretrained import pretrained
+    from kinefuse.track.tracker import Tracker
+
+    run = pretrained(str(run))
+    eps = FrameDataset(data, split="val").episodes[:episodes]
+    K = None
+    from kinefuse.data.io import EpisodeReader
+
+    with EpisodeReader(eps[0]["path"]) as r:
+        K = r.K
+    trk = Tracker.from_run(run, K=K, calibration=DEFAULT_CALIBRATION)
+    t0 = time.perf_counter()
+    X, good, kind = collect(trk, eps, every, max_frames)
+    w, b = fit_logistic(X, good)
+    cal = Calibration(weights=w.tolist(), bias=b)
+    s = cal.score(X)
+    t_ok, t_lost, info = thresholds(s, good)
+    cal.ok, cal.lost = t_ok, t_lost
+    info.update(
+        {
+            "data": str(data),
+            "split": "val",
+            "episodes": [Path(e["path"]).name for e in eps],
+            "every": every,
+            "occlusions": list(OCCLUSIONS),
+            "samples": int(len(X)),
+            "good_share": float(good.mean()),
+            "good_share_by_perturbation": [float(good[kind == i].mean()) for i in range(len(PERTURBATIONS))],
+            "iterations": trk.iterations,
+            "lost_definition": f"position > {LOST_POS_CM} cm or long-axis angle > {LOST_AXIS_DEG} deg",
+            "seconds": round(time.perf_counter() - t0, 1),
+        }
+    )
+    cal.info = info
+    path = save_calibration(run, cal)
+    log(f"{path}: ok >= {t_ok:.3f}, lost < {t_lost:.3f}; " + ", ".join(f"{k} {v}" for k, v in info.items()))
+    return cal
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(
+        prog="python -m kinefuse.track.calibrate", description=__doc__.split("\n")[0]
+    )
+    ap.add_argument("run", help="run folder or shipped checkpoint name")
+    ap.add_argument("--data", required=True, help="dataset folder (its val split is used)")
+    ap.add_argument("--episodes", type=int, default=3)
+    ap.add_argument("--every", type=int, default=3, help="use every N-th frame")
+    ap.add_argument("--max-frames", type=int, default=None)
+    a = ap.parse_args(argv)
+    calibrate(a.run, a.data, a.episodes, a.every, a.max_frames)
+
+
+if __name__ == "__main__":
+    main()

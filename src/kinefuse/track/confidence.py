@@ -1,0 +1,231 @@
+"""Per-update confidence of the tracker: a score in [0, 1] and a status "ok" / "uncertain" / "lost".
+
+Signals (`crop_signals`), all from the crops of the last refinement iteration, so they cost no extra render
+or network pass: the refiner's object focus predicts the tool's visible mask in the observed crop B; the
+rendered silhouette of the hypothesis is where A's XYZ is non-zero. With a 2 px tolerance (the pencil is 2-3
+px wide in a 64 px crop, so a plain IoU punishes a 1 px offset as much as a lost track):
+
+- `prec`: share of the predicted visible mask that lies on the silhouette (robust to occlusion: an occluded
+  tool has a smaller visible mask, still on the silhouette);
+- `rec`: share of the silhouette covered by the predicted mask (drops under occlusion and when lost);
+- `vis`: predicted visible pixels / silhouette pixels (clipped to 1);
+- `depth_fit`: share of the agreed pixels (predicted and rendered) whose observed 3-D point lies within
+  `DEPTH_TOL` mesh radii of the rendered one (0 for an all-zero depth frame);
+- `sil_fit`: share of the silhouette pixels with such a depth agreement (no network involved);
+- `col_fit`: 1 - the mean absolute RGB difference (0..1) between rendered and observed crop on the agreed
+  pixels: what tells the pencil's tip from its end (a flipped pose has the same silhouette and depth).
+
+The score is a logistic model of these features, `sigmoid(w . f + b)`, fitted on validation episodes by
+`kinefuse.track.calibrate` so that it estimates the probability that the estimate is within the "lost"
+tolerance (position error <= 2 cm and long-axis angle <= 20 deg). The status thresholds come with it: score
+>= `ok` is "ok", < `lost` is "lost", "uncertain" between. Both are stored beside the checkpoint's config.json
+as `tracking.json` (`save_calibration`); a checkpoint without one falls back to `DEFAULT_CALIBRATION` with a
+`CalibrationWarning`.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+CALIBRATION_FILE = "tracking.json"
+FEATURES = ("prec", "rec", "vis", "depth_fit", "sil_fit", "col_fit")
+TOL_PX = 2  # silhouette / mask agreement tolerance (crop pixels)
+DEPTH_TOL = 0.1  # observed vs rendered point distance counted as agreement (mesh radii; pencil: 7.5 mm)
+MIN_PX = 4  # fewer predicted or rendered pixels than this: no evidence (features 0)
+STATUSES = ("ok", "uncertain", "lost")
+
+# "lost" as the calibration labels it: the estimate is off by more than this
+LOST_POS_CM = 2.0
+LOST_AXIS_DEG = 20.0
+
+
+class CalibrationWarning(UserWarning):
+    """A checkpoint has no tracking.json: the tracker's score uses the documented default calibration."""
+
+
+@dataclass
+class Calibration:
+    """Score model and status thresholds of one checkpoint.
+
+    Attributes:
+        weights: logistic weights, one per name in `features`; bias: its intercept.
+        ok: score >= ok is "ok"; lost: score < lost is "lost"; between is "uncertain".
+        features: the feature names the weights belong to (`FEATURES`).
+        info: how it was calibrated (data, episodes, AUROC, ...); not used by the tracker.
+        source: where it was read from ("default" for DEFAULT_CALIBRATION); not saved.
+    """
+
+    weights: list[float]
+    bias: float
+    ok: float = 0.6
+    lost: float = 0.3
+    features: list[str] = field(default_factory=lambda: list(FEATURES))
+    info: dict = field(default_factory=dict)
+    source: str = "default"
+
+    def __post_init__(self) -> None:
+        from kinefuse.errors import InputError
+
+        if list(self.features) != list(FEATURES):
+            raise InputError(f"calibration features {self.features}: expected {list(FEATURES)}")
+        if len(self.weights) != len(FEATURES) or not np.all(np.isfinite([*self.weights, self.bias])):
+            raise InputError(f"calibration weights: expected {len(FEATURES)} finite numbers and a bias")
+        if not (0.0 <= self.lost <= self.ok <= 1.0):
+            raise InputError(f"calibration thresholds: need 0 <= lost ({self.lost}) <= ok ({self.ok}) <= 1")
+
+    def score(self, feats: np.ndarray) -> np.ndarray:
+        """Scores in [0, 1] of N,len(FEATURES) features (or one vector). No depth agreement anywhere on the
+        silhouette (an all-zero depth frame, a window off the image, a fully hidden tool) is no evidence that
+        the tool is there: score 0, whatever the weights."""
+        f = np.asarray(feats, dtype=np.float64)
+        z = f @ np.asarray(self.weights) + self.bias
+        s = 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
+        return np.where(f[..., FEATURES.index("sil_fit")] > 0, s, 0.0)
+
+    def status(self, score: float) -> str:
+        """ "ok", "uncertain" or "lost" for a score."""
+        if score >= self.ok:
+            return "ok"
+        return "lost" if score < self.lost else "uncertain"
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("source")
+        return {"format": "kinefuse-tracking-calibration", "version": 1, **d}
+
+
+# Hand-set before any calibration (documented in docs/tracking.md): agreement of the predicted mask with the
+# silhouette and of the depth on it; a frame with none of both scores ~0.02, a clean match ~0.9.
+DEFAULT_CALIBRATION = Calibration(weights=[2.0, 1.0, 0.0, 4.0, 2.0, 0.0], bias=-5.0, ok=0.6, lost=0.3)
+
+
+def save_calibration(run_dir: str | Path, cal: Calibration) -> Path:
+    """Write `cal` as run_dir/tracking.json (atomically)."""
+    from kinefuse.data.io import atomic_write_json
+
+    path = Path(run_dir) / CALIBRATION_FILE
+    atomic_write_json(path, cal.to_dict())
+    return path
+
+
+def load_calibration(run_dir: str | Path | None) -> Calibration:
+    """The calibration stored with a checkpoint; `DEFAULT_CALIBRATION` with a `CalibrationWarning` when the
+    run folder has no tracking.json (or run_dir is None). A tracking.json that cannot be read is an
+    InputError naming it."""
+    from kinefuse.errors import InputError
+
+    path = None if run_dir is None else Path(run_dir) / CALIBRATION_FILE
+    if path is None or not path.is_file():
+        where = "the model came without a run folder" if path is None else f"{path} does not exist"
+        warnings.warn(
+            f"tracking confidence: {where}; using the default (uncalibrated) score thresholds "
+            f"ok >= {DEFAULT_CALIBRATION.ok}, lost < {DEFAULT_CALIBRATION.lost} (docs/tracking.md; "
+            "calibrate with python -m kinefuse.track.calibrate)",
+            CalibrationWarning,
+            stacklevel=3,
+        )
+        return Calibration(**{**asdict(DEFAULT_CALIBRATION), "source": "default"})
+    try:
+        d = json.loads(path.read_text())
+        if d.get("format") != "kinefuse-tracking-calibration":
+            raise ValueError("not a kinefuse tracking calibration")
+        keys = ("weights", "bias", "ok", "lost", "features", "info")
+        return Calibration(**{k: d[k] for k in keys if k in d}, source=str(path))
+    except (OSError, ValueError, TypeError, KeyError) as e:
+        raise InputError(f"{path}: unreadable tracking calibration ({e})") from e
+
+
+def _dilate(m: torch.Tensor, px: int) -> torch.Tensor:
+    return torch.nn.functional.max_pool2d(m.float()[:, None], 2 * px + 1, 1, px)[:, 0] > 0
+
+
+def crop_signals(A: torch.Tensor, B: torch.Tensor, mask_logits: torch.Tensor | None) -> np.ndarray:
+    """Features (N, len(FEATURES)) of N hypotheses from their crops A, B (N,6,S,S) and the predicted visible
+    mask logits (N,1,S,S; None for a model without an object focus: the mask is then the silhouette pixels
+    whose depth agrees, so prec = depth_fit and only the depth signals carry information)."""
+    A, B = A.float(), B.float()
+    sil = A[:, 3:].abs().sum(1) > 0
+    valid = B[:, 3:].abs().sum(1) > 0
+    close = ((A[:, 3:] - B[:, 3:]).norm(dim=1) < DEPTH_TOL) & valid & sil
+    if mask_logits is None:
+        pred = close
+    else:
+        pred = mask_logits.float()[:, 0] > 0.0
+    n_sil = sil.sum((1, 2)).float()
+    n_pred = pred.sum((1, 2)).float()
+    prec = (pred & _dilate(sil, TOL_PX)).sum((1, 2)) / n_pred.clamp(min=1)
+    rec = (sil & _dilate(pred, TOL_PX)).sum((1, 2)) / n_sil.clamp(min=1)
+    vis = (n_pred / n_sil.clamp(min=1)).clamp(max=1.0)
+    agreed = pred & sil
+    depth_fit = (close & agreed).sum((1, 2)) / agreed.sum((1, 2)).float().clamp(min=1)
+    sil_fit = close.sum((1, 2)) / n_sil.clamp(min=1)
+    diff = (A[:, :3] - B[:, :3]).abs().mean(1)
+    col_fit = 1.0 - (diff * agreed).sum((1, 2)) / agreed.sum((1, 2)).float().clamp(min=1)
+    col_fit = torch.where(agreed.sum((1, 2)) > 0, col_fit, torch.zeros_like(col_fit))
+    f = torch.stack((prec, rec, vis, depth_fit, sil_fit, col_fit), dim=1)
+    none = (n_pred < MIN_PX) | (n_sil < MIN_PX)
+    f[none] = 0.0
+    return f.cpu().numpy().astype(np.float64)
+
+
+class SignalTap:
+    """Keeps the crops and mask logits of the last pass through a refiner's visual encoder (a forward hook),
+    so the tracker scores a refinement without another render or network pass."""
+
+    def __init__(self, model) -> None:
+        self.A = self.B = self.mask_logits = None
+        self._handle = model.visual.register_forward_hook(self._hook)
+
+    def _hook(self, module, inputs, output) -> None:
+        self.A, self.B = inputs[0].detach(), inputs[1].detach()
+        logits = output[1] if isinstance(output, tuple) else None
+        self.mask_logits = None if logits is None else logits.detach()
+
+    def features(self) -> np.ndarray:
+        """Features of the last pass (N, len(FEATURES))."""
+        if self.A is None:
+            raise RuntimeError("SignalTap: no pass recorded yet")
+        return crop_signals(self.A, self.B, self.mask_logits)
+
+    def clear(self) -> None:
+        self.A = self.B = self.mask_logits = None
+
+
+def fit_logistic(X: np.ndarray, y: np.ndarray, l2: float = 1e-2, iters: int = 50) -> tuple[np.ndarray, float]:
+    """L2-regularised logistic regression by Newton's method: (weights, bias), P(y=1|x) = sigmoid(x.w+b)."""
+    X = np.asarray(X, np.float64)
+    y = np.asarray(y, np.float64)
+    Xb = np.c_[X, np.ones(len(X))]
+    w = np.zeros(Xb.shape[1])
+    reg = l2 * np.eye(Xb.shape[1])
+    reg[-1, -1] = 0.0
+    for _ in range(iters):
+        p = 1.0 / (1.0 + np.exp(-np.clip(Xb @ w, -50, 50)))
+        g = Xb.T @ (p - y) + reg @ w
+        H = (Xb * (p * (1 - p))[:, None]).T @ Xb + reg + 1e-9 * np.eye(len(w))
+        step = np.linalg.solve(H, g)
+        w -= step
+        if np.abs(step).max() < 1e-8:
+            break
+    return w[:-1], float(w[-1])
+
+
+def auroc(score_pos: np.ndarray, score_neg: np.ndarray) -> float:
+    """Probability that a positive scores above a negative (ties count half): the area under the ROC curve."""
+    a, b = np.asarray(score_pos, np.float64), np.asarray(score_neg, np.float64)
+    if len(a) == 0 or len(b) == 0:
+        return float("nan")
+    allv = np.r_[a, b]
+    order = allv.argsort(kind="mergesort")
+    ranks = np.empty(len(allv))
+    ranks[order] = np.arange(1, len(allv) + 1)
+    for v in np.unique(allv):  # average ranks of ties
+        idx = allv == v
+        ranks[idx] = ranks[idx].mean()
+    return float((ranks[: len(a)].sum() - len(a) * (len(a) + 1) / 2) / (len(a) * len(b)))
