@@ -135,5 +135,12 @@ def run(args: argparse.Namespace) -> int:
         msg = f"{summary['steps']} steps, {rate} pairs/s, loss {last.get('loss', 0):.4f}"
         if "val_add_cm" in last:
             msg += f", val ADD {last['val_add_cm']:.3f} cm"
+        if summary.get("best_step") is not None:
+            msg += (
+                f"; model.safetensors holds the best validation: {summary['best_val_add_cm']:.3f} cm at step "
+                f"{summary['best_step']}"
+            )
+        if summary.get("early_stopped"):
+            msg += " (stopped early)"
         print(f"kinefuse train: {args.out}: {msg}", file=sys.stderr)
     return 0

@@ -1,0 +1,47 @@
+"""The shipped refiners' object focus finds the tool on frames no model has seen."""
+
+import numpy as np
+import pytest
+import torch
+
+from kinefuse.data.dataset import FrameDataset
+from kinefuse.eval.evaluate import load_run
+from kinefuse.hand import load_hand
+from kinefuse.objects import get_tool
+from kinefuse.track.pretrained import pretrained
+from kinefuse.train.losses import mask_iou
+from kinefuse.train.pairs import PairConfig, PairDataset, collate
+
+
+@pytest.fixture(scope="module")
+def held_out(tmp_path_factory):
+    """Four full-size frames of an episode from a dataset seed no shipped model was trained on."""
+    from kinefuse.data.generate import generate
+
+    out = tmp_path_factory.mktemp("held_out") / "ds"
+    generate(out, episodes=1, frames=4, seed=987_654, progress=False)
+    return out
+
+
+@pytest.mark.parametrize("name", ["vonly-cpu", "kinefuse-cpu"])
+def test_shipped_focus_segments_held_out_frames_well_above_chance(held_out, name):
+    model, _ = load_run(pretrained(name))
+    assert model.cfg.focus == "seg"
+    tool, hand = get_tool("pencil"), load_hand()
+    pairs = PairDataset(
+        FrameDataset(held_out),
+        tool,
+        hand,
+        model.cfg.crop_px,
+        model.cfg.crop_ratio,
+        PairConfig(occlusion_max=0.0),
+    )
+    batch = collate([pairs[(i, 100 + i)] for i in range(len(pairs))])
+    assert float(batch["mask"].sum()) > 0
+    haptics = batch["haptics"] if model.uses_haptics else None
+    with torch.no_grad():
+        logits = model(batch["A"], batch["B"], haptics, batch["T_hyp"])["mask_logits"]
+    iou = float(mask_iou(logits, batch["mask"]))
+    # chance: calling every pixel "tool" scores the tool's share of the crop (a few percent)
+    chance = float(np.mean([float(m.mean()) for m in batch["mask"]]))
+    assert iou > 0.5 and iou > 5 * chance, (iou, chance)
