@@ -120,7 +120,7 @@ def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5)
             "status_counts": {s: int(np.sum(st == s)) for s in ("ok", "uncertain", "lost")},
         }
         # 2. registration
-        ok, ms, adds = [], [], []
+        ok, ms, adds, axis = [], [], [], []
         for k, ep in enumerate(eps):
             fr = _frames(ep, k, ratio, frames)
             for t in range(0, len(fr), 30):
@@ -132,11 +132,13 @@ def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5)
                 ms.append((time.perf_counter() - t0) * 1e3)
                 p, a, d = _errors(o.T_cam_obj, f["T_cam_obj"], trk.tool)
                 adds.append(d[0])
+                axis.append(a[0])
                 ok.append(p[0] <= LOST_POS_CM and a[0] <= LOST_AXIS_DEG and d[0] <= 10 * trk.tool.diameter)
         res["registration"] = {
             "n": len(ok),
             "success": float(np.mean(ok)),
             "adds_cm_median": float(np.median(adds)),
+            "flipped_share": float(np.mean(np.array(axis) > 150.0)),  # end for end
             "ms_mean": float(np.mean(ms)),
             "ms_max": float(np.max(ms)),
         }

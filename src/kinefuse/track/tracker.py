@@ -236,7 +236,7 @@ class Tracker:
         window = self.history.push(haptics, age)
         t1 = time.perf_counter()
         parts: dict[str, list[float]] = {}
-        t_register = 0.0
+        t_register = t_score = 0.0
         if self._register_next:
             self._register_next = False
             T_new, score, note = self._register(rgb, depth_m, window, haptics, seeded=False)
@@ -256,7 +256,9 @@ class Tracker:
                 timings=parts,
             )
             T_new = np.asarray(poses[-1], dtype=np.float64)
+            t_s = time.perf_counter()
             score, note = self._score_refinement(T_new)
+            t_score = time.perf_counter() - t_s
             if not note:
                 self.T = T_new
         t2 = time.perf_counter()
@@ -276,19 +278,18 @@ class Tracker:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok = self.T.copy()
-        t3 = time.perf_counter()
         attention = None
         if return_attention:
             attention = self._attention(rgb, depth_m, window)
         timings = {
             "validate": (t1 - t0) * 1e3,
-            "refine": (t2 - t1 - (t_register if note == "registered" else 0.0)) * 1e3,
+            "refine": (t2 - t1 - t_score - (t_register if note == "registered" else 0.0)) * 1e3,
             **{f"{k}_per_iteration": float(np.mean(v)) for k, v in parts.items()},
             "total": (time.perf_counter() - t0) * 1e3,
         }
         if t_register:
             timings["register"] = t_register * 1e3
-        timings["score"] = (t3 - t2 - (t_register if note != "registered" else 0.0)) * 1e3
+        timings["score"] = t_score * 1e3  # features and score of the refinement (no extra pass)
         return TrackResult(
             self.T.copy(),
             [np.asarray(p, dtype=np.float64) for p in poses],
