@@ -65,11 +65,15 @@ def _within(T, G, tool, pos_cm=2.0, axis_deg=20.0):
 
 
 def test_calibration_file_round_trip(tmp_path):
-    cal = Calibration(weights=[1.0, 2, 3, 4, 5, 6], bias=-2.5, ok=0.7, lost=0.2, info={"auroc": 0.9})
+    cal = Calibration(
+        weights=[1.0, 2, 3, 4, 5, 6], bias=-2.5, ok=0.7, lost=0.2, info={"auroc": 0.9}, palm_axis=[0, 2.0, 0]
+    )
+    assert cal.palm_axis == [0.0, 1.0, 0.0]  # normalised
     path = save_calibration(tmp_path, cal)
     assert path == tmp_path / CALIBRATION_FILE
     back = load_calibration(tmp_path)
     assert (back.weights, back.bias, back.ok, back.lost, back.info) == (cal.weights, -2.5, 0.7, 0.2, cal.info)
+    assert back.palm_axis == [0.0, 1.0, 0.0]
     assert back.source == str(path)
     f = np.array([[1.0] * len(FEATURES), [0.0] * len(FEATURES)])
     assert np.allclose(back.score(f), cal.score(f))
@@ -97,6 +101,8 @@ def test_unreadable_or_invalid_calibration_is_an_input_error(tmp_path):
         Calibration(weights=[0.0] * len(FEATURES), bias=0.0, ok=0.2, lost=0.5)
     with pytest.raises(InputError, match="weights"):
         Calibration(weights=[0.0], bias=0.0)
+    with pytest.raises(InputError, match="palm_axis"):
+        Calibration(weights=[0.0] * len(FEATURES), bias=0.0, palm_axis=[0.0, 0.0, 0.0])
 
 
 def test_status_bands_and_no_depth_evidence_scores_zero():

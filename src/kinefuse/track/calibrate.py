@@ -9,7 +9,8 @@ features of the last pass (`kinefuse.track.confidence.crop_signals`) and the fin
 samples: "good" = position error <= 2 cm and long-axis angle <= 20 deg. A logistic model of the features is
 fitted (the score) and the thresholds chosen: `lost` maximises the F1 of "lost" against "not good", `ok` is
 the lowest score at or above it whose "ok" updates are >= 98 % good. tracking.json keeps the AUROC and the
-precision and recall at the thresholds (`info`).
+precision and recall at the thresholds (`info`). It also keeps the grasp prior (`palm_axis_prior`): the
+tool's long axis in the palm frame, where the episodes agree on its sign.
 
 A pose flipped end for end is not among the samples: its silhouette and depth are those of the right pose,
 so no per-update score separates the two (measured: AUROC 0.75 with flips, 0.95 without); registration
@@ -92,6 +93,28 @@ def collect(tracker, episodes: list[dict], every: int = 3, max_frames: int | Non
     return np.concatenate(X), np.concatenate(y), np.concatenate(kind)
 
 
+def palm_axis_prior(episodes: list[dict], agree: float = 0.95) -> tuple[list[float] | None, float]:
+    """(grasp prior, agreement): the mean long axis of the tool in the palm frame over every frame of the
+    episodes (unit), and the share of frames whose axis agrees with it in sign; the prior is None when that
+    share is below `agree` (no consistent grasp)."""
+    from kinefuse.data import schema as S
+    from kinefuse.data.io import EpisodeReader
+    from kinefuse.objects import get_tool
+
+    axes = []
+    for ep in episodes:
+        with EpisodeReader(ep["path"]) as r:
+            T = np.linalg.inv(r.T_cam_palm) @ r.lowdim()[S.T_CAM_OBJ]
+            tool = get_tool(r.attrs["object_name"]) if "object_name" in r.attrs else None
+        a = np.asarray(tool.axis if tool is not None else (0.0, 0.0, 1.0), np.float64)
+        axes.append(T[:, :3, :3] @ a)
+    A = np.concatenate(axes)
+    m = A.mean(0)
+    m /= np.linalg.norm(m)
+    share = float(np.mean(A @ m > 0))
+    return (m.tolist() if share >= agree else None), share
+
+
 def thresholds(score: np.ndarray, good: np.ndarray) -> tuple[float, float, dict]:
     """(ok, lost, info) from scores and labels (see the module docstring)."""
     cands = np.unique(np.r_[score, 0.0, 1.0])
@@ -165,6 +188,7 @@ def calibrate(
             "seconds": round(time.perf_counter() - t0, 1),
         }
     )
+    cal.palm_axis, info["palm_axis_agreement"] = palm_axis_prior(eps)
     cal.info = info
     path = save_calibration(run, cal)
     log(f"{path}: ok >= {t_ok:.3f}, lost < {t_lost:.3f}; " + ", ".join(f"{k} {v}" for k, v in info.items()))

@@ -58,6 +58,9 @@ class Calibration:
         ok: score >= ok is "ok"; lost: score < lost is "lost"; between is "uncertain".
         features: the feature names the weights belong to (`FEATURES`).
         info: how it was calibrated (data, episodes, AUROC, ...); not used by the tracker.
+        palm_axis: the grasp prior, the tool's long axis in the palm frame (unit 3-vector, the mean over the
+            calibration episodes, kept only where >= 95 % of their frames agree with it in sign): fixes the
+            axis sign of a first registration; None = no prior (registration compares colours instead).
         source: where it was read from ("default" for DEFAULT_CALIBRATION); not saved.
     """
 
@@ -67,6 +70,7 @@ class Calibration:
     lost: float = 0.3
     features: list[str] = field(default_factory=lambda: list(FEATURES))
     info: dict = field(default_factory=dict)
+    palm_axis: list[float] | None = None
     source: str = "default"
 
     def __post_init__(self) -> None:
@@ -78,6 +82,11 @@ class Calibration:
             raise InputError(f"calibration weights: expected {len(FEATURES)} finite numbers and a bias")
         if not (0.0 <= self.lost <= self.ok <= 1.0):
             raise InputError(f"calibration thresholds: need 0 <= lost ({self.lost}) <= ok ({self.ok}) <= 1")
+        if self.palm_axis is not None:
+            a = np.asarray(self.palm_axis, np.float64)
+            if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-6:
+                raise InputError(f"calibration palm_axis: expected a non-zero 3-vector, got {self.palm_axis}")
+            self.palm_axis = (a / np.linalg.norm(a)).tolist()
 
     def score(self, feats: np.ndarray) -> np.ndarray:
         """Scores in [0, 1] of N,len(FEATURES) features (or one vector). No depth agreement anywhere on the
@@ -135,7 +144,7 @@ def load_calibration(run_dir: str | Path | None) -> Calibration:
         d = json.loads(path.read_text())
         if d.get("format") != "kinefuse-tracking-calibration":
             raise ValueError("not a kinefuse tracking calibration")
-        keys = ("weights", "bias", "ok", "lost", "features", "info")
+        keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis")
         return Calibration(**{k: d[k] for k in keys if k in d}, source=str(path))
     except (OSError, ValueError, TypeError, KeyError) as e:
         raise InputError(f"{path}: unreadable tracking calibration ({e})") from e

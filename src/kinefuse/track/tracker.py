@@ -332,9 +332,11 @@ class Tracker:
         priors = self._priors(haptics, seeded)
         if not priors:
             return self.T.copy(), 0.0, "recovery failed: no prior (T_cam_palm or an ok pose)"
-        hint = None
+        hint = None  # the axis sign: the last ok pose's, else the grasp prior's (calibration.palm_axis)
         if seeded and self._last_ok is not None:
             hint = self._last_ok[:3, :3] @ np.asarray(self.tool.axis, np.float64)
+        elif self.calibration.palm_axis is not None and self.T_cam_palm is not None:
+            hint = self.T_cam_palm[:3, :3] @ np.asarray(self.calibration.palm_axis, np.float64)
         window = window if self.model.uses_haptics else None
         T, score, _, _ = register(self, rgb, depth_m, window, priors, axis_hint=hint)
         return T, score, "registered"
