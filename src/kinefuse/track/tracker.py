@@ -47,7 +47,7 @@ from kinefuse.track.inputs import (
 # A refined pose that moved more than this in one frame is implausible at camera rate (a diverged step).
 MAX_STEP_M = 0.05  # (m)
 # After a recovery that did not find the tool, re-register only every this many lost frames (a registration
-# costs ~20-40 updates' time; a tool out of view would otherwise make every frame a registration).
+# costs ~25-70 updates' time; a tool out of view would otherwise make every frame a registration).
 RECOVERY_EVERY = 5
 BF16_MIN_DIM = (
     256  # bf16 autocast pays off on CPU from this token width on (bench track: paper 2.2x, cpu none)
