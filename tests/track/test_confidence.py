@@ -219,3 +219,14 @@ def test_recovery_after_an_injected_loss(sim_frames, shipped):
     assert poses[True].note == "recovered" and poses[True].status != "lost"
     assert _within(poses[True].T_cam_obj, frames[1]["T_cam_obj"], trk.tool)
     assert poses[False].status == "lost" and "register" not in poses[False].timings_ms
+
+
+def test_clean_frames_tracked_from_the_truth_are_ok(sim_frames, shipped):
+    frames, T_cam_palm = sim_frames
+    model, cal = shipped
+    if model.cfg.focus != "seg":
+        pytest.skip("the shipped checkpoint has no object focus")
+    trk = Tracker(model, "pencil", K=frames[0]["K"], T_cam_palm=T_cam_palm, calibration=cal)
+    trk.reset(frames[0]["T_cam_obj"])
+    outs = [trk.update(f["rgb"], f["depth"], record_of(f), t / 30) for t, f in enumerate(frames)]
+    assert [o.status for o in outs] == ["ok"] * len(frames), [o.score for o in outs]
