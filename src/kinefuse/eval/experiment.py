@@ -140,7 +140,7 @@ PRESETS: dict[str, ExperimentPreset] = {
         manip_tolerance=((0.0, 2.0), (0.0, 20.0), 1),
     ),
     # The shipped pair's recipe (docs/training.md): object focus, half the pairs synthetically occluded,
-    # best-validation checkpoints; ~4,000 pretrain steps (~12 epochs of 10,800 frames) and ~1,000 per fine-tune.
+    # best-validation checkpoints; ~4,000 pretrain steps (12 epochs of 10,800 frames), ~1,000 per fine-tune.
     "cpu": ExperimentPreset(
         "cpu",
         "cpu",

@@ -274,7 +274,10 @@ class Refiner(nn.Module):
             h = h.expand(T.shape[0], -1, -1, -1)
         device = next(self.parameters()).device
         was_training = self.training
-        self.eval()
+        if (
+            was_training
+        ):  # switching modes walks every submodule: ~1 ms a call at batch 1, skipped when not needed
+            self.eval()
         poses = []
         try:
             for _ in range(iterations):
@@ -308,5 +311,6 @@ class Refiner(nn.Module):
                 if timings is not None:
                     timings.setdefault("network", []).append((time.perf_counter() - t_net) * 1e3)
         finally:
-            self.train(was_training)
+            if was_training:
+                self.train()
         return [p.numpy() for p in poses] if as_numpy else poses

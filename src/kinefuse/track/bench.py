@@ -46,7 +46,9 @@ def bench_track(preset: str, args) -> dict:
     for enc in ("vonly", "kinefuse"):
         model = make_model(enc, preset, hand).to(device)
         for bf16 in (False, True):
-            trk = Tracker(model, tool, hand, frames[0]["K"], image_hw=(h, w), bf16=bf16)
+            # recovery off: this times the update itself (fresh weights score "lost", and a registration
+            # is timed on its own in docs/tracking.md)
+            trk = Tracker(model, tool, hand, frames[0]["K"], image_hw=(h, w), bf16=bf16, recovery=False)
             trk.reset(frames[0]["T_cam_obj"])
             lat, parts = [], {}
             for k in range(WARMUP + n):
