@@ -169,24 +169,24 @@ def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * NS + int(header.stamp.nanosec)
 
 
-def _pose_matrix(p) -> np.ndarray:
+def _rigid(t, q) -> np.ndarray:
+    """4x4 from a ROS translation (x, y, z fields) and quaternion (x, y, z, w fields)."""
     from scipy.spatial.transform import Rotation
 
-    q = np.array([p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w], dtype=np.float64)
     T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(q).as_matrix()
-    T[:3, 3] = [p.position.x, p.position.y, p.position.z]
+    T[:3, :3] = Rotation.from_quat(np.array([q.x, q.y, q.z, q.w], dtype=np.float64)).as_matrix()
+    T[:3, 3] = [t.x, t.y, t.z]
     return T
+
+
+def _pose_matrix(p) -> np.ndarray:
+    """geometry_msgs/Pose as 4x4."""
+    return _rigid(p.position, p.orientation)
 
 
 def _transform_matrix(tr) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    q = np.array([tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w], dtype=np.float64)
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(q).as_matrix()
-    T[:3, 3] = [tr.translation.x, tr.translation.y, tr.translation.z]
-    return T
+    """geometry_msgs/Transform as 4x4."""
+    return _rigid(tr.translation, tr.rotation)
 
 
 def decode_colour(msg, topic: str) -> np.ndarray:

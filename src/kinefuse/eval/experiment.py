@@ -100,17 +100,7 @@ PAPER_DATA = dict(
 
 # The cpu preset's dataset: many short episodes for variety (the refiner generalises with episodes, not
 # frames: docs/training.md), 90-frame held-out episodes for tracking; ~9 GB, plus a ~19 GB frame cache.
-CPU_DATA = dict(
-    episodes=120,
-    frames=90,
-    val_episodes=6,
-    test_episodes=10,
-    occluders="mixed",
-    width=640,
-    height=480,
-    workers=2,
-    seed=12,
-)
+CPU_DATA = {**PAPER_DATA, "episodes": 120, "frames": 90, "val_episodes": 6, "test_episodes": 10, "seed": 12}
 
 PRESETS: dict[str, ExperimentPreset] = {
     "smoke": ExperimentPreset(

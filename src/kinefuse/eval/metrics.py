@@ -61,6 +61,15 @@ def _transform(T: np.ndarray, P: np.ndarray) -> np.ndarray:
     return P[None] @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3]
 
 
+def _unit_axis(axis, who: str) -> np.ndarray:
+    """`axis` as a unit 3-vector; anything else (None, wrong shape, zero, non-finite) is an InputError."""
+    a = np.asarray(axis if axis is not None else np.zeros(0), dtype=np.float64)
+    n = np.linalg.norm(a) if a.shape == (3,) else 0.0
+    if a.shape != (3,) or not np.isfinite(n) or n < 1e-12:
+        raise InputError(f"{who}: axis must be a non-zero finite 3-vector, got {axis!r}")
+    return a / n
+
+
 def position_error_cm(T_est: np.ndarray, T_gt: np.ndarray) -> float | np.ndarray:
     """Translation error |t_est - t_gt|, cm.
 
@@ -99,11 +108,8 @@ def angular_error_deg(
     elif symmetry == "axis":
         if axis is None:
             raise InputError('angular_error_deg: symmetry="axis" needs the object-frame axis')
-        a = np.asarray(axis, dtype=np.float64)
-        n = np.linalg.norm(a) if a.shape == (3,) else 0.0
-        if a.shape != (3,) or not np.isfinite(n) or n < 1e-12:
-            raise InputError(f"angular_error_deg: axis must be a non-zero finite 3-vector, got {axis!r}")
-        ae, ag = A[:, :3, :3] @ (a / n), B[:, :3, :3] @ (a / n)
+        a = _unit_axis(axis, "angular_error_deg")
+        ae, ag = A[:, :3, :3] @ a, B[:, :3, :3] @ a
         # atan2(|a x b|, a.b): accurate at 0 and 180 degrees, unlike acos.
         err = np.arctan2(np.linalg.norm(np.cross(ae, ag), axis=-1), np.sum(ae * ag, axis=-1))
     else:
@@ -122,12 +128,9 @@ def roll_error_deg(T_est: np.ndarray, T_gt: np.ndarray, axis: np.ndarray) -> flo
     decomposition of R_gt^T R_est about the object-frame `axis` (the geodesic angle counts swing and roll
     together; for a pure roll it equals this, for a pure tilt this is 0)."""
     A, B, single = _poses(T_est, T_gt)
-    a = np.asarray(axis, dtype=np.float64)
-    n = np.linalg.norm(a) if a.shape == (3,) else 0.0
-    if a.shape != (3,) or not np.isfinite(n) or n < 1e-12:
-        raise InputError(f"roll_error_deg: axis must be a non-zero finite 3-vector, got {axis!r}")
+    a = _unit_axis(axis, "roll_error_deg")
     q = np.asarray(matrix_to_quat_wxyz(np.swapaxes(B[:, :3, :3], -1, -2) @ A[:, :3, :3]))
-    twist = q[:, 1:] @ (a / n)
+    twist = q[:, 1:] @ a
     return _out(np.degrees(2.0 * np.arctan2(np.abs(twist), np.abs(q[:, 0]))), single)
 
 

@@ -273,10 +273,9 @@ class Refiner(nn.Module):
                 raise InputError(f"haptics: {len(h)} samples for {len(T)} hypotheses")
             h = h.expand(T.shape[0], -1, -1, -1)
         device = next(self.parameters()).device
+        # switching modes walks every submodule (~1 ms at batch 1): only when the model is in training mode
         was_training = self.training
-        if (
-            was_training
-        ):  # switching modes walks every submodule: ~1 ms a call at batch 1, skipped when not needed
+        if was_training:
             self.eval()
         poses = []
         try:

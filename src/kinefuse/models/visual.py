@@ -54,8 +54,9 @@ class ResBlock(nn.Module):
 
 def fuse_conv_bn(module: nn.Module) -> nn.Module:
     """Fold every BatchNorm2d that directly follows a Conv2d in an nn.Sequential into the convolution (eval
-    statistics; the BatchNorm becomes an Identity), in place: the same function of the input, about a fifth
-    fewer operations at batch 1. Only for inference: the module must be in eval mode."""
+    statistics; the BatchNorm becomes an Identity), in place: the same function of the input without the
+    BatchNorm ops (~5 % of the cpu preset's network time at batch 1). Only for inference: the module must be
+    in eval mode."""
     from torch.nn.utils.fusion import fuse_conv_bn_eval
 
     if module.training:
@@ -83,7 +84,7 @@ class ToolSegmenter(nn.Module):
         self.out = nn.Conv2d(w, 1, 1)
         self.up = nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False)
 
-    def forward(self, A: torch.Tensor, B_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def forward(self, A: torch.Tensor, B_obs: torch.Tensor) -> torch.Tensor:
         x = torch.cat((A, B_obs), dim=1).contiguous(memory_format=torch.channels_last)
         f0 = self.enc0(x)
         f1 = self.enc1(f0)

@@ -260,7 +260,7 @@ def _trim_metrics(run_dir: Path, step: int) -> None:
 def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> dict:
     """Per-frame ADD (cm) and long-axis angle (deg) on `n_frames` held-out frames from fixed perturbed
     hypotheses: unrefined, after one and after two iterations."""
-    from kinefuse.eval.metrics import add_cm, angular_error_deg
+    from kinefuse.eval.metrics import add_cm, axis_error_deg
 
     idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
     g = torch.Generator().manual_seed(seed)
@@ -283,7 +283,7 @@ def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> d
         poses = poses + poses[-1:] * (2 - len(poses))  # a diverged first iteration stays where it was
         for k, T in enumerate([T0.numpy(), *poses]):
             errs[k].append(add_cm(T, T_gt.numpy(), tool.model_points))
-            axis[k].append(angular_error_deg(T, T_gt.numpy(), "axis", tool.axis))
+            axis[k].append(axis_error_deg(T, T_gt.numpy(), tool.axis))
     return {
         "val_add_cm_unrefined": float(np.mean(errs[0])),
         "val_add_cm_it1": float(np.mean(errs[1])),
