@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 
 from kinefuse.data.augment import (
-    CH_FT_AVAILABLE,
     ForceAugment,
     eval_occlusion_rng,
     object_box,
@@ -10,6 +9,7 @@ from kinefuse.data.augment import (
     occlusion_rect,
     rgbd_noise,
 )
+from kinefuse.haptic_layout import CH_FT_AVAILABLE
 
 
 def _frame(h=120, w=160):

@@ -1,10 +1,11 @@
-"""Haptic tensor layout (DESIGN.md): channels, history order, padding at the start, masks."""
+"""Haptic tensor of an episode (kinefuse.haptic_layout): channels, history order, start padding, masks."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from kinefuse import haptic_layout as L
 from kinefuse.data import haptics as H
 from kinefuse.data import schema as S
 from kinefuse.errors import InputError
@@ -35,39 +36,39 @@ def test_channels_and_history_order():
     a = _hand_made()
     h = H.haptic_tensor(a[S.JOINT_POS], a[S.JOINT_VEL], a[S.CONTACT], a[S.FORCE], a[S.FT_AVAILABLE], t=5)
     assert h.shape == (3, 4, 7) and h.dtype == np.float32
-    assert H.CHANNELS == ("q", "qdot", "contact", "fx", "fy", "fz", "ft_available")
+    assert L.CHANNELS == ("q", "qdot", "contact", "fx", "fy", "fz", "ft_available")
     # history oldest first, ending at t = 5: frames 2, 3, 4, 5
-    np.testing.assert_array_equal(h[0, :, H.CH_Q], [20, 30, 40, 50])
-    np.testing.assert_array_equal(h[2, :, H.CH_Q], [22, 32, 42, 52])
-    np.testing.assert_array_equal(h[1, :, H.CH_QDOT], [-21, -31, -41, -51])
-    np.testing.assert_array_equal(h[2, :, H.CH_CONTACT], [0, 1, 0, 1])
-    np.testing.assert_allclose(h[1, :, H.CH_FX], [2.1, 3.1, 4.1, 5.1], rtol=1e-6)
-    np.testing.assert_allclose(h[1, -1, H.CH_FX : H.CH_FZ + 1], [5.1, 5.2, 5.3], rtol=1e-6)
-    np.testing.assert_array_equal(h[:, :, H.CH_FT], [[0] * 4, [1] * 4, [0] * 4])
+    np.testing.assert_array_equal(h[0, :, L.CH_Q], [20, 30, 40, 50])
+    np.testing.assert_array_equal(h[2, :, L.CH_Q], [22, 32, 42, 52])
+    np.testing.assert_array_equal(h[1, :, L.CH_QDOT], [-21, -31, -41, -51])
+    np.testing.assert_array_equal(h[2, :, L.CH_CONTACT], [0, 1, 0, 1])
+    np.testing.assert_allclose(h[1, :, L.CH_FX], [2.1, 3.1, 4.1, 5.1], rtol=1e-6)
+    np.testing.assert_allclose(h[1, -1, L.CH_FX : L.CH_FZ + 1], [5.1, 5.2, 5.3], rtol=1e-6)
+    np.testing.assert_array_equal(h[:, :, L.CH_FT_AVAILABLE], [[0] * 4, [1] * 4, [0] * 4])
     # no force on joints without F/T
-    assert not h[[0, 2], :, H.CH_FX : H.CH_FZ + 1].any()
+    assert not h[[0, 2], :, L.CH_FX : L.CH_FZ + 1].any()
 
 
 def test_padding_repeats_frame_zero():
     a = _hand_made()
     args = [a[k] for k in (S.JOINT_POS, S.JOINT_VEL, S.CONTACT, S.FORCE, S.FT_AVAILABLE)]
-    np.testing.assert_array_equal(H.haptic_tensor(*args, t=0)[1, :, H.CH_Q], [1, 1, 1, 1])
-    np.testing.assert_array_equal(H.haptic_tensor(*args, t=2)[1, :, H.CH_Q], [1, 1, 11, 21])
-    np.testing.assert_array_equal(H.haptic_tensor(*args, t=2, tau=1)[1, :, H.CH_Q], [21])
-    np.testing.assert_array_equal(H.haptic_tensor(*args, t=1, tau=6)[0, :, H.CH_Q], [0, 0, 0, 0, 0, 10])
+    np.testing.assert_array_equal(H.haptic_tensor(*args, t=0)[1, :, L.CH_Q], [1, 1, 1, 1])
+    np.testing.assert_array_equal(H.haptic_tensor(*args, t=2)[1, :, L.CH_Q], [1, 1, 11, 21])
+    np.testing.assert_array_equal(H.haptic_tensor(*args, t=2, tau=1)[1, :, L.CH_Q], [21])
+    np.testing.assert_array_equal(H.haptic_tensor(*args, t=1, tau=6)[0, :, L.CH_Q], [0, 0, 0, 0, 0, 10])
 
 
 def test_masks():
     a = _hand_made()
     args = [a[k] for k in (S.JOINT_POS, S.JOINT_VEL, S.CONTACT, S.FORCE, S.FT_AVAILABLE)]
-    assert H.haptic_tensor(*args, t=3)[0, -1, H.CH_CONTACT] == 1  # raw reading passed through
+    assert H.haptic_tensor(*args, t=3)[0, -1, L.CH_CONTACT] == 1  # raw reading passed through
     masked = H.haptic_tensor(*args, t=3, contact_mask=np.array([False, False, True]))
-    assert masked[0, -1, H.CH_CONTACT] == 0
+    assert masked[0, -1, L.CH_CONTACT] == 0
     # force recorded on a joint whose ft_available is 0 is zeroed
     args[3] = args[3].copy()
     args[3][:, 0] = 9.0
     h = H.haptic_tensor(*args, t=3)
-    assert not h[0, :, H.CH_FX : H.CH_FZ + 1].any()
+    assert not h[0, :, L.CH_FX : L.CH_FZ + 1].any()
 
 
 def test_batched_matches_single():

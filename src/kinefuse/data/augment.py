@@ -16,10 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Haptic channel layout of DESIGN.md: [q, qdot, contact, fx, fy, fz, ft_available].
-CH_Q, CH_QDOT, CH_CONTACT = 0, 1, 2
-CH_FORCE = slice(3, 6)
-CH_FT_AVAILABLE = 6
+from kinefuse.haptic_layout import CH_FORCE, CH_FT_AVAILABLE
 
 
 def object_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:

@@ -26,8 +26,9 @@ import torch
 
 from kinefuse.data import io
 from kinefuse.data import schema as S
-from kinefuse.data.haptics import TAU, haptic_tensor
+from kinefuse.data.haptics import haptic_tensor
 from kinefuse.errors import InputError
+from kinefuse.haptic_layout import TAU
 
 
 class FrameDataset(torch.utils.data.Dataset):
@@ -44,7 +45,7 @@ class FrameDataset(torch.utils.data.Dataset):
     Items (dicts of tensors; floats are float32, as models use):
         rgb (H, W, 3) uint8; depth (H, W) float32 m (0 = invalid); mask (H, W) uint8 0/1;
         visible_fraction () float32; K (3, 3) px; T_cam_obj (4, 4), T_cam_palm (4, 4) (m);
-        haptics (J, tau, 7) (channels of kinefuse.data.haptics.CHANNELS); joint_pos (J,) rad;
+        haptics (J, tau, 7) (channels of kinefuse.haptic_layout.CHANNELS); joint_pos (J,) rad;
         timestamp () float64 s; object (str); episode (str, the episode id); episode_index (int, position in
         `self.episodes`); frame (int).
     """

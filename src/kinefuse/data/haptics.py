@@ -1,9 +1,10 @@
-"""The per-frame haptic tensor h_t (DESIGN.md, "Haptic tensor per frame"; paper, section III).
+"""The per-frame haptic tensor h_t of an episode (paper, section III; layout: `kinefuse.haptic_layout`).
 
 h_t has shape (J, tau, 7): J joints in finger-major order (proximal -> distal), tau past steps at the camera
-rate ending at frame t, oldest first (h[:, -1] is frame t itself), and the channels of `CHANNELS`. Before the
-episode has tau frames of history (t < tau - 1) the missing past steps repeat frame 0, as a tracker started at
-frame 0 would see: history index k holds frame max(t - tau + 1 + k, 0).
+rate ending at frame t, oldest first (h[:, -1] is frame t itself), and the channels of
+`kinefuse.haptic_layout.CHANNELS`. Before the episode has tau frames of history (t < tau - 1) the missing past
+steps repeat frame 0, as a tracker started at frame 0 would see: history index k holds frame
+max(t - tau + 1 + k, 0).
 
 Masks: contact is zero on joints without a contact sensor (`contact_mask`, when given, enforces it); force is
 zero wherever ft_available is 0, and ft_available is carried as the last channel so the encoder can tell "no
@@ -16,11 +17,7 @@ import numpy as np
 
 from kinefuse.data import schema as S
 from kinefuse.errors import InputError
-
-CHANNELS = ("q", "qdot", "contact", "fx", "fy", "fz", "ft_available")
-N_CHANNELS = len(CHANNELS)
-CH_Q, CH_QDOT, CH_CONTACT, CH_FX, CH_FY, CH_FZ, CH_FT = range(N_CHANNELS)
-TAU = 4  # past steps at the camera rate
+from kinefuse.haptic_layout import TAU, stack_channels
 
 
 def _check(joint_pos, joint_vel, contact, force, ft_available, contact_mask) -> tuple[int, int]:
@@ -52,20 +49,15 @@ def _history(T: int, t: np.ndarray, tau: int) -> np.ndarray:
 
 def _assemble(joint_pos, joint_vel, contact, force, ft_available, idx, contact_mask) -> np.ndarray:
     """Gather frames idx (N, tau) into (N, J, tau, 7) float32."""
-    ft = np.asarray(ft_available)[idx].astype(np.float32)  # N, tau, J
     c = np.asarray(contact)[idx].astype(np.float32)
     if contact_mask is not None:
         c = c * np.asarray(contact_mask, dtype=np.float32)
-    f = np.asarray(force)[idx].astype(np.float32) * ft[..., None]  # N, tau, J, 3
-    h = np.concatenate(
-        [
-            np.asarray(joint_pos)[idx].astype(np.float32)[..., None],
-            np.asarray(joint_vel)[idx].astype(np.float32)[..., None],
-            c[..., None],
-            f,
-            ft[..., None],
-        ],
-        axis=-1,
+    h = stack_channels(
+        np.asarray(joint_pos)[idx],
+        np.asarray(joint_vel)[idx],
+        c,
+        np.asarray(force)[idx],
+        np.asarray(ft_available)[idx],
     )  # N, tau, J, 7
     return np.ascontiguousarray(np.swapaxes(h, 1, 2))
 

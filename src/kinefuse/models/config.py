@@ -15,12 +15,12 @@ import numpy as np
 
 from kinefuse.config import get_preset
 from kinefuse.errors import InputError
+from kinefuse.haptic_layout import CHANNELS as HAPTIC_CHANNELS
+from kinefuse.haptic_layout import MODALITIES
+from kinefuse.haptic_layout import TAU as TAU_DEFAULT
 
 __all__ = ["RefinerConfig", "HAPTIC_CHANNELS", "TAU_DEFAULT", "FOCUS_MODES"]
 
-#: Per-joint haptic channels of DESIGN.md, in order.
-HAPTIC_CHANNELS = ("q", "qdot", "contact", "fx", "fy", "fz", "ft_available")
-TAU_DEFAULT = 4  # past steps per haptic sample, at the camera rate
 FOCUS_MODES = ("none", "seg")
 
 
@@ -33,7 +33,8 @@ def _int_tuple(value, name: str) -> tuple[int, ...]:
 
 @dataclass(frozen=True)
 class RefinerConfig:
-    """Refiner architecture (the paper, section III; DESIGN.md presets and haptic tensor).
+    """Refiner architecture (the paper, section III; presets in `kinefuse.config`, the haptic tensor
+    in `kinefuse.haptic_layout`).
 
     Attributes:
         encoder: "vonly" or a name in `kinefuse.models.haptic.HAPTIC_ENCODERS`.
@@ -100,7 +101,6 @@ class RefinerConfig:
 
     def __post_init__(self) -> None:
         from kinefuse.models.haptic import HAPTIC_ENCODERS
-        from kinefuse.models.normalize import MODALITIES
 
         known = ("vonly", *HAPTIC_ENCODERS)
         if self.encoder not in known:
@@ -230,7 +230,7 @@ class RefinerConfig:
 
     @property
     def haptic_features(self) -> int:
-        """Per-joint feature size tau * C (28 for DESIGN.md's tensor)."""
+        """Per-joint feature size tau * C (28 for the tensor of `kinefuse.haptic_layout`)."""
         return self.tau * self.n_channels
 
     # --- construction and serialisation ---------------------------------------------------------------------

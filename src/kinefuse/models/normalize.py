@@ -1,6 +1,7 @@
 """Haptic normalisation (statistics from the training set, stored with the model) and modality masks.
 
-Haptic tensor h: ...xJxTAUxC, C = 7 channels [q, qdot, contact, fx, fy, fz, ft_available] (DESIGN.md).
+Haptic tensor h: ...xJxTAUxC, C = 7 channels [q, qdot, contact, fx, fy, fz, ft_available]
+(`kinefuse.haptic_layout`).
 Binary channels (contact, ft_available) are left unscaled. Masks zero channels for the modality ablations.
 """
 
@@ -13,18 +14,11 @@ import torch
 from torch import nn
 
 from kinefuse.errors import InputError
-from kinefuse.models.config import HAPTIC_CHANNELS
+from kinefuse.haptic_layout import BINARY_CHANNELS, MODALITIES
+from kinefuse.haptic_layout import CHANNELS as HAPTIC_CHANNELS
 
 __all__ = ["MODALITIES", "BINARY_CHANNELS", "HapticNormalizer", "mask_haptics", "modality_channels"]
 
-#: Modality name -> channel indices it covers.
-MODALITIES: dict[str, tuple[int, ...]] = {
-    "proprio": (0, 1),  # q, qdot
-    "contact": (2,),
-    "ft": (3, 4, 5, 6),  # fx, fy, fz, ft_available
-    "all": tuple(range(len(HAPTIC_CHANNELS))),
-}
-BINARY_CHANNELS = (2, 6)  # contact, ft_available
 MIN_STD = 1e-6  # below this a channel is taken as constant and only centred
 
 

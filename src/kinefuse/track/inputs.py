@@ -16,6 +16,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinefuse.errors import InputError
+from kinefuse.haptic_layout import (
+    CH_CONTACT,
+    CH_FORCE,
+    CH_FT_AVAILABLE,
+    CH_Q,
+    CH_QDOT,
+    N_CHANNELS,
+    TAU,
+    stack_channels,
+)
 
 # A depth map whose valid median is above this is taken to be in millimetres, not metres.
 MAX_PLAUSIBLE_DEPTH_M = 20.0  # (m)
@@ -229,18 +239,13 @@ class HapticRecord:
         return HapticRecord(**out)
 
     def as_channels(self) -> np.ndarray:
-        """(J, 7) per-joint channels [q, qdot, contact, fx, fy, fz, ft_available] (DESIGN.md)."""
-        force = self.force * self.ft_available[:, None]
-        return np.concatenate(
-            [
-                self.joint_pos[:, None],
-                self.joint_vel[:, None],
-                self.contact[:, None],
-                force,
-                self.ft_available[:, None],
-            ],
-            axis=1,
-        ).astype(np.float32)
+        """(J, 7) per-joint channels [q, qdot, contact, fx, fy, fz, ft_available] (kinefuse.haptic_layout)."""
+        return stack_channels(self.joint_pos, self.joint_vel, self.contact, self.force, self.ft_available)
+
+    @classmethod
+    def from_channels(cls, h: np.ndarray) -> HapticRecord:
+        """The record of one step's (J, 7) channels, e.g. the newest step h[:, -1] of a haptic window."""
+        return cls(h[:, CH_Q], h[:, CH_QDOT], h[:, CH_CONTACT], h[:, CH_FORCE], h[:, CH_FT_AVAILABLE])
 
 
 class HapticHistory:
@@ -251,7 +256,7 @@ class HapticHistory:
     `HapticStreamWarning` (the paper's sensor-failure case).
     """
 
-    def __init__(self, n_joints: int, tau: int = 4, stale_after_s: float = 0.1) -> None:
+    def __init__(self, n_joints: int, tau: int = TAU, stale_after_s: float = 0.1) -> None:
         self.n_joints, self.tau, self.stale_after_s = n_joints, tau, stale_after_s
         self._steps: deque[np.ndarray] = deque(maxlen=tau)
 
@@ -267,7 +272,7 @@ class HapticHistory:
             warnings.warn(
                 f"{why}: using zeros with ft_available = 0 (sensor failure)", HapticStreamWarning, 2
             )
-            step = np.zeros((self.n_joints, 7), np.float32)
+            step = np.zeros((self.n_joints, N_CHANNELS), np.float32)
         if not self._steps:
             self._steps.extend([step] * self.tau)
         else:

@@ -111,7 +111,7 @@ class ArraySource:
                 rgb=np.asarray(a[S.RGB][t], dtype=np.uint8),
                 depth=np.asarray(a[S.DEPTH][t], dtype=np.float32),
                 timestamp=float(a[S.TIMESTAMPS][t]),
-                haptics=HapticRecord(h[:, 0], h[:, 1], h[:, 2], h[:, 3:6], h[:, 6]),
+                haptics=HapticRecord.from_channels(h),
                 K=K,
                 T_cam_obj=None if gt is None else gt[t],
             )
