@@ -11,27 +11,108 @@ from kinefuse.objects import get_tool
 
 
 def test_occlusion_reaches_the_model_and_is_identical_across_models(tiny_data, monkeypatch):
+    from kinefuse.eval.sequential import track_sequence
+    from kinefuse.track.tracker import TrackResult
+
     seen = []
 
-    def spy_step(model, tool, zero_modalities=(), bf16=False):
+    def spy_track(model, frames, tool, *args):
         def step(frame, T_hyp):
             seen.append(frame["depth"].copy())
             return frame["T_cam_obj"]  # an oracle
 
-        return step
+        res = track_sequence(step, frames, tool.model_points, tool.symmetry, tool.axis)
+        return res, [TrackResult(T, [T], {}, "ok") for T in res.T_est]
 
-    monkeypatch.setattr(ev, "_step_fn", spy_step)
+    monkeypatch.setattr(ev, "_track", spy_track)
     frames = FrameDataset(tiny_data, split="test")
     tool = get_tool("pencil")
     res = ev.sequential(None, frames.episodes, tool, ratios=(0.0, 0.5))
     assert res["0.0"]["pos_cm"] == 0 and res["0.5"]["adds_auc"] == 100.0
+    assert res["0.0"]["lost_recall"] is None and res["0.0"]["lost_precision"] is None  # nothing diverged
     clean, occluded = seen[:8], seen[8:]
     assert all((o == 0).sum() > (c == 0).sum() for c, o in zip(clean, occluded, strict=True))
     seen.clear()
     ev.sequential(None, frames.episodes, tool, ratios=(0.5,))
     assert all(np.array_equal(a, b) for a, b in zip(seen, occluded, strict=True))
+    monkeypatch.setattr(ev, "_step_fn", lambda *a, **k: lambda frame, T_hyp: frame["T_cam_obj"])
     pf = ev.perframe(None, frames, tool, ratios=(0.0,), n_frames=3)
     assert pf["0.0"]["n"] == 3 and pf["0.0"]["add_cm"] == 0
+
+
+def test_the_tracker_and_the_evaluation_take_identical_steps(tiny_data, tiny_run):
+    """Issue 17: the sequential evaluation, a Tracker driven as a robot program drives it, and the per-frame
+    evaluation's step chained open loop give the same poses, bit for bit, on the same occluded frames (one
+    step function, `kinefuse.track.step.refine_step`, with the keep-previous rule and the 5 cm jump guard)."""
+    from kinefuse.eval.sequential import occluded_frames, track_sequence
+    from kinefuse.track.confidence import DEFAULT_CALIBRATION
+    from kinefuse.track.offline import record_of
+    from kinefuse.track.tracker import Tracker
+
+    model, config = ev.load_run(tiny_run)
+    tool = get_tool(config["tool"])
+    ep = FrameDataset(tiny_data, split="test").episodes[0]
+    frames = list(occluded_frames(ev.episode_frames(ep["path"]), 0.5, ev.EVAL_SEED, 0))
+    seq, results = ev.track_episode(model, frames, tool, calibration=DEFAULT_CALIBRATION)
+    trk = Tracker(
+        model, tool, K=frames[0]["K"], recovery=False, calibration=DEFAULT_CALIBRATION, fold_batchnorm=False
+    )
+    trk.reset(frames[0]["T_cam_obj"])
+    by_hand = np.stack(
+        [trk.update(f["rgb"], f["depth"], record_of(f), t / 30).T_cam_obj for t, f in enumerate(frames)]
+    )
+    chained = track_sequence(ev._step_fn(model, tool), frames, tool.model_points, tool.symmetry, tool.axis)
+    assert np.array_equal(seq.T_est, by_hand) and np.array_equal(seq.T_est, chained.T_est)
+    assert len(results) == len(frames) and all(r.status in ("ok", "uncertain", "lost") for r in results)
+    # each step from the same hypothesis, not only along the chain: the true pose and one 3 cm / 0 deg off
+    step = ev._step_fn(model, tool)
+    off = frames[3]["T_cam_obj"].copy()
+    off[0, 3] += 0.03
+    for T_hyp in (frames[3]["T_cam_obj"], off):
+        trk.reset(frames[0]["T_cam_obj"])
+        for t, f in enumerate(frames[:3]):  # the haptic window of frame 3 holds frames 0-3
+            trk.update(f["rgb"], f["depth"], record_of(f), t / 30)
+        trk.T = np.array(T_hyp, dtype=np.float64)
+        out = trk.update(frames[3]["rgb"], frames[3]["depth"], record_of(frames[3]), 3 / 30)
+        assert np.array_equal(out.T_cam_obj, step(frames[3], T_hyp))
+
+
+def test_sequential_with_registration_and_recovery(tiny_data, tiny_run, capsys):
+    rc = main(
+        [
+            "evaluate",
+            "--run",
+            str(tiny_run),
+            "--data",
+            str(tiny_data),
+            "--mode",
+            "sequential",
+            "--occlusion",
+            "0.5",
+            "--init",
+            "register",
+            "--recovery",
+            "--json",
+        ]
+    )
+    assert rc == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    m = out["results"]["0.5"]
+    assert out["init"] == "register" and out["recovery"] is True
+    assert 0.0 <= m["register_success"] <= 1.0 and m["register_ms"] > 0 and m["registrations"] >= 1
+    assert len(m["register_adds_cm"]) == 1 and m["n"] == 8
+    assert 0.0 <= m["diverged_frames_share"] <= 1.0 and abs(sum(m["status_share"].values()) - 1) < 1e-9
+    for k in ("lost_precision", "lost_recall"):
+        assert m[k] is None or 0.0 <= m[k] <= 1.0
+    assert "reg ok" in cap.err and "lost R" in cap.err
+    assert (
+        main(
+            ["evaluate", "--run", str(tiny_run), "--data", str(tiny_data), "--mode", "perframe", "--recovery"]
+        )
+        == 2
+    )
+    assert "--recovery: only with --mode sequential" in capsys.readouterr().err
 
 
 def test_evaluate_cli_on_a_trained_run(tiny_data, tiny_run, capsys):

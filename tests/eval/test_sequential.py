@@ -69,7 +69,7 @@ def test_occlusion_masks_identical_across_models_and_hit_the_object():
     assert all(np.all(d > 0) for d in clean)
 
 
-def test_a_step_that_diverges_behind_the_camera_keeps_the_previous_estimate():
+def test_a_step_that_diverges_behind_the_camera_or_jumps_keeps_the_previous_estimate():
     from types import SimpleNamespace
 
     from kinefuse.eval.evaluate import _step_fn
@@ -87,3 +87,7 @@ def test_a_step_that_diverges_behind_the_camera_keeps_the_previous_estimate():
     ok[0, 3] = 0.01
     model.refine = lambda *a, **k: [ok]
     assert np.array_equal(step({"rgb": None, "depth": None, "K": None}, T_hyp), ok)
+    jump = T_hyp.copy()
+    jump[0, 3] = 0.06  # more than the Tracker's 5 cm per frame: refused as it is by the Tracker
+    model.refine = lambda *a, **k: [jump]
+    assert np.array_equal(step({"rgb": None, "depth": None, "K": None}, T_hyp), T_hyp)

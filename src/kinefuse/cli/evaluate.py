@@ -1,7 +1,12 @@
 """`kinefuse evaluate --run RUN --data DIR --mode perframe|sequential [--occlusion 0,0.1,...] [--json]`.
 
-Scores one trained model on the held-out split: per-frame refinement from perturbed hypotheses, or open-loop
-sequential tracking, at each synthetic occlusion ratio (the same masks and hypotheses for every model).
+Scores one trained model on the held-out split: per-frame refinement from perturbed hypotheses, or sequential
+tracking with `kinefuse.Tracker`, at each synthetic occlusion ratio (the same masks and hypotheses for every
+model). Sequential tracking is by default the paper's protocol, open loop from the true first pose;
+`--init register` starts from the pose registered from the first frame and `--recovery` re-registers after a
+"lost" update. Its table adds the loss-of-track figures: status "lost" against true divergence (position > 5
+cm or long-axis angle > 45 deg) per frame, and with `--init register` the share of episodes registered within
+10 % of the tool's diameter (ADD-S) and the time per registration (docs/tracking.md).
 """
 
 from __future__ import annotations
@@ -21,6 +26,10 @@ def _ratios(text: str) -> tuple[float, ...]:
     if not vals or any(not 0.0 <= v < 1.0 for v in vals):
         raise InputError(f"--occlusion {text!r}: ratios must lie in [0, 1)")
     return vals
+
+
+def _pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.0%}"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -43,20 +52,37 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--zero-haptics", default="", help="modalities zeroed at inference: proprio, ft, contact, all"
     )
+    p.add_argument(
+        "--init",
+        default="truth",
+        choices=("truth", "register"),
+        help="sequential mode: start from the true first pose (default, the paper's protocol) or register it "
+        "from the first frame (Tracker.reset(None))",
+    )
+    p.add_argument(
+        "--recovery",
+        action="store_true",
+        help="sequential mode: re-register after a 'lost' update (default off: open loop, as the paper)",
+    )
     p.add_argument("--json", action="store_true", help="machine-readable results on stdout")
     return p
 
 
 def run(args: argparse.Namespace) -> int:
     from kinefuse.data.dataset import FrameDataset
+    from kinefuse.errors import InputError
     from kinefuse.eval.evaluate import load_run, perframe, perframe_components, sequential
     from kinefuse.objects import get_tool
 
     ratios = _ratios(args.occlusion)
+    if args.mode != "sequential" and (args.init != "truth" or args.recovery):
+        flag = "--recovery" if args.recovery else "--init"
+        raise InputError(f"{flag}: only with --mode sequential")
     zero = tuple(m for m in args.zero_haptics.split(",") if m)
     from kinefuse.track.pretrained import pretrained
 
-    model, config = load_run(pretrained(args.run))
+    run_dir = pretrained(args.run)
+    model, config = load_run(run_dir)
     tool = get_tool(config["tool"])
     frames = FrameDataset(args.data, split=args.split)
     if args.mode == "perframe":
@@ -64,26 +90,44 @@ def run(args: argparse.Namespace) -> int:
     elif args.mode == "components":
         res = perframe_components(model, frames, tool, args.frames, zero, progress=True)
     else:
-        res = sequential(model, frames.episodes, tool, ratios, zero, progress=True)
+        res = sequential(
+            model,
+            frames.episodes,
+            tool,
+            ratios,
+            zero,
+            progress=True,
+            init=args.init,
+            recovery=args.recovery,
+            calibration=run_dir,
+        )
     out = {
         "run": args.run,
         "encoder": config["model"]["encoder"],
         "mode": args.mode,
         "split": args.split,
         "zero_haptics": list(zero),
+        **({"init": args.init, "recovery": args.recovery} if args.mode == "sequential" else {}),
         "results": res,
     }
     if args.json:
         json.dump(out, sys.stdout, indent=2)
         sys.stdout.write("\n")
+    seq = args.mode == "sequential"
+    how = ""
+    if seq:
+        how = f", init {args.init}, recovery {'on' if args.recovery else 'off'}"
+        how += f", calibration {next(iter(res.values()))['calibration']}"
     print(
-        f"{args.mode} evaluation of {args.run} ({out['encoder']}) on {args.data} [{args.split}]",
+        f"{args.mode} evaluation of {args.run} ({out['encoder']}) on {args.data} [{args.split}]{how}",
         file=sys.stderr,
     )
-    seq = args.mode == "sequential"
+    reg = seq and args.init == "register"
     print(
         f"{'occl.':>6} {'pos cm':>8} {'ang deg':>8} {'axis deg':>8} {'roll deg':>8} {'ADD cm':>8} "
-        f"{'ADD-S cm':>9} {'AUC %':>6}" + (f" {'diverged':>8}" if seq else ""),
+        f"{'ADD-S cm':>9} {'AUC %':>6}"
+        + (f" {'diverged':>8} {'div fr.':>7} {'lost P':>6} {'lost R':>6}" if seq else "")
+        + (f" {'reg ok':>6} {'reg s':>6}" if reg else ""),
         file=sys.stderr,
     )
     for r, m in res.items():
@@ -92,7 +136,10 @@ def run(args: argparse.Namespace) -> int:
             f"{m['add_cm']:>8.3f} {m['adds_cm']:>9.3f} {m['adds_auc']:>6.1f}"
         )
         if seq:
-            cells += f" {m['diverged_share']:>8.0%}"
+            cells += f" {m['diverged_share']:>8.0%} {m['diverged_frames_share']:>7.0%}"
+            cells += f" {_pct(m['lost_precision']):>6} {_pct(m['lost_recall']):>6}"
+        if reg:
+            cells += f" {_pct(m['register_success']):>6} {m['register_ms'] / 1e3:>6.2f}"
         label = "unref." if r == "hypothesis" else r if args.mode == "components" else f"{float(r):.0%}"
         print(f"{label:>6} {cells}", file=sys.stderr)
     return 0

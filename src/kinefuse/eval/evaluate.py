@@ -2,10 +2,17 @@
 
 - Per-frame: held-out frames, each refined (two iterations) from a hypothesis perturbed as in training,
   drawn from a fixed seed so every model is scored on the same hypotheses; per occlusion ratio.
-- Sequential: held-out episodes tracked open loop from the ground truth on frame 0
-  (`kinefuse.eval.sequential`), with the same seeded synthetic occlusion for every model.
+- Sequential: held-out episodes tracked by `kinefuse.Tracker` (`track_episode`), by default open loop from
+  the ground truth on frame 0 (the paper's protocol, `kinefuse.eval.sequential`); optionally from a
+  registered first pose (`init="register"`) and with recovery after a loss. The same seeded synthetic
+  occlusion for every model.
 
-Errors: position (cm), angular (deg, symmetry-aware), ADD and ADD-S (cm), ADD-S AUC (0-10 cm, %).
+Every step, per-frame or sequential, goes through `kinefuse.track.step.refine_step`, the Tracker's step: two
+refinement iterations, the previous estimate kept when the refinement is non-finite, behind the camera or
+moved more than 5 cm.
+
+Errors: position (cm), angular (deg, symmetry-aware), ADD and ADD-S (cm), ADD-S AUC (0-10 cm, %). Sequential
+results also score the Tracker's status against true divergence (`lost_precision`, `lost_recall`).
 """
 
 from __future__ import annotations
@@ -26,11 +33,19 @@ from kinefuse.eval.metrics import (
     position_error_cm,
     roll_error_deg,
 )
-from kinefuse.eval.sequential import occluded_frames, track_sequence
+from kinefuse.eval.sequential import (
+    DIVERGE_ANG_DEG,
+    DIVERGE_POS_CM,
+    SequenceResult,
+    occluded_frames,
+    track_sequence,
+)
 from kinefuse.geometry.se3 import perturb_pose
 
 DEFAULT_OCCLUSION = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9)
 EVAL_SEED = 0  # hypotheses and occlusion masks: the same for every model
+INITS = ("truth", "register")
+REGISTER_ADDS_SHARE = 0.1  # a registration succeeds within this share of the tool's diameter (ADD-S)
 
 
 def load_run(run_dir: str | Path):
@@ -80,24 +95,23 @@ def _score(E: np.ndarray, G: np.ndarray, tool) -> dict:
 
 
 def _step_fn(model, tool, zero_modalities=(), bf16: bool = False):
-    """One tracking step: two refinement iterations from T_hyp; a diverged refinement (non-finite, or the
-    centre behind the camera, where nothing can be rendered) keeps T_hyp, as the Tracker does."""
-    from kinefuse.models.crops import renderable
+    """One refinement step from T_hyp: the Tracker's (`kinefuse.track.step.refine_step`: two iterations, T_hyp
+    kept when the refinement is non-finite, behind the camera or moved more than 5 cm)."""
+    from kinefuse.track.step import refine_step
 
     def step(frame: dict, T_hyp: np.ndarray) -> np.ndarray:
-        haptics = frame["haptics"] if model.uses_haptics else None
-        poses = model.refine(
+        return refine_step(
+            model,
             frame["rgb"],
             frame["depth"],
             frame["K"],
             T_hyp,
-            haptics,
+            frame.get("haptics"),
             tool,
             iterations=2,
-            zero_modalities=zero_modalities,
             autocast=bf16,
-        )
-        return poses[-1] if renderable(poses[-1]) else T_hyp
+            zero_modalities=zero_modalities,
+        ).T
 
     return step
 
@@ -218,6 +232,99 @@ def episode_frames(path: Path, tau: int = 4):
             }
 
 
+def _tracker_step(tracker, init: str, fps: float = 30.0):
+    """(step, results) for `track_sequence`: each call is one `tracker.update` (started on the first call at
+    the hypothesis `track_sequence` gives, the true pose, or with `reset(None)` for init "register");
+    `results` collects every TrackResult."""
+    from kinefuse.track.step import haptic_record
+
+    results: list = []
+
+    def step(frame: dict, T_hyp: np.ndarray) -> np.ndarray:
+        if not results:
+            tracker.reset(T_hyp if init == "truth" else None)
+        t = len(results)
+        res = tracker.update(frame["rgb"], frame["depth"], haptic_record(frame["haptics"]), t / fps)
+        results.append(res)
+        return res.T_cam_obj
+
+    return step, results
+
+
+def track_episode(
+    model,
+    frames: list[dict],
+    tool,
+    T_cam_palm: np.ndarray | None = None,
+    init: str = "truth",
+    recovery: bool = False,
+    calibration=None,
+    zero_modalities=(),
+    bf16: bool = False,
+) -> tuple[SequenceResult, list]:
+    """Track one episode's frames with a `kinefuse.Tracker` (the exact, unfolded network): (errors, the
+    TrackResult of every frame).
+
+    Args:
+        init: "truth" starts at the first frame's true pose (the paper's protocol), "register" with
+            `reset(None)` (needs T_cam_palm).
+        recovery: re-register after a "lost" update (False: open loop, the paper's protocol).
+        calibration: the `Calibration` (or run folder) of the score and status.
+    """
+    from kinefuse.track.tracker import Tracker
+
+    if init not in INITS:
+        raise InputError(f"--init {init!r}: expected one of {', '.join(INITS)}")
+    if init == "register" and T_cam_palm is None:
+        raise InputError("--init register: the episode has no T_cam_palm (the hand-eye transform)")
+    tracker = Tracker(
+        model,
+        tool,
+        K=frames[0]["K"],
+        T_cam_palm=T_cam_palm,
+        bf16=bf16,
+        recovery=recovery,
+        calibration=calibration,
+        zero_modalities=zero_modalities,
+        fold_batchnorm=False,
+    )
+    step, results = _tracker_step(tracker, init)
+    seq = track_sequence(step, frames, tool.model_points, tool.symmetry, tool.axis)
+    return seq, results
+
+
+def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str) -> dict:
+    """The Tracker's status against true divergence, registration and recovery figures of one ratio."""
+    diverged = np.concatenate([(r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG) for r in seqs])
+    status = np.array([o.status for log in logs for o in log])
+    lost = status == "lost"
+    tp = int(np.sum(lost & diverged))
+    out = {
+        "diverged_frames_share": float(diverged.mean()),
+        "diverged_share_axis": float(
+            np.mean([np.any((r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG)) for r in seqs])
+        ),
+        "lost_precision": tp / int(lost.sum()) if lost.any() else None,
+        "lost_recall": tp / int(diverged.sum()) if diverged.any() else None,
+        "status_share": {s: float(np.mean(status == s)) for s in ("ok", "uncertain", "lost")},
+        "score_mean": float(np.mean([o.score for log in logs for o in log])),
+        "recovered": int(sum(o.note == "recovered" for log in logs for o in log)),
+        "recovery_failed": int(sum("recovery failed" in o.note for log in logs for o in log)),
+        "register_success": None,
+        "register_adds_cm": None,
+        "register_ms": None,
+    }
+    reg_ms = [o.timings_ms["register"] for log in logs for o in log if "register" in o.timings_ms]
+    out["registrations"] = len(reg_ms)
+    out["registration_ms_mean"] = float(np.mean(reg_ms)) if reg_ms else None
+    if init == "register":
+        first = np.array([r.adds_cm[0] for r in seqs])
+        out["register_success"] = float(np.mean(first <= REGISTER_ADDS_SHARE * tool.diameter * 100.0))
+        out["register_adds_cm"] = first.round(3).tolist()
+        out["register_ms"] = float(np.mean([log[0].timings_ms["register"] for log in logs]))
+    return out
+
+
 def sequential(
     model,
     episodes: list[dict],
@@ -227,32 +334,61 @@ def sequential(
     bf16: bool = False,
     progress: bool = False,
     max_frames: int | None = None,
+    init: str = "truth",
+    recovery: bool = False,
+    calibration=None,
 ) -> dict:
-    """Open-loop tracking of every episode per occlusion ratio; errors averaged over frames and episodes.
+    """Tracking of every episode per occlusion ratio with `kinefuse.Tracker` (`track_episode`); errors
+    averaged over frames and episodes. The defaults are the paper's protocol: open loop from the true first
+    pose.
 
     Args:
         episodes: manifest records (dicts with `path`) of the held-out episodes.
         max_frames: track only the first frames of each episode (tests).
+        init: "truth" (the true first pose) or "register" (`Tracker.reset(None)`: registered from frame 0).
+        recovery: re-register after a "lost" update.
+        calibration: the score's `Calibration` or the run folder holding its tracking.json; None = the
+            default calibration (the status figures are then uncalibrated; the poses of the default protocol
+            do not depend on it).
 
     Returns:
-        {ratio: {pos_cm, ang_deg, add_cm, adds_cm, adds_auc, n, diverged_share, diverged_at (list, None =
-        never), curve_pos_cm, curve_ang_deg (mean error per step)}}.
+        {ratio: {pos_cm, ang_deg, axis_deg, roll_deg, add_cm, adds_cm, adds_auc, n, diverged_share (episodes
+        whose position passed 5 cm or geodesic angle 45 deg), diverged_at (list, None = never),
+        diverged_share_axis (the same with the long-axis angle), diverged_frames_share (frames with position
+        > 5 cm or long-axis angle > 45 deg), lost_precision, lost_recall (status "lost" against those
+        frames; None without any), status_share, score_mean, recovered, recovery_failed, registrations,
+        registration_ms_mean (every registration, first and recoveries), register_success (init "register":
+        share of episodes whose first pose is within 10 % of the tool's diameter in ADD-S; else None),
+        register_adds_cm, register_ms (the first registrations), curve_pos_cm, curve_ang_deg, curve_axis_deg
+        (mean error per step)}}.
     """
+    import warnings
     from itertools import islice
 
     from tqdm import tqdm
 
-    step = _step_fn(model, tool, zero_modalities, bf16)
+    from kinefuse.data.io import EpisodeReader
+    from kinefuse.track.confidence import Calibration, CalibrationWarning, load_calibration
+
+    if init not in INITS:
+        raise InputError(f"--init {init!r}: expected one of {', '.join(INITS)}")
+    if not isinstance(calibration, Calibration):
+        with warnings.catch_warnings():  # the source is reported in the results' "calibration"
+            warnings.simplefilter("ignore", CalibrationWarning)
+            calibration = load_calibration(calibration)
     per_ratio: dict[float, list] = {r: [] for r in ratios}
     for k, ep in enumerate(tqdm(episodes, desc="sequential", disable=not progress, leave=False)):
         frames = list(islice(episode_frames(Path(ep["path"])), max_frames))  # decoded once for every ratio
+        with EpisodeReader(Path(ep["path"])) as r:
+            T_cam_palm = r.T_cam_palm
         for ratio in ratios:
-            occluded = occluded_frames(frames, ratio, EVAL_SEED, k)
+            occluded = list(occluded_frames(frames, ratio, EVAL_SEED, k))
             per_ratio[ratio].append(
-                track_sequence(step, occluded, tool.model_points, tool.symmetry, tool.axis)
+                _track(model, occluded, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16)
             )
     out = {}
-    for ratio, results in per_ratio.items():
+    for ratio, pairs in per_ratio.items():
+        results = [p[0] for p in pairs]
         T = min(len(r.pos_cm) for r in results)
         errors = (
             np.concatenate([getattr(r, a) for r in results])
@@ -263,9 +399,16 @@ def sequential(
         summary.update(
             diverged_share=float(np.mean([d is not None for d in diverged])),
             diverged_at=diverged,
+            **_loss_summary(results, [p[1] for p in pairs], tool, init),
+            calibration=calibration.source,
             curve_pos_cm=np.mean([r.pos_cm[:T] for r in results], axis=0).round(4).tolist(),
             curve_ang_deg=np.mean([r.ang_deg[:T] for r in results], axis=0).round(3).tolist(),
             curve_axis_deg=np.mean([r.axis_deg[:T] for r in results], axis=0).round(3).tolist(),
         )
         out[f"{ratio:.1f}"] = summary
     return out
+
+
+def _track(model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16):
+    """`track_episode` (a seam for tests)."""
+    return track_episode(model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16)

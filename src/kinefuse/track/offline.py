@@ -17,6 +17,7 @@ import numpy as np
 from kinefuse.eval.metrics import angular_error_deg, position_error_cm
 from kinefuse.eval.qualitative import COLOURS, draw_pose
 from kinefuse.track.inputs import HapticRecord
+from kinefuse.track.step import haptic_record
 from kinefuse.track.tracker import Tracker
 
 VIDEO_FPS = 15  # (Hz) playback rate of the side-by-side video
@@ -28,8 +29,7 @@ def record_of(frame: dict) -> HapticRecord | None:
     none arrived), else the newest step of its haptic window."""
     if "record" in frame:
         return frame["record"]
-    h = frame["haptics"][:, -1]  # J,7
-    return HapticRecord(h[:, 0], h[:, 1], h[:, 2], h[:, 3:6], h[:, 6])
+    return haptic_record(frame["haptics"])
 
 
 def has_truth(frames: list[dict]) -> bool:

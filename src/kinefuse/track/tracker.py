@@ -11,7 +11,8 @@ the thresholds calibrated for the checkpoint (its tracking.json). `reset(None)` 
 the next frame (`kinefuse.track.register`: hypotheses around the fingertips, refined and scored); with
 `recovery=True` (the default) a "lost" update re-registers from the same frame, seeded with the last "ok"
 pose.
-The paper's open-loop protocol (`kinefuse evaluate`) calls the refiner directly and never recovers.
+Every step goes through `kinefuse.track.step.refine_step`, as the evaluation's (`kinefuse evaluate --mode
+sequential` tracks with this class, open loop by default: the paper's protocol).
 
 Every input is validated (`kinefuse.track.inputs`); a bad one raises `TrackerInputError` naming it, before any
 state changes (a refused frame does not consume its timestamp, so the corrected frame can be sent). A haptic
@@ -43,9 +44,8 @@ from kinefuse.track.inputs import (
     check_rgb,
     check_seconds,
 )
+from kinefuse.track.step import refine_step
 
-# A refined pose that moved more than this in one frame is implausible at camera rate (a diverged step).
-MAX_STEP_M = 0.05  # (m)
 # After a recovery that did not find the tool, re-register only every this many lost frames (a registration
 # costs ~25-70 updates' time; a tool out of view would otherwise make every frame a registration).
 RECOVERY_EVERY = 5
@@ -98,6 +98,12 @@ class Tracker:
         recovery: re-register when an update is "lost" (default); False = open loop, as the paper's protocol.
         calibration: a `kinefuse.track.confidence.Calibration`, or a run folder to read its tracking.json
             from; None = the documented default (with a CalibrationWarning). `from_run` reads the run's.
+        zero_modalities: haptic modalities zeroed at inference (the ablations of `kinefuse evaluate
+            --zero-haptics`); default none.
+        fold_batchnorm: run a copy with the CNN's BatchNorms folded into its convolutions (default: the same
+            refinement with fewer operations; the floats differ in the last bits, which open-loop tracking
+            can amplify); False runs an exact copy, as `kinefuse evaluate` does so that its numbers stay
+            those of the unfolded network.
     """
 
     def __init__(
@@ -112,13 +118,21 @@ class Tracker:
         T_cam_palm: np.ndarray | None = None,
         recovery: bool = True,
         calibration=None,
+        zero_modalities=(),
+        fold_batchnorm: bool = True,
     ):
         from kinefuse.hand import load_hand
         from kinefuse.objects import get_tool
 
         if K is None:
             raise TrackerInputError("K: camera intrinsics are required")
-        self.model = model.inference_copy()  # the caller's model is left as it is
+        if fold_batchnorm:
+            self.model = model.inference_copy()  # the caller's model is left as it is
+        else:
+            import copy
+
+            self.model = copy.deepcopy(model).eval()
+        self.zero_modalities = tuple(zero_modalities)
         self.tool = get_tool(tool) if isinstance(tool, str) else tool
         self.hand = hand if hand is not None else load_hand()
         self.image_hw = None if image_hw is None else check_image_hw(image_hw)
@@ -244,23 +258,24 @@ class Tracker:
             poses = [T_new]
             t_register = time.perf_counter() - t1
         else:
-            poses = self.model.refine(
+            step = refine_step(
+                self.model,
                 rgb,
                 depth_m,
                 self.K,
                 self.T,
-                window if self.model.uses_haptics else None,
+                window,
                 self.tool,
                 iterations=self.iterations,
                 autocast=self.bf16,
+                zero_modalities=self.zero_modalities,
                 timings=parts,
             )
-            T_new = np.asarray(poses[-1], dtype=np.float64)
+            poses, note = step.poses, step.note
             t_s = time.perf_counter()
-            score, note = self._score_refinement(T_new)
+            score = 0.0 if note else float(self.calibration.score(self.tap.features()[0]))
             t_score = time.perf_counter() - t_s
-            if not note:
-                self.T = T_new
+            self.T = step.T
         t2 = time.perf_counter()
         status = self.calibration.status(score)
         if status == "lost" and self.recovery and note != "registered":
@@ -300,19 +315,6 @@ class Tracker:
             note,
         )
 
-    def _score_refinement(self, T_new: np.ndarray) -> tuple[float, str]:
-        """(score, note) of a refinement: its last pass's crops scored; a diverged one scores 0 and notes why
-        the previous estimate is kept."""
-        from kinefuse.models.crops import renderable
-
-        if not np.all(np.isfinite(T_new)):
-            return 0.0, "non-finite refinement: kept the previous pose"
-        if not renderable(T_new):
-            return 0.0, "refinement moved the tool behind the camera: kept the previous pose"
-        if np.linalg.norm(T_new[:3, 3] - self.T[:3, 3]) > MAX_STEP_M:
-            return 0.0, f"refinement moved more than {MAX_STEP_M * 100:.0f} cm: kept the previous pose"
-        return float(self.calibration.score(self.tap.features()[0])), ""
-
     def _priors(self, haptics: HapticRecord | None, seeded: bool) -> list:
         """Registration priors [(centre, axis)]: the fingertips (with T_cam_palm and a haptic record), and
         when `seeded` the last "ok" pose."""
@@ -345,7 +347,15 @@ class Tracker:
         """Refine N hypotheses (N,4,4) of one frame `iterations` passes: the last poses (N,4,4); the signal
         tap then holds the crops of the last pass."""
         poses = self.model.refine(
-            rgb, depth_m, self.K, H, window, self.tool, iterations=iterations, autocast=self.bf16
+            rgb,
+            depth_m,
+            self.K,
+            H,
+            window,
+            self.tool,
+            iterations=iterations,
+            autocast=self.bf16,
+            zero_modalities=self.zero_modalities,
         )
         return np.asarray(poses[-1], dtype=np.float64)
 
@@ -366,6 +376,11 @@ class Tracker:
         h = torch.as_tensor(window)[None] if self.model.uses_haptics else None
         with torch.no_grad():
             out = self.model(
-                A, B, h, torch.as_tensor(self.T, dtype=torch.float32)[None], return_attention=True
+                A,
+                B,
+                h,
+                torch.as_tensor(self.T, dtype=torch.float32)[None],
+                return_attention=True,
+                zero_modalities=self.zero_modalities,
             )
         return {k: out["attn"][k][0].tolist() for k in ("trans", "rot")}
