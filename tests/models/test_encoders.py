@@ -3,11 +3,13 @@
 import pytest
 import torch
 
-from kinefuse.models import ENCODERS, HAPTIC_ENCODERS, make_model
+from kinefuse.models import HAPTIC_ENCODERS, display_name, encoder_names, make_model
 from kinefuse.models.haptic.joint16 import Joint16Encoder
 from kinefuse.models.haptic.kinefuse import KineFuseEncoder
 
 from .conftest import make_inputs
+
+ENCODERS = encoder_names()
 
 EXPECTED_TOKENS = {
     "vonly": lambda h: 0,
@@ -21,6 +23,7 @@ EXPECTED_TOKENS = {
 def test_registry_names():
     assert ENCODERS == ("vonly", "naive", "finger_mlp", "joint16", "kinefuse")
     assert set(HAPTIC_ENCODERS) == set(ENCODERS) - {"vonly"}
+    assert [display_name(e) for e in ENCODERS] == ["V-only", "Naive", "FingerMLP", "16-token", "KineFuse"]
 
 
 @pytest.mark.parametrize("which", ["hand", "tri_hand"])

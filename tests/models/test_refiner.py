@@ -9,9 +9,11 @@ from safetensors.torch import load_file, save_file
 
 from kinefuse.errors import InputError
 from kinefuse.geometry import matrix_to_rot6d, rot6d_to_matrix
-from kinefuse.models import ENCODERS, RefinerConfig, make_model, model_from_config
+from kinefuse.models import RefinerConfig, encoder_names, make_model, model_from_config
 
 from .conftest import make_inputs
+
+ENCODERS = encoder_names()
 
 
 @pytest.mark.parametrize("encoder", ENCODERS)

@@ -11,7 +11,8 @@ import sys
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    from kinefuse.eval.experiment import ENCODERS, PRESETS
+    from kinefuse.eval.experiment import PRESETS
+    from kinefuse.models.registry import encoder_names
 
     p = sub.add_parser(
         "experiment", help="the paper's experiments end to end, with a report", description=__doc__
@@ -20,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="experiment folder (stage cache and report)")
     p.add_argument("--seeds", type=int, default=3, help="training seeds per model (default 3)")
     p.add_argument(
-        "--encoders", default=",".join(ENCODERS), help="comma-separated; V-only is always included"
+        "--encoders", default=",".join(encoder_names()), help="comma-separated; V-only is always included"
     )
     p.add_argument(
         "--with-manipulation",

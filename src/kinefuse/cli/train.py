@@ -12,12 +12,13 @@ import sys
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    from kinefuse.models.registry import encoder_names
     from kinefuse.train.trainer import STAGES
 
     p = sub.add_parser(
         "train", help="train one refiner (one stage of the two-stage schedule)", description=__doc__
     )
-    p.add_argument("--encoder", required=True, help="vonly, naive, finger_mlp, joint16 or kinefuse")
+    p.add_argument("--encoder", required=True, help=", ".join(encoder_names()))
     p.add_argument("--preset", required=True, help="smoke, cpu or paper")
     p.add_argument("--data", required=True, help="dataset folder from `kinefuse generate`")
     p.add_argument("--out", required=True, help="run folder")

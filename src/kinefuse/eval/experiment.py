@@ -22,9 +22,8 @@ import torch
 
 from kinefuse.errors import InputError
 from kinefuse.eval.stages import StageCache, machine_info
+from kinefuse.models.registry import VONLY, encoder_names
 
-ENCODERS = ("vonly", "naive", "finger_mlp", "joint16", "kinefuse")
-FUSED = tuple(e for e in ENCODERS if e != "vonly")
 # Inference-time haptic ablations: name -> modalities zeroed (the paper's structural-vs-informational test
 # is "all"; the others keep one or two modalities).
 ABLATIONS = {
@@ -165,18 +164,19 @@ class Experiment:
     preset: ExperimentPreset
     out: Path
     seeds: tuple[int, ...] = (0, 1, 2)
-    encoders: tuple[str, ...] = ENCODERS
+    encoders: tuple[str, ...] = field(default_factory=encoder_names)
     progress: bool = True
     manipulation: bool = False
     policy: str = "reorient-cpu"
     records: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        bad = [e for e in self.encoders if e not in ENCODERS]
+        known = encoder_names()
+        bad = [e for e in self.encoders if e not in known]
         if bad:
-            raise InputError(f"--encoders: unknown {', '.join(bad)} (choose from {', '.join(ENCODERS)})")
-        if "vonly" not in self.encoders:
-            self.encoders = ("vonly", *self.encoders)  # every comparison is against V-only
+            raise InputError(f"--encoders: unknown {', '.join(bad)} (choose from {', '.join(known)})")
+        if VONLY not in self.encoders:
+            self.encoders = (VONLY, *self.encoders)  # every comparison is against V-only
         if not self.seeds:
             raise InputError("--seeds: need at least one seed")
         self.out = Path(self.out)
@@ -487,18 +487,28 @@ def run_experiment(
     preset: str,
     out: str | Path,
     seeds: int = 3,
-    encoders=ENCODERS,
+    encoders=None,
     progress: bool = True,
     manipulation: bool = False,
     policy: str = "reorient-cpu",
 ) -> dict:
-    """Run (or continue) an experiment; returns the report dictionary also written to report.json."""
+    """Run (or continue) an experiment; returns the report dictionary also written to report.json.
+
+    `encoders`: registered encoder names (`kinefuse.models.registry`; None = all of them); V-only is always
+    included.
+    """
     if preset not in PRESETS:
         raise InputError(f"--preset {preset!r}: choose from {', '.join(PRESETS)}")
     if seeds < 1:
         raise InputError(f"--seeds {seeds}: need at least 1")
     exp = Experiment(
-        PRESETS[preset], Path(out), tuple(range(seeds)), tuple(encoders), progress, manipulation, policy
+        PRESETS[preset],
+        Path(out),
+        tuple(range(seeds)),
+        encoder_names() if encoders is None else tuple(encoders),
+        progress,
+        manipulation,
+        policy,
     )
     exp.records["machine"] = machine_info()
     return exp.run()

@@ -18,14 +18,8 @@ import time
 import numpy as np
 
 from kinefuse.data.io import atomic_write_json
+from kinefuse.models.registry import display_name
 
-NAMES = {
-    "vonly": "V-only",
-    "naive": "Naive",
-    "finger_mlp": "FingerMLP",
-    "joint16": "16-token",
-    "kinefuse": "KineFuse",
-}
 METRICS = {
     "pos_cm": "Pos (cm)",
     "ang_deg": "Ang (deg)",
@@ -141,8 +135,8 @@ def _plots(exp, agg: dict) -> list[str]:
     fig, axs = plt.subplots(1, 2, figsize=(10, 3.6))
     for enc, curves in agg["curves"].items():
         c = curves[r_drift]
-        axs[0].plot(c["curve_pos_cm"], label=NAMES[enc])
-        axs[1].plot(c["curve_ang_deg"], label=NAMES[enc])
+        axs[0].plot(c["curve_pos_cm"], label=display_name(enc))
+        axs[1].plot(c["curve_ang_deg"], label=display_name(enc))
     axs[0].set(
         xlabel="tracking step", ylabel="position error (cm)", title=f"drift at {float(r_drift):.0%} occlusion"
     )
@@ -160,7 +154,7 @@ def _plots(exp, agg: dict) -> list[str]:
         for ax, m in zip(axs, ("pos_cm", "ang_deg"), strict=True):
             mean = np.array([per[r][m]["mean"] for r in ratios])
             std = np.array([per[r][m]["std"] for r in ratios])
-            ax.errorbar(x, mean, yerr=std, capsize=3, marker="o", label=NAMES[enc])
+            ax.errorbar(x, mean, yerr=std, capsize=3, marker="o", label=display_name(enc))
     axs[0].set(xlabel="synthetic occlusion (%)", ylabel="position error (cm)", title="sequential tracking")
     axs[1].set(xlabel="synthetic occlusion (%)", ylabel="angular error (deg)", title="sequential tracking")
     axs[0].legend(fontsize=8)
@@ -173,7 +167,7 @@ def _plots(exp, agg: dict) -> list[str]:
 
         man = agg["manipulation"]
         points = {
-            NAMES[enc]: (
+            display_name(enc): (
                 float(np.mean([c["pose_error_cm"]["mean"] for c in per.values()])),
                 float(np.mean([c["pose_error_deg"]["mean"] for c in per.values()])),
             )
@@ -237,14 +231,15 @@ def render_markdown(report: dict) -> str:
         for m in ("pos_cm", "ang_deg", "axis_deg", "roll_deg", "diverged_share"):
             if m in per[ratios[0]]:
                 rows.append(
-                    [NAMES[enc], METRICS[m]] + [_fmt(per[r][m], 2 if m == "pos_cm" else 1) for r in ratios]
+                    [display_name(enc), METRICS[m]]
+                    + [_fmt(per[r][m], 2 if m == "pos_cm" else 1) for r in ratios]
                 )
     md += [_table(["Model", "Metric", *rh], rows), ""]
     md += ["### Further sequential metrics", ""]
     rows = []
     for enc, per in seq.items():
         for m in ("add_cm", "adds_cm", "adds_auc"):
-            rows.append([NAMES[enc], METRICS[m]] + [_fmt(per[r][m], 2) for r in ratios])
+            rows.append([display_name(enc), METRICS[m]] + [_fmt(per[r][m], 2) for r in ratios])
     md += [_table(["Model", "Metric", *rh], rows), ""]
     md += [
         "Divergence: an episode diverges once its position error passes 5 cm or its angular error 45°.",
@@ -252,14 +247,16 @@ def render_markdown(report: dict) -> str:
     ]
     pf = agg["perframe"]
     md += ["## Per-frame refinement (ADD, cm; from hypotheses perturbed by 1–10°, 2–10 mm)", ""]
-    rows = [[NAMES[enc]] + [_fmt(per[r]["add_cm"], 3) for r in ratios] for enc, per in pf.items()]
+    rows = [[display_name(enc)] + [_fmt(per[r]["add_cm"], 3) for r in ratios] for enc, per in pf.items()]
     hyp = next((per["hypothesis"]["add_cm"] for per in pf.values() if "hypothesis" in per), None)
     if hyp is not None:  # the same hypotheses for every model: the bar a refiner has to beat
         rows.append(["(unrefined hypotheses)", _fmt(hyp, 3)] + ["" for _ in ratios[1:]])
     md += [_table(["Model", *rh], rows), ""]
     if all("axis_deg" in per[r] for per in pf.values() for r in ratios):
         md += ["Per-frame long-axis angle (deg):", ""]
-        rows = [[NAMES[enc]] + [_fmt(per[r]["axis_deg"], 2) for r in ratios] for enc, per in pf.items()]
+        rows = [
+            [display_name(enc)] + [_fmt(per[r]["axis_deg"], 2) for r in ratios] for enc, per in pf.items()
+        ]
         hyp = next((per["hypothesis"].get("axis_deg") for per in pf.values() if "hypothesis" in per), None)
         if hyp is not None and hyp.get("mean") is not None:
             rows.append(["(unrefined hypotheses)", _fmt(hyp, 2)] + ["" for _ in ratios[1:]])
@@ -269,7 +266,7 @@ def render_markdown(report: dict) -> str:
         best, worst = min(means, key=means.get), max(means, key=means.get)
         md += [
             f"Best-to-worst ratio of mean per-frame ADD across models: {means[worst] / means[best]:.2f}× "
-            f"({NAMES[worst]} / {NAMES[best]}; the paper reports 1.12×).",
+            f"({display_name(worst)} / {display_name(best)}; the paper reports 1.12×).",
             "",
         ]
     if agg["physical"]:
@@ -279,7 +276,7 @@ def render_markdown(report: dict) -> str:
             for m in ("pos_cm", "ang_deg", "axis_deg", "roll_deg", "add_cm", "adds_auc")
             if all(m in per for per in agg["physical"].values())
         ]
-        rows = [[NAMES[enc]] + [_fmt(per[m], 2) for m in cols] for enc, per in agg["physical"].items()]
+        rows = [[display_name(enc)] + [_fmt(per[m], 2) for m in cols] for enc, per in agg["physical"].items()]
         md += [_table(["Model", *(METRICS[m] for m in cols)], rows), ""]
     if agg["ablation"]:
         ar = list(next(iter(agg["ablation"].values())).keys())
@@ -304,7 +301,7 @@ def render_markdown(report: dict) -> str:
         for enc, per in agg["attention"].items():
             for head in ("trans", "rot"):
                 cells = [" ".join(f"{h[0]:.2f}" for h in per[r][head]) for r in ratios]
-                rows.append([NAMES[enc], head, *cells])
+                rows.append([display_name(enc), head, *cells])
         md += [_table(["Model", "head", *rh], rows), ""]
     if "manipulation" in agg:
         md += render_manipulation(agg["manipulation"], ratios)
@@ -336,20 +333,20 @@ def render_manipulation(man: dict, ratios: list[str]) -> list[str]:
     rows = [["GT", _fmt(gt)] + ["—" for _ in ratios[1:]]]
     for enc, per in man["successes"].items():
         if enc != "gt":
-            rows.append([NAMES[enc]] + [_fmt(per[r]) if r in per else "—" for r in ratios])
+            rows.append([display_name(enc)] + [_fmt(per[r]) if r in per else "—" for r in ratios])
     md += [_table(["Pose source", *rh], rows), ""]
     md += [
         "Closed-loop pose error of the tracker that drove the policy (cm / deg, mean over the episode):",
         "",
     ]
     rows = [
-        [NAMES[enc]]
+        [display_name(enc)]
         + [f"{_fmt(per[r]['pose_error_cm'])} / {_fmt(per[r]['pose_error_deg'], 1)}" for r in ratios]
         for enc, per in man["pose_errors"].items()
     ]
     md += [_table(["Tracker", *rh], rows), ""]
     rows = [
-        [NAMES[enc]] + [f"{per[r]['lost_share']['mean']:.0%}" for r in ratios]
+        [display_name(enc)] + [f"{per[r]['lost_share']['mean']:.0%}" for r in ratios]
         for enc, per in man["pose_errors"].items()
     ]
     md += ["Share of episodes in which the tool was lost (dropped):", "", _table(["Tracker", *rh], rows), ""]

@@ -8,10 +8,16 @@ poses = model.refine(rgb, depth, K, T_init, haptics, tool, iterations=2)
 
 from kinefuse.models.config import HAPTIC_CHANNELS, RefinerConfig
 from kinefuse.models.crops import crop_windows, make_crops, xyz_map
-from kinefuse.models.factory import ENCODERS, make_model, model_from_config
-from kinefuse.models.haptic import HAPTIC_ENCODERS
+from kinefuse.models.factory import make_model, model_from_config
 from kinefuse.models.normalize import MODALITIES, HapticNormalizer, mask_haptics
 from kinefuse.models.refiner import Refiner, attention_shares
+from kinefuse.models.registry import (
+    HAPTIC_ENCODERS,
+    display_name,
+    encoder_names,
+    fused_encoder_names,
+    register_encoder,
+)
 from kinefuse.models.render import HypothesisRenderer, get_renderer
 
 
@@ -21,7 +27,6 @@ def refine(model: Refiner, rgb, depth, K, T_init, haptics, tool, iterations: int
 
 
 __all__ = [
-    "ENCODERS",
     "HAPTIC_CHANNELS",
     "HAPTIC_ENCODERS",
     "MODALITIES",
@@ -31,11 +36,15 @@ __all__ = [
     "RefinerConfig",
     "attention_shares",
     "crop_windows",
+    "display_name",
+    "encoder_names",
+    "fused_encoder_names",
     "get_renderer",
     "make_crops",
     "make_model",
     "mask_haptics",
     "model_from_config",
     "refine",
+    "register_encoder",
     "xyz_map",
 ]

@@ -86,14 +86,15 @@ def bench_model(preset: str, args) -> dict:
     from kinefuse.geometry import perturb_pose
     from kinefuse.hand import load_hand
     from kinefuse.models.crops import make_crops
-    from kinefuse.models.factory import ENCODERS, make_model
+    from kinefuse.models.factory import make_model
+    from kinefuse.models.registry import encoder_names
     from kinefuse.models.render import get_renderer
     from kinefuse.objects import get_tool
 
     p = get_preset(preset)
     quick = bool(getattr(args, "quick", False))
     reps, warmup = (1, 1) if quick else (10, 3)
-    encoders = getattr(args, "encoders", None) or ENCODERS
+    encoders = getattr(args, "encoders", None) or encoder_names()
     batch = int(getattr(args, "batch", None) or BATCH)
     hand = load_hand()
     tool = get_tool(TOOL)

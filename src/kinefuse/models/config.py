@@ -37,7 +37,7 @@ class RefinerConfig:
     in `kinefuse.haptic_layout`).
 
     Attributes:
-        encoder: "vonly" or a name in `kinefuse.models.haptic.HAPTIC_ENCODERS`.
+        encoder: a name in the encoder registry (`kinefuse.models.registry`), "vonly" included.
         preset: name of the size preset these sizes came from (informational once built).
         crop_px: side S of the rendered/observed crops, px; must be 8 * tokens_side.
         tokens_side: side of the stride-8 visual token grid (L = tokens_side**2 visual tokens).
@@ -100,11 +100,9 @@ class RefinerConfig:
     focus: str = "none"
 
     def __post_init__(self) -> None:
-        from kinefuse.models.haptic import HAPTIC_ENCODERS
+        from kinefuse.models.registry import get_encoder
 
-        known = ("vonly", *HAPTIC_ENCODERS)
-        if self.encoder not in known:
-            raise InputError(f"--encoder {self.encoder!r}: unknown encoder (choose from {', '.join(known)})")
+        get_encoder(self.encoder)  # InputError naming the registered encoders
         for name in (
             "crop_px",
             "tokens_side",

@@ -1,24 +1,22 @@
-"""`make_model(encoder, preset, hand_spec)`: the refiner factory (one place that maps names to modules)."""
+"""`make_model(encoder, preset, hand_spec)`: the refiner factory (names map to modules in
+`kinefuse.models.registry`)."""
 
 from __future__ import annotations
 
 import torch
 
 from kinefuse.models.config import RefinerConfig
-from kinefuse.models.haptic import HAPTIC_ENCODERS
 from kinefuse.models.refiner import Refiner
 
-__all__ = ["ENCODERS", "make_model", "model_from_config"]
-
-#: All refiner encoders: V-only plus every registered haptic encoder.
-ENCODERS: tuple[str, ...] = ("vonly", *HAPTIC_ENCODERS)
+__all__ = ["make_model", "model_from_config"]
 
 
 def make_model(encoder: str, preset: str, hand_spec=None, seed: int | None = 0, **overrides) -> Refiner:
     """Build a refiner.
 
     Args:
-        encoder: one of ENCODERS ("vonly", "naive", "finger_mlp", "joint16", "kinefuse").
+        encoder: a registered encoder (`kinefuse.models.registry.encoder_names()`: "vonly", "naive",
+            "finger_mlp", "joint16", "kinefuse", and any added with `register_encoder`).
         preset: size preset ("smoke", "cpu", "paper").
         hand_spec: kinefuse.hand.HandSpec giving the haptic layout; None loads our hand (`load_hand()`).
         seed: seed of the weight initialisation (None: torch's global generator as it is).

@@ -16,9 +16,9 @@ from torch import nn
 
 from kinefuse.geometry import egocentric_update, rot6d_to_matrix
 from kinefuse.models.config import RefinerConfig
-from kinefuse.models.haptic import HAPTIC_ENCODERS
 from kinefuse.models.layers import TransformerLayer
 from kinefuse.models.normalize import HapticNormalizer, mask_haptics
+from kinefuse.models.registry import get_encoder
 from kinefuse.models.visual import VisualEncoder
 
 __all__ = ["Refiner", "attention_shares"]
@@ -58,7 +58,7 @@ class Refiner(nn.Module):
         if cfg.encoder == "vonly":
             self.haptic, self.normalizer = None, None
         else:
-            self.haptic = HAPTIC_ENCODERS[cfg.encoder](cfg)
+            self.haptic = get_encoder(cfg.encoder).haptic(cfg)
             self.normalizer = HapticNormalizer(cfg.n_joints, cfg.n_channels, cfg.normalizer_per_joint)
         ffn = max(1, round(cfg.ffn_mult * D))
         self.trans_head = TransformerLayer(D, H, ffn, cfg.dropout, norm_first=False)

@@ -47,7 +47,8 @@ class TrainConfig:
     """One training run. Saved in the run folder's config.json.
 
     Attributes:
-        encoder: "vonly", "naive", "finger_mlp", "joint16" or "kinefuse".
+        encoder: a registered encoder (`kinefuse.models.registry`): "vonly", "naive", "finger_mlp", "joint16",
+            "kinefuse" or one added with `register_encoder`.
         preset: model preset ("smoke", "cpu", "paper").
         data: dataset folder (kinefuse generate output).
         out: run folder.

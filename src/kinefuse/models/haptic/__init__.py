@@ -1,4 +1,4 @@
-"""Haptic encoders, one module each; adding one is a new module and one line in HAPTIC_ENCODERS.
+"""Haptic encoders, one module each; adding one is a new module and one line in `kinefuse.models.registry`.
 
 Every encoder maps normalised haptics B,J,TAU,C to B,n_tokens,D and shares `JointTokenizer`.
 """
@@ -9,15 +9,7 @@ from kinefuse.models.haptic.kinefuse import KineFuseEncoder
 from kinefuse.models.haptic.naive import NaiveEncoder
 from kinefuse.models.haptic.tokenizer import HapticEncoder, JointTokenizer
 
-HAPTIC_ENCODERS: dict[str, type[HapticEncoder]] = {
-    "naive": NaiveEncoder,
-    "finger_mlp": FingerMLPEncoder,
-    "joint16": Joint16Encoder,
-    "kinefuse": KineFuseEncoder,
-}
-
 __all__ = [
-    "HAPTIC_ENCODERS",
     "HapticEncoder",
     "JointTokenizer",
     "FingerMLPEncoder",

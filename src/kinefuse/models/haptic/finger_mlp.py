@@ -7,12 +7,15 @@ own two-layer MLP to one token; `inter_layers` plain transformer layers mix the 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
-from kinefuse.models.config import RefinerConfig
 from kinefuse.models.haptic.tokenizer import HapticEncoder
+
+if TYPE_CHECKING:  # the config is only annotated here: no import cycle with models.config
+    from kinefuse.models.config import RefinerConfig
 
 
 def finger_gather_index(cfg: RefinerConfig) -> torch.Tensor:

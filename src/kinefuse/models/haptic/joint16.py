@@ -6,11 +6,15 @@ attention over all joints.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from torch import nn
 
-from kinefuse.models.config import RefinerConfig
 from kinefuse.models.haptic.tokenizer import HapticEncoder
+
+if TYPE_CHECKING:  # the config is only annotated here: no import cycle with models.config
+    from kinefuse.models.config import RefinerConfig
 
 
 class Joint16Encoder(HapticEncoder):

@@ -8,12 +8,16 @@ per-head additive bias B (F,F,H) = MLP(pair_features), the URDF-derived finger-p
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from torch import nn
 
-from kinefuse.models.config import RefinerConfig
 from kinefuse.models.haptic.tokenizer import HapticEncoder
 from kinefuse.models.layers import mask_to_bias
+
+if TYPE_CHECKING:  # the config is only annotated here: no import cycle with models.config
+    from kinefuse.models.config import RefinerConfig
 
 
 class FingerPool(nn.Module):

@@ -7,11 +7,15 @@ concatenated joint features, as the paper describes, while keeping the finger an
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from torch import nn
 
-from kinefuse.models.config import RefinerConfig
 from kinefuse.models.haptic.tokenizer import HapticEncoder
+
+if TYPE_CHECKING:  # the config is only annotated here: no import cycle with models.config
+    from kinefuse.models.config import RefinerConfig
 
 
 class NaiveEncoder(HapticEncoder):

@@ -6,11 +6,15 @@ of joint j. Sizes come from the config's hand layout (any number of fingers and 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from torch import nn
 
-from kinefuse.models.config import RefinerConfig
 from kinefuse.models.layers import mask_to_bias
+
+if TYPE_CHECKING:  # the config is only annotated here: no import cycle with models.config
+    from kinefuse.models.config import RefinerConfig
 
 __all__ = ["JointTokenizer", "HapticEncoder"]
 
