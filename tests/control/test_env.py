@@ -105,3 +105,61 @@ def test_bad_actions_are_refused(env):
         env.step(np.zeros(3))
     with pytest.raises(InputError, match="action"):
         env.step(np.full(16, np.nan))
+
+
+def test_targets_are_reached_by_the_finger_posture_they_were_drawn_with():
+    """The kinematic draw's `target_q` carries the tool to the target: a controller that only moves the joint
+    targets to it (an oracle, no pose feedback) reaches targets, and none is an instant success."""
+    e = ToolTipReorientEnv("gt", max_steps=120)
+    reached = 0
+    for seed in (1, 2):
+        e.reset(seed=seed)
+        sc = e.scene
+        for _ in range(120):
+            step = np.clip((e.target_q - e.data.ctrl[sc.actuator_ids]) / E.ACTION_SCALE_RAD, -1, 1)
+            before = e.errors()
+            assert not is_success(*before)  # every drawn target starts away from the tool
+            _, _, terminated, truncated, info = e.step(step)
+            if terminated or truncated:
+                break
+        reached += info["successes"]
+    assert reached >= 3
+    e.close()
+
+
+def test_target_draw_is_kinematic_and_far_enough(env):
+    env.reset(seed=5)
+    q, t = env.data.qpos.copy(), env.data.time
+    for _ in range(10):
+        env._draw_target()
+        dtip, dang = env.errors()
+        assert dtip >= E.TARGET_MIN_TIP_M or dang >= E.TARGET_MIN_ANGLE_DEG
+    assert np.array_equal(env.data.qpos, q) and env.data.time == t  # no physics was stepped to draw
+
+
+def test_privileged_observation_appends_the_true_pose_block():
+    a = ToolTipReorientEnv("noise:3,30", max_steps=5, privileged=True)
+    o, _ = a.reset(seed=4)
+    n = a.n_actor_obs
+    assert o.shape == (n + E.N_POSE_OBS,) and a.observation_space.contains(o)
+    g = ToolTipReorientEnv("gt", max_steps=5)
+    og, _ = g.reset(seed=4)
+    assert og.shape == (n,)
+    assert np.array_equal(o[n:], og[n - E.N_POSE_OBS :])  # the appended block is the true pose's
+    assert not np.allclose(o[n - E.N_POSE_OBS : n], og[n - E.N_POSE_OBS :])  # the actor's block is noisy
+    a.close()
+    g.close()
+
+
+def test_two_fingers_holding_costs_reward():
+    e = ToolTipReorientEnv("gt", max_steps=5)
+    e.reset(seed=0)
+    e._fingers_holding = lambda data: E.GRASP_MIN_FINGERS  # as if only two fingertips held on
+    _, r_two, *_ = e.step(np.zeros(16))
+    e.close()
+    f = ToolTipReorientEnv("gt", max_steps=5)
+    f.reset(seed=0)
+    f._fingers_holding = lambda data: 4
+    _, r_four, *_ = f.step(np.zeros(16))
+    f.close()
+    assert r_four - r_two == pytest.approx(E.GRASP_WARN_PENALTY, abs=1e-6)

@@ -117,5 +117,71 @@ def test_bench_manip_reports_every_figure():
     from kinefuse.control.bench import bench_manip
 
     out = bench_manip("cpu", Namespace(quick=True))
-    for key in ("reset_ms", "gt_steps_per_s", "tracker_step_ms_median", "tracker_steps_per_s"):
+    for key in (
+        "reset_ms",
+        "gt_steps_per_s",
+        "train_steps_per_s",
+        "tracker_step_ms_median",
+        "tracker_steps_per_s",
+    ):
         assert out[key] > 0, key
+
+
+@pytest.fixture(scope="module")
+def tiny_robust(tiny_policy, tmp_path_factory):
+    out = tmp_path_factory.mktemp("robust") / "p"
+    cfg = PPOConfig(
+        timesteps=128,
+        n_envs=1,
+        n_steps=64,
+        batch_size=32,
+        n_epochs=1,
+        net_arch=[16],
+        pose_source="noise-range:2,20",
+        asymmetric=True,
+        init=str(tiny_policy[0]),
+    )
+    meta = train_policy(out, cfg, log=lambda *a: None)
+    return out, meta
+
+
+def test_asymmetric_warm_start_acts_and_values_as_its_ground_truth_policy(tiny_policy):
+    import torch
+
+    from kinefuse.control.env import N_POSE_OBS, ToolTipReorientEnv
+    from kinefuse.control.policy import _build_policy, _warm_start
+
+    gt, _ = load_policy(tiny_policy[0])
+    env = ToolTipReorientEnv("gt", max_steps=5, privileged=True)
+    o, _ = env.reset(seed=3)
+    n = env.n_actor_obs
+    p = _build_policy((env.observation_space, env.action_space), [16], -1.0, n)
+    _warm_start(p, str(tiny_policy[0]), n)
+    with torch.no_grad():
+        assert np.allclose(gt.predict(o[:n], deterministic=True)[0], p.predict(o, deterministic=True)[0])
+        v_gt = gt.predict_values(torch.as_tensor(o[:n])[None]).item()
+        o_noisy = o.copy()
+        o_noisy[n - N_POSE_OBS : n] += 0.3  # the critic reads the true pose, not the observed one
+        assert p.predict_values(torch.as_tensor(o_noisy)[None]).item() == pytest.approx(v_gt, abs=1e-5)
+        o2 = o.copy()
+        o2[n:] += 5.0  # the actor never reads the true pose
+        assert np.array_equal(p.predict(o2, deterministic=True)[0], p.predict(o, deterministic=True)[0])
+    env.close()
+
+
+def test_robust_policy_loads_and_evaluates_with_its_privileged_env(tiny_robust):
+    out, meta = tiny_robust
+    assert meta["pose_source"] == "noise-range:2,20" and meta["n_actor_obs"] == meta["obs_dim"] - 28
+    policy, _ = load_policy(out)
+    r = evaluate_source(policy, "noise:1,10", episodes=1, seeds=1, max_steps=4, progress=False)
+    assert r["episodes"][0][0]["steps"] == 4
+
+
+def test_warm_start_from_a_policy_that_does_not_fit_is_refused(tiny_policy, tmp_path):
+    from kinefuse.errors import InputError
+
+    cfg = PPOConfig(
+        timesteps=64, n_envs=1, n_steps=64, batch_size=32, n_epochs=1, net_arch=[8], init=str(tiny_policy[0])
+    )
+    with pytest.raises(InputError, match="--init"):
+        train_policy(tmp_path / "p", cfg, log=lambda *a: None)

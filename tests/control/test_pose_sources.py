@@ -94,3 +94,22 @@ def test_closing_the_scene_renderer_leaves_the_trackers_renderer_working():
     env.close()
     after = make_crops(*blank, K, T, tool, 64)[0]
     assert before.abs().sum() > 0 and torch.equal(before, after)
+
+
+def test_noise_range_draws_one_size_per_episode_within_the_range():
+    from kinefuse.control.pose_sources import NoisyRange
+
+    src = NoisyRange(2.0, 20.0)
+    env = ToolTipReorientEnv(src, max_steps=40)
+    sizes = set()
+    for seed in range(4):
+        env.reset(seed=seed)
+        assert 0.0 <= src.cm <= 2.0 and 0.0 <= src.deg <= 20.0
+        for _ in range(3):
+            env.step(np.zeros(16))
+            T, T_true = env._T_est, env.T_palm_tool()
+            assert np.linalg.norm(T[:3, 3] - T_true[:3, 3]) == pytest.approx(0.01 * src.cm, abs=1e-9)
+        sizes.add((round(src.cm, 6), round(src.deg, 6)))
+    assert len(sizes) == 4
+    assert make_pose_source("noise-range:2,20").spec == "noise-range:2,20"
+    env.close()

@@ -1,6 +1,7 @@
 """`kinefuse manip train|evaluate|tolerance`: the tool-tip reorientation task (docs/manipulation.md).
 
 kinefuse manip train --out DIR [--timesteps N] [--envs 4] [--seed 0] [--resume]
+                     [--pose-source noise-range:CM,DEG --asymmetric --init POLICY]   (pose-robust)
 kinefuse manip evaluate [--policy reorient-cpu] --pose-source gt|noise:CM,DEG|tracker:CHECKPOINT
                         [--occlusion R] [--episodes 5] [--seeds 3] [--json]
 kinefuse manip tolerance [--policy reorient-cpu] --out PNG [--episodes 4] [--mark NAME=CM,DEG ...]
@@ -24,12 +25,17 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     ms = p.add_subparsers(dest="manip_command", metavar="ACTION")
     ms.required = True
-    t = ms.add_parser("train", help="train the PPO policy on ground-truth poses")
+    t = ms.add_parser("train", help="train the PPO policy (on ground-truth poses unless --pose-source)")
     t.add_argument("--out", required=True, help="policy folder")
-    t.add_argument("--timesteps", type=int, default=None, help="environment steps (default 3,000,000)")
+    t.add_argument("--timesteps", type=int, default=None, help="environment steps (default: the shipped policy's)")
     t.add_argument("--envs", type=int, default=None, help="parallel environments (default 4)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
+    t.add_argument(
+        "--pose-source", default="gt", help="what the actor sees: gt (default) or noise-range:CM,DEG (pose-robust)"
+    )
+    t.add_argument("--asymmetric", action="store_true", help="the critic also sees the true pose")
+    t.add_argument("--init", default=None, help="warm start from a policy folder or shipped name")
     e = ms.add_parser("evaluate", help="successes per episode under a pose source")
     e.add_argument(
         "--policy", default=DEFAULT_POLICY, help=f"policy folder or shipped name ({DEFAULT_POLICY})"
@@ -67,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         from kinefuse.data.io import check_output_dir
 
         check_output_dir(args.out)
-        kw = {"seed": args.seed}
+        kw = {"seed": args.seed, "pose_source": args.pose_source, "asymmetric": args.asymmetric, "init": args.init}
         if args.timesteps is not None:
             kw["timesteps"] = args.timesteps
         if args.envs is not None:

@@ -3,6 +3,9 @@
 - gt: control steps/s of ToolTipReorient-v0 with ground-truth poses and random actions, one process (the PPO
   training loop runs `--envs` of these in parallel, plus the policy update);
 - reset: ms per reset (new scene, grasp, release, first target);
+- train: environment steps/s of PPO training itself (`--envs` 4 subprocess environments, policy updates
+  included), warm-started from the shipped policy so that it succeeds and draws new targets as in late
+  training; measured between the first and the last of the rollouts, so the subprocesses' start is excluded;
 - tracker: ms per control step with the shipped KineFuse tracker in the loop (640x480 render, depth model,
   two refinement iterations), i.e. the cost of one closed-loop evaluation step.
 """
@@ -38,6 +41,7 @@ def bench_manip(preset: str, args) -> dict:
             env.reset()
     out["gt_steps_per_s"] = round(done / (time.perf_counter() - t0), 1)
     env.close()
+    out.update(_bench_training(quick))
     size = (160, 120) if quick else (640, 480)
     env = ToolTipReorientEnv("tracker:kinefuse-cpu", image_size=size)
     env.reset(seed=0)
@@ -53,3 +57,27 @@ def bench_manip(preset: str, args) -> dict:
     out["tracker_step_ms_median"] = round(float(np.median(lat)), 1)
     out["tracker_steps_per_s"] = round(1000 / float(np.median(lat)), 1)
     return out
+
+
+def _bench_training(quick: bool) -> dict:
+    import tempfile
+    from pathlib import Path
+
+    from kinefuse.control.policy import PPOConfig, train_policy
+
+    n_envs, n_steps, rollouts = (2, 32, 2) if quick else (4, 512, 4)
+    cfg = PPOConfig(
+        timesteps=n_envs * n_steps * rollouts,
+        n_envs=n_envs,
+        n_steps=n_steps,
+        batch_size=min(512, n_envs * n_steps),
+        init="reorient-cpu",
+        checkpoint_every=10**9,
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        m = train_policy(Path(tmp) / "p", cfg, log=lambda *_: None)
+    return {
+        "train_envs": n_envs,
+        "train_steps_per_s": m["train_steps_per_s"],
+        "train_successes_per_episode": m["final_successes_mean"],
+    }

@@ -56,18 +56,27 @@ RELEASE_S = 1.0  # (s) hold still after the guide lets go, before the episode st
 SUCCESS_TIP_M = 0.02
 SUCCESS_ANGLE_DEG = 15.0
 TARGET_JOINT_OFFSET_RAD = 0.35
-TARGET_MOVE_STEPS = 20
-TARGET_HOLD_STEPS = 10
 TARGET_MIN_TIP_M = 0.025
 TARGET_MIN_ANGLE_DEG = 18.0
-TARGET_TRIES = 8
+TARGET_TRIES = 128
+TARGET_MAX_DEG = 40.0  # (deg) largest rotation of a drawn target
+TARGET_MAX_MOVE_M = 0.02  # (m) largest translation of a drawn target
+TARGET_MAX_RESIDUAL_M = 0.005  # (m) fingertip IK error allowed for a target (half of SLIP_M)
+TARGET_IK_ITERS = 6
+TARGET_MAX_PENETRATION_M = 0.001  # (m) deepest a non-fingertip hand part may reach into the tool at a target
+TARGET_IK_DAMPING = 0.01  # (m) damped least squares lambda
+TARGET_MAX_SHIFT_M = (
+    0.04  # (m) farthest a target's centre may be from where the tool settled (half the drop rule)
+)
 DROP_DISTANCE_M = 0.08  # (m) tool centre this far from where it settled: lost
 DROP_NO_CONTACT_STEPS = 15
 SUCCESS_BONUS = 10.0
-DROP_PENALTY = 20.0
+DROP_PENALTY = 50.0
+GRASP_WARN_PENALTY = 0.5  # per step with only GRASP_MIN_FINGERS fingertips holding
 ACTION_COST = 0.01
 POS_SCALE_M = 0.05  # observation scale of positions
 OBS_CLIP = 10.0  # observations are clipped to +-this
+N_POSE_OBS = 28  # floats of the observation's tool-pose block (ToolTipReorientEnv._pose_block)
 SETTLE_TRIES = 5
 GRASP_MIN_FINGERS = 2
 GRASP_REACH_M = 0.005  # (m) fingertip-to-tool surface distance within which a finger holds the tool
@@ -98,6 +107,8 @@ class ToolTipReorientEnv(gym.Env):
         max_steps: control steps per episode.
         render_mode: None or "rgb_array" (the wrist camera's colour image).
         image_size: (width, height) of rendered images (tracker input and render()).
+        privileged: append the true pose's block to the observation (after the `n_actor_obs` entries the
+            actor reads), for an asymmetric actor-critic whose critic sees the truth.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(CONTROL_HZ)}
@@ -111,6 +122,7 @@ class ToolTipReorientEnv(gym.Env):
         max_steps: int = MAX_STEPS,
         render_mode: str | None = None,
         image_size: tuple[int, int] = (640, 480),
+        privileged: bool = False,
     ):
         from kinefuse.control.pose_sources import make_pose_source
         from kinefuse.hand import load_hand
@@ -135,7 +147,9 @@ class ToolTipReorientEnv(gym.Env):
         self._tip_local = np.asarray(self.tool.tip_point, dtype=np.float64)
         self._axis_local = np.asarray(self.tool.axis, dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(J,), dtype=np.float32)
-        n_obs = 3 * J + self.hand.n_fingers + 3 + 6 + 3 + 3 + 3 + 3 + 3 + 4
+        self.privileged = bool(privileged)
+        self.n_actor_obs = 3 * J + self.hand.n_fingers + N_POSE_OBS
+        n_obs = self.n_actor_obs + (N_POSE_OBS if self.privileged else 0)
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, shape=(n_obs,), dtype=np.float32)
         self.scene = None
         self._renderer = None
@@ -163,6 +177,11 @@ class ToolTipReorientEnv(gym.Env):
         self._cam_id = sc.model.camera(C.CAMERA).id
         self._fromto = np.zeros(6)
         self._tip_centres = [np.asarray(f.tip_centre_m, dtype=np.float64) for f in self.hand.fingers]
+        self._kin = mujoco.MjData(sc.model)  # scratch data for the target draw's kinematics
+        self._tip_mask = np.zeros(ng, bool)
+        self._tip_mask[np.concatenate(sc.tip_geoms)] = True
+        self._tool_qpos = int(sc.model.jnt_qposadr[sc.model.body_jntadr[sc.tool_body]])
+        self._quat = np.zeros(4)
 
     @property
     def renderer(self):
@@ -219,17 +238,11 @@ class ToolTipReorientEnv(gym.Env):
         if self._fingers_holding(d) < GRASP_MIN_FINGERS:
             return None
         R, p = d.xmat[b].reshape(3, 3), d.xpos[b]
-        A = self._anchors @ R.T + p  # where the tips would be if the tool had moved with them
-        B = self._tips_world(d)
-        ca, cb = A.mean(axis=0), B.mean(axis=0)
-        U, _, Vt = np.linalg.svd((A - ca).T @ (B - cb))
-        D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-        dR = Vt.T @ D @ U.T  # A -> B
-        resid = float(np.sqrt(np.mean(np.sum((A - ca) @ dR.T + cb - B, axis=1) ** 2)))
+        dR, t, resid = self._kabsch(self._tips_world(d))
         if resid > SLIP_M:
             self._take_grasp()
             return p.copy(), R.copy()
-        return dR @ (p - ca) + cb, dR @ R
+        return dR @ p + t, dR @ R
 
     def _step_physics(self, n: int) -> None:
         from kinefuse.sim.motions import apply_guide
@@ -300,45 +313,104 @@ class ToolTipReorientEnv(gym.Env):
         return bool(held and np.all(np.isfinite(d.qpos)))
 
     # ------------------------------------------------------------------------------------------ target
-    def _draw_target(self) -> None:
-        """A reachable target (module docstring), drawn from self.np_random."""
+    def _kabsch(self, B: np.ndarray, data=None) -> tuple[np.ndarray, np.ndarray, float]:
+        """The grasp model's fit: the rigid motion (dR, t) that takes the anchored fingertips (where they
+        are on the tool now) to the fingertip centres B, and its RMS residual (m)."""
+        d, b = self.data if data is None else data, self.scene.tool_body
+        R, p = d.xmat[b].reshape(3, 3), d.xpos[b]
+        A = self._anchors @ R.T + p
+        ca, cb = A.mean(axis=0), B.mean(axis=0)
+        U, _, Vt = np.linalg.svd((A - ca).T @ (B - cb))
+        D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+        dR = Vt.T @ D @ U.T  # A -> B
+        resid = float(np.sqrt(np.mean(np.sum(((A - ca) @ dR.T + cb - B) ** 2, axis=1))))
+        return dR, cb - dR @ ca, resid
+
+    def _finger_ik(self, kin, tips_goal: np.ndarray) -> float:
+        """Damped least-squares IK of every finger on the scratch data `kin` toward the fingertip centres
+        `tips_goal` (F, 3), within the joint limits; returns the largest remaining tip error (m)."""
         m, sc = self.model, self.scene
+        jacp = np.zeros((3, m.nv))
+        for _ in range(TARGET_IK_ITERS):
+            mujoco.mj_kinematics(m, kin)
+            mujoco.mj_comPos(m, kin)
+            tips = self._tips_world(kin)
+            for i, idx in enumerate(self._finger_joints):
+                e = tips_goal[i] - tips[i]
+                mujoco.mj_jac(m, kin, jacp, None, tips[i], int(sc.tip_bodies[i]))
+                Jf = jacp[:, sc.joint_dof[idx]]
+                dq = Jf.T @ np.linalg.solve(Jf @ Jf.T + TARGET_IK_DAMPING**2 * np.eye(3), e)
+                qa = sc.joint_qpos[idx]
+                kin.qpos[qa] = np.clip(kin.qpos[qa] + dq, self._lower[idx], self._upper[idx])
+        mujoco.mj_kinematics(m, kin)
+        return float(np.max(np.linalg.norm(self._tips_world(kin) - tips_goal, axis=1)))
+
+    def _blocked(self, kin, T_world_tool: np.ndarray) -> bool:
+        """Whether, with the tool at T_world_tool, any hand geometry other than a fingertip penetrates it by
+        more than TARGET_MAX_PENETRATION_M (on the scratch data `kin`, whose finger joints are set)."""
+        m = self.model
+        kin.qpos[self._tool_qpos : self._tool_qpos + 3] = T_world_tool[:3, 3]
+        mujoco.mju_mat2Quat(self._quat, T_world_tool[:3, :3].ravel())
+        kin.qpos[self._tool_qpos + 3 : self._tool_qpos + 7] = self._quat
+        mujoco.mj_kinematics(m, kin)
+        mujoco.mj_collision(m, kin)
+        for c in kin.contact[: kin.ncon]:
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if self._tool_mask[g1] == self._tool_mask[g2]:
+                continue
+            other = g2 if self._tool_mask[g1] else g1
+            if not self._tip_mask[other] and c.dist < -TARGET_MAX_PENETRATION_M:
+                return True
+        return False
+
+    def _draw_target(self) -> None:
+        """A reachable target (module docstring), drawn from self.np_random: a random rigid motion of the
+        grasped tool whose fingertip motion the fingers can follow (IK within the joint limits), by kinematics
+        alone; `target_q` keeps the finger posture that reaches it."""
+        sc, kin = self.scene, self._kin
+        from scipy.spatial.transform import Rotation
+
         tip0, axis0 = self.tip_and_axis(self.T_palm_tool())
-        ctrl0 = self.data.ctrl[sc.actuator_ids].copy()
-        best, best_score = None, -1.0
-        real, anchors = self.data, self._anchors.copy()
-        probe = mujoco.MjData(m)
+        b = sc.tool_body
+        R, p = self.data.xmat[b].reshape(3, 3).copy(), self.data.xpos[b].copy()
+        tips0 = self._anchors @ R.T + p  # where the grasp holds the fingertips on the tool now
+        best = far_enough = None
         for _ in range(TARGET_TRIES):
-            offset = self.np_random.uniform(-TARGET_JOINT_OFFSET_RAD, TARGET_JOINT_OFFSET_RAD, self._J)
-            goal = np.clip(ctrl0 + offset, self._lower, self._upper)
-            mujoco.mj_copyData(probe, m, real)
-            self.data, self._anchors = probe, anchors.copy()
-            try:
-                for k in range(TARGET_MOVE_STEPS + TARGET_HOLD_STEPS):
-                    s = min(1.0, (k + 1) / TARGET_MOVE_STEPS)
-                    probe.ctrl[sc.actuator_ids] = ctrl0 + s * (goal - ctrl0)
-                    self._step_physics(SUBSTEPS)
-            finally:
-                self.data, self._anchors = real, anchors
-            T = self.T_palm_tool(probe)
-            if not np.all(np.isfinite(T)) or self._lost(probe):
+            # a turn about an axis across the tool's (so the axis moves), up to TARGET_MAX_DEG, and a shift
+            across = _unit(np.cross(R @ self._axis_local, self.np_random.normal(size=3)))
+            rv = across * math.radians(self.np_random.uniform(0.5 * TARGET_MIN_ANGLE_DEG, TARGET_MAX_DEG))
+            dp = _unit(self.np_random.normal(size=3)) * self.np_random.uniform(0, TARGET_MAX_MOVE_M)
+            dR = Rotation.from_rotvec(rv).as_matrix()
+            T_world = np.eye(4)
+            T_world[:3, :3], T_world[:3, 3] = dR @ R, p + dp
+            T = self._T_palm_world @ T_world
+            if np.linalg.norm(T[:3, 3] - self._p_settled_palm) > TARGET_MAX_SHIFT_M:
                 continue
             tip, axis = self.tip_and_axis(T)
-            dtip = float(np.linalg.norm(tip - tip0))
-            dang = _angle_deg(axis, axis0)
-            score = max(dtip / TARGET_MIN_TIP_M, dang / TARGET_MIN_ANGLE_DEG)
-            if score > best_score:
-                best, best_score = (tip, axis), score
-            if score >= 1.0:
-                break
-        if best is None:  # every probe lost the tool: ask for the current pose moved by the minimum
-            best = (tip0 + TARGET_MIN_TIP_M * _unit(self.np_random.normal(size=3)), axis0)
-        self.target_tip, self.target_axis = best
+            score = max(
+                float(np.linalg.norm(tip - tip0)) / TARGET_MIN_TIP_M,
+                _angle_deg(axis, axis0) / TARGET_MIN_ANGLE_DEG,
+            )
+            if score < 1.0:
+                continue
+            far_enough = far_enough or (tip, axis, self.data.qpos[sc.joint_qpos].copy())
+            kin.qpos[:] = self.data.qpos
+            if self._finger_ik(kin, (tips0 - p) @ dR.T + p + dp) > TARGET_MAX_RESIDUAL_M:
+                continue  # the fingers cannot carry the tool there
+            if self._blocked(kin, T_world):
+                continue  # a finger's link or the palm would be in the tool's way
+            best = (tip, axis, kin.qpos[sc.joint_qpos].copy())
+            break
+        if best is None:  # nothing reachable drawn: back to where the episode started (it was reached) ...
+            self.target_fallbacks += 1
+            tip, axis = self.tip_and_axis(self._T_settled)
+            start_far = float(np.linalg.norm(tip - tip0)) >= TARGET_MIN_TIP_M or _angle_deg(axis, axis0) >= (
+                TARGET_MIN_ANGLE_DEG
+            )
+            best = (tip, axis, self._q_settled.copy()) if start_far or far_enough is None else far_enough
+            # ... unless that is already near: then the first far-enough draw, reachable or not
+        self.target_tip, self.target_axis, self.target_q = best
         self._prev_err = None
-
-    def _lost(self, data) -> bool:
-        far = float(np.linalg.norm(data.xpos[self.scene.tool_body] - self._p_settled))
-        return far > DROP_DISTANCE_M or self._fingers_holding(data) < GRASP_MIN_FINGERS
 
     def errors(self) -> tuple[float, float]:
         """(tip distance m, axis angle deg) of the true pose to the target."""
@@ -356,7 +428,11 @@ class ToolTipReorientEnv(gym.Env):
         else:
             raise RuntimeError("ToolTipReorient: the tool fell out of the hand in every settle try")
         self._p_settled = self.data.xpos[self.scene.tool_body].copy()
+        self._T_settled = self.T_palm_tool()
+        self._p_settled_palm = self._T_settled[:3, 3].copy()
+        self._q_settled = self.data.qpos[self.scene.joint_qpos].copy()
         self._steps = 0
+        self.target_fallbacks = 0
         self._no_contact = 0
         self.successes = 0
         self._draw_target()
@@ -381,6 +457,8 @@ class ToolTipReorientEnv(gym.Env):
         dtip, dang = self.errors()
         reward = (self._prev_err[0] - dtip) / 0.01 + (self._prev_err[1] - dang) / 10.0
         reward -= ACTION_COST * float(np.mean(a * a))
+        if self._fingers_holding(d) <= GRASP_MIN_FINGERS:
+            reward -= GRASP_WARN_PENALTY  # one more finger off and the tool falls
         self._prev_err = (dtip, dang)
         success = is_success(dtip, dang)
         far = float(np.linalg.norm(d.xpos[sc.tool_body] - self._p_settled))
@@ -422,7 +500,23 @@ class ToolTipReorientEnv(gym.Env):
             if self._T_est is not None
             else 0.0,
             "steps": self._steps,
+            "target_fallbacks": self.target_fallbacks,
         }
+
+    def _pose_block(self, T: np.ndarray) -> list[np.ndarray]:
+        """The observation's tool-pose part for a tool pose T in the palm frame (N_POSE_OBS floats)."""
+        tip, axis = self.tip_and_axis(T)
+        return [
+            (T[:3, 3] - self._grasp_centre) / POS_SCALE_M,
+            T[:3, :2].T.reshape(-1),
+            (tip - self._grasp_centre) / POS_SCALE_M,
+            axis,
+            (self.target_tip - self._grasp_centre) / POS_SCALE_M,
+            self.target_axis,
+            (self.target_tip - tip) / POS_SCALE_M,
+            np.cross(axis, self.target_axis),
+            [float(np.dot(axis, self.target_axis))],
+        ]
 
     def _obs(self) -> np.ndarray:
         sc, d = self.scene, self.data
@@ -434,28 +528,16 @@ class ToolTipReorientEnv(gym.Env):
         h = self.reader.read(d)
         for i, idx in enumerate(self._finger_joints):
             contact[i] = float(h.contact[idx].max())
-        T = self._T_est
-        tip, axis = self.tip_and_axis(T)
-        e_tip = (self.target_tip - tip) / POS_SCALE_M
-        e_axis = np.cross(axis, self.target_axis)
-        obs = np.concatenate(
-            [
-                2.0 * (q - self._lower) / span - 1.0,
-                np.clip(qd / 10.0, -5.0, 5.0),
-                2.0 * (ctrl - self._lower) / span - 1.0,
-                contact,
-                (T[:3, 3] - self._grasp_centre) / POS_SCALE_M,
-                T[:3, :2].T.reshape(-1),
-                (tip - self._grasp_centre) / POS_SCALE_M,
-                axis,
-                (self.target_tip - self._grasp_centre) / POS_SCALE_M,
-                self.target_axis,
-                e_tip,
-                e_axis,
-                [float(np.dot(axis, self.target_axis))],
-            ]
-        )
-        return np.clip(obs, -OBS_CLIP, OBS_CLIP).astype(np.float32)
+        parts = [
+            2.0 * (q - self._lower) / span - 1.0,
+            np.clip(qd / 10.0, -5.0, 5.0),
+            2.0 * (ctrl - self._lower) / span - 1.0,
+            contact,
+            *self._pose_block(self._T_est),
+        ]
+        if self.privileged:  # the critic's extra: the true pose (the actor never sees it)
+            parts += self._pose_block(self.T_palm_tool())
+        return np.clip(np.concatenate(parts), -OBS_CLIP, OBS_CLIP).astype(np.float32)
 
 
 def register() -> None:

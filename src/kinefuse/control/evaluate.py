@@ -82,7 +82,12 @@ def evaluate_source(
         leave=False,
     )
     for seed, spec in zip(seed_list, specs, strict=True):
-        env = ToolTipReorientEnv(sources[spec], max_steps=max_steps, image_size=image_size)
+        env = ToolTipReorientEnv(
+            sources[spec],
+            max_steps=max_steps,
+            image_size=image_size,
+            privileged=getattr(policy, "kinefuse_privileged", False),
+        )
         try:
             eps = []
             for e in range(episodes):

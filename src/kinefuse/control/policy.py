@@ -45,6 +45,9 @@ class PPOConfig:
     net_arch: list[int] = field(default_factory=lambda: [256, 256])
     seed: int = 0
     checkpoint_every: int = 200_000
+    pose_source: str = "gt"  # what the actor sees in training: "gt", or "noise-range:CM,DEG" (pose-robust)
+    asymmetric: bool = False  # the critic also sees the true pose (asymmetric actor-critic)
+    init: str | None = None  # warm start from this policy folder or shipped name
 
     def __post_init__(self) -> None:
         for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every"):
@@ -55,30 +58,88 @@ class PPOConfig:
             raise InputError(f"seed: must be an int >= 0, got {self.seed!r}")
 
 
-def _make_env(rank: int, seed: int):
+def _make_env(rank: int, seed: int, pose_source: str = "gt", privileged: bool = False):
     def thunk():
         from stable_baselines3.common.monitor import Monitor
 
         from kinefuse.control.env import ToolTipReorientEnv
 
-        env = Monitor(ToolTipReorientEnv("gt"), info_keywords=("successes",))
+        env = Monitor(ToolTipReorientEnv(pose_source, privileged=privileged), info_keywords=("successes",))
         env.reset(seed=seed + rank)
         return env
 
     return thunk
 
 
-def _build_policy(env_or_spaces, net_arch, log_std_init):
+def _policy_class(n_actor_obs: int | None):
+    """SB3's ActorCriticPolicy, or for an asymmetric actor-critic a subclass whose actor reads only the first
+    `n_actor_obs` observation entries (the rest, the true pose, is zeroed before the actor's network)."""
+    import torch
     from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.torch_layers import FlattenExtractor
 
+    if n_actor_obs is None:
+        return ActorCriticPolicy
+
+    class ActorView(FlattenExtractor):
+        def __init__(self, observation_space):
+            super().__init__(observation_space)
+            mask = torch.zeros(int(np.prod(observation_space.shape)))
+            mask[:n_actor_obs] = 1.0
+            self.register_buffer("actor_mask", mask, persistent=False)  # rebuilt from n_actor_obs
+
+        def forward(self, obs):
+            return super().forward(obs) * self.actor_mask
+
+    class AsymmetricActorCritic(ActorCriticPolicy):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, share_features_extractor=False, **kwargs)
+            self.pi_features_extractor = self.features_extractor = ActorView(self.observation_space)
+
+    return AsymmetricActorCritic
+
+
+def _build_policy(env_or_spaces, net_arch, log_std_init, n_actor_obs: int | None = None):
     obs_space, act_space = env_or_spaces
-    return ActorCriticPolicy(
+    return _policy_class(n_actor_obs)(
         obs_space,
         act_space,
         lambda _: 0.0,
         net_arch=list(net_arch),
         log_std_init=log_std_init,
     )
+
+
+def _warm_start(policy, init: str, n_actor_obs: int | None) -> None:
+    """Load a ground-truth policy's weights into `policy`. For an asymmetric policy the first layers grow by
+    the true-pose block: the actor keeps its weights on the observed pose, the critic reads the same weights
+    from the true pose (it was trained where the two are equal)."""
+    import torch
+    from safetensors.torch import load_file
+
+    from kinefuse.control.env import N_POSE_OBS
+
+    old = load_file(str(resolve_policy(init) / "policy.safetensors"))
+    new = policy.state_dict()
+    for k, w in old.items():
+        if k not in new:
+            raise InputError(f"--init {init}: its weights do not fit this policy ({k})")
+        if new[k].shape == w.shape:
+            new[k] = w
+            continue
+        if n_actor_obs is None or w.ndim != 2 or new[k].shape[1] != w.shape[1] + N_POSE_OBS:
+            raise InputError(
+                f"--init {init}: {k} has shape {tuple(w.shape)}, this policy {tuple(new[k].shape)}"
+            )
+        grown = torch.zeros_like(new[k])
+        pose = slice(n_actor_obs - N_POSE_OBS, n_actor_obs)
+        if "value" in k or k.startswith("mlp_extractor.value_net"):
+            grown[:, : n_actor_obs - N_POSE_OBS] = w[:, : n_actor_obs - N_POSE_OBS]
+            grown[:, n_actor_obs:] = w[:, pose]
+        else:
+            grown[:, :n_actor_obs] = w
+        new[k] = grown
+    policy.load_state_dict(new)
 
 
 def save_policy(policy, out: Path, meta: dict) -> None:
@@ -112,9 +173,10 @@ def load_policy(path: str | Path):
     meta = json.loads((p / "policy.json").read_text())
     obs = spaces.Box(-OBS_CLIP, OBS_CLIP, shape=(int(meta["obs_dim"]),), dtype=np.float32)
     act = spaces.Box(-1.0, 1.0, shape=(int(meta["act_dim"]),), dtype=np.float32)
-    policy = _build_policy((obs, act), meta["net_arch"], meta["log_std_init"])
+    policy = _build_policy((obs, act), meta["net_arch"], meta["log_std_init"], meta.get("n_actor_obs"))
     policy.load_state_dict(load_file(str(p / "policy.safetensors")))
     policy.set_training_mode(False)
+    policy.kinefuse_privileged = meta.get("n_actor_obs") is not None  # its env appends the true pose
     return policy, meta
 
 
@@ -154,11 +216,19 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)
-    fns = [_make_env(i, cfg.seed * 1000) for i in range(cfg.n_envs)]
+    from kinefuse.control.pose_sources import make_pose_source
+
+    make_pose_source(cfg.pose_source)  # a bad spec fails here, not in a subprocess
+    fns = [_make_env(i, cfg.seed * 1000, cfg.pose_source, cfg.asymmetric) for i in range(cfg.n_envs)]
     venv = SubprocVecEnv(fns, start_method="forkserver") if cfg.n_envs > 1 else DummyVecEnv(fns)
     venv.seed(cfg.seed * 1000)
+    n_actor_obs = None
+    if cfg.asymmetric:
+        from kinefuse.control.env import N_POSE_OBS
+
+        n_actor_obs = int(venv.observation_space.shape[0]) - N_POSE_OBS
     model = PPO(
-        "MlpPolicy",
+        _policy_class(n_actor_obs),
         venv,
         n_steps=cfg.n_steps,
         batch_size=cfg.batch_size,
@@ -174,6 +244,8 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
         tensorboard_log=str(out / "tb"),
         verbose=0,
     )
+    if cfg.init is not None:
+        _warm_start(model.policy, cfg.init, n_actor_obs)
     done_steps, wall_before, curve = 0, 0.0, []
     if resume and (state_dir / "state.json").is_file():
         from safetensors.torch import load_file
@@ -195,7 +267,8 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
             "net_arch": list(cfg.net_arch),
             "log_std_init": cfg.log_std_init,
             "env": "kinefuse/ToolTipReorient-v0",
-            "pose_source": "gt",
+            "pose_source": cfg.pose_source,
+            "n_actor_obs": n_actor_obs,
             "steps": int(steps),
             "wall_s": round(wall_before + time.perf_counter() - t0, 1),
             "config": asdict(cfg),
@@ -229,6 +302,7 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
             return True
 
         def _on_rollout_end(self) -> None:
+            rollout_ends.append((int(self.num_timesteps), time.perf_counter()))
             eps = list(self.model.ep_info_buffer)
             if eps:
                 c = {
@@ -247,6 +321,7 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
                 checkpoint(self.num_timesteps)
                 self._last_ckpt = self.num_timesteps
 
+    rollout_ends: list[tuple[int, float]] = []  # (steps, time) at each rollout's end, for the throughput
     remaining = cfg.timesteps - done_steps
     if remaining > 0:
         model.learn(remaining, callback=Curve(), reset_num_timesteps=done_steps == 0, progress_bar=False)
@@ -254,6 +329,9 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
     checkpoint(model.num_timesteps)
     m = meta(model.num_timesteps)
     m["final_successes_mean"] = curve[-1]["successes_mean"] if curve else None
+    if len(rollout_ends) >= 2:  # environment steps/s of training, policy updates included, start excluded
+        (s0, t0_), (s1, t1_) = rollout_ends[0], rollout_ends[-1]
+        m["train_steps_per_s"] = round((s1 - s0) / max(t1_ - t0_, 1e-9), 1)
     save_policy(model.policy, out, m)
     venv.close()
     log(f"policy: {model.num_timesteps:,} steps in {m['wall_s']:.0f} s -> {out}")

@@ -4,6 +4,8 @@
 - "noise:CM,DEG": the true pose with a rigid error of exactly CM centimetres (random direction) and DEG
   degrees (random axis) applied in the palm frame. The error is persistent, redrawn at reset and every
   NOISE_HOLD_STEPS steps, because a tracker's error is a slowly varying drift rather than white noise.
+- "noise-range:CM,DEG": for training a pose-robust policy: each episode a "noise:" source whose sizes are
+  drawn uniformly from [0, CM] and [0, DEG].
 - "tracker:CHECKPOINT": a `kinefuse.Tracker` (a run folder or a shipped name such as "kinefuse-cpu") fed the
   rendered wrist-camera RGB-D (the data simulator's depth sensor model) with `occlusion` of the tool's image
   region covered by the evaluation's seeded rectangle, and the hand's haptic stream (F/T with the data
@@ -86,6 +88,23 @@ class Noisy(PoseSource):
         return out
 
 
+class NoisyRange(Noisy):
+    """Training-time randomisation: each episode a Noisy source whose sizes are drawn uniformly from
+    [0, CM] cm and [0, DEG] degrees (module docstring)."""
+
+    def __init__(self, cm: float, deg: float):
+        super().__init__(cm, deg)
+        self.cm_max, self.deg_max = self.cm, self.deg
+        self.spec = f"noise-range:{self.cm_max:g},{self.deg_max:g}"
+
+    def reset(self, env, seed: int) -> None:
+        self._rng = np.random.default_rng(seed)
+        self.cm = float(self._rng.uniform(0.0, self.cm_max))
+        self.deg = float(self._rng.uniform(0.0, self.deg_max))
+        self._n = 0
+        self._draw()
+
+
 class TrackerSource(PoseSource):
     """A tracker on the rendered RGB-D and the haptic stream (module docstring)."""
 
@@ -161,13 +180,15 @@ def make_pose_source(spec, occlusion: float = 0.0) -> PoseSource:
     kind, _, arg = spec.partition(":")
     if kind == "gt" and not arg:
         return GroundTruth()
-    if kind == "noise":
+    if kind in ("noise", "noise-range"):
         parts = arg.split(",")
         try:
             cm, deg = (float(p) for p in parts)
         except ValueError:
-            raise InputError(f"pose source {spec!r}: expected noise:CM,DEG, e.g. noise:1,10") from None
-        return Noisy(cm, deg)
+            raise InputError(f"pose source {spec!r}: expected {kind}:CM,DEG, e.g. {kind}:1,10") from None
+        return Noisy(cm, deg) if kind == "noise" else NoisyRange(cm, deg)
     if kind == "tracker" and arg:
         return TrackerSource(arg, occlusion)
-    raise InputError(f"pose source {spec!r}: expected gt, noise:CM,DEG or tracker:CHECKPOINT")
+    raise InputError(
+        f"pose source {spec!r}: expected gt, noise:CM,DEG, noise-range:CM,DEG or tracker:CHECKPOINT"
+    )
