@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from kinefuse.cli.main import main
+from kinefuse.config import DATA_PRESETS
 from kinefuse.data.generate import (
-    DATA_PRESETS,
     GenerateConfig,
     episode_seed,
     is_occluded_index,

@@ -8,7 +8,7 @@ import pytest
 from torch import nn
 
 from kinefuse.cli.main import main
-from kinefuse.eval import experiment
+from kinefuse.config import EXPERIMENT_PRESETS
 from kinefuse.models.haptic.tokenizer import HapticEncoder
 from kinefuse.models.registry import encoder_names, register_encoder, unregister_encoder
 
@@ -35,9 +35,9 @@ def meanpool():
 
 def test_a_registered_encoder_runs_the_smoke_experiment(meanpool, tmp_path, monkeypatch):
     # The smoke preset with shorter stages and two occlusion ratios, to keep the suite fast; same pipeline.
-    smoke = experiment.PRESETS["smoke"]
+    smoke = EXPERIMENT_PRESETS["smoke"]
     quick = replace(smoke, pretrain_epochs=1, haptic_epochs=1, finetune_epochs=1, ratios=(0.0, 0.5))
-    monkeypatch.setitem(experiment.PRESETS, "smoke", quick)
+    monkeypatch.setitem(EXPERIMENT_PRESETS, "smoke", quick)
     out = tmp_path / "exp"
     argv = ["experiment", "--preset", "smoke", "--out", str(out), "--seeds", "1", "--encoders", meanpool]
     assert main(argv) == 0

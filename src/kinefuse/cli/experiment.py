@@ -11,13 +11,13 @@ import sys
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    from kinefuse.eval.experiment import PRESETS
+    from kinefuse.config import EXPERIMENT_PRESETS
     from kinefuse.models.registry import encoder_names
 
     p = sub.add_parser(
         "experiment", help="the paper's experiments end to end, with a report", description=__doc__
     )
-    p.add_argument("--preset", required=True, choices=tuple(PRESETS))
+    p.add_argument("--preset", required=True, choices=tuple(EXPERIMENT_PRESETS))
     p.add_argument("--out", required=True, help="experiment folder (stage cache and report)")
     p.add_argument("--seeds", type=int, default=3, help="training seeds per model (default 3)")
     p.add_argument(

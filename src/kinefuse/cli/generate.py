@@ -25,7 +25,8 @@ _DEFAULTS = dict(
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    from kinefuse.data.generate import DATA_PRESETS, OCCLUDER_CHOICES
+    from kinefuse.config import DATA_PRESETS
+    from kinefuse.data.generate import OCCLUDER_CHOICES
 
     p = sub.add_parser(
         "generate",
@@ -69,7 +70,8 @@ def _shard(text: str | None) -> tuple[int, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinefuse.data.generate import DATA_PRESETS, generate
+    from kinefuse.config import DATA_PRESETS
+    from kinefuse.data.generate import generate
 
     values = dict(_DEFAULTS)
     if args.preset:

@@ -44,16 +44,6 @@ OCCLUDER_CHOICES = ("none", "physical", "mixed")
 EST_BYTES_PER_PIXEL = 4.0
 DISK_MARGIN_BYTES = 64 << 20
 
-# Presets of whole datasets: flags they set (explicit arguments override them).
-DATA_PRESETS: dict[str, dict] = {
-    # The paper's dataset (section IV, "Simulation"): ~2,000 clean and ~1,000 occluded training frames in
-    # episodes of 150 frames (14 clean + 7 occluded = 2,100 + 1,050), plus a validation and a held-out test
-    # split from their own seed streams (3 and 6 episodes, a third of them occluded).
-    "paper-data": dict(
-        episodes=21, frames=150, occluders="mixed", objects=("pencil",), val_episodes=3, test_episodes=6
-    ),
-}
-
 
 def episode_seed(seed: int, split: str, index: int) -> int:
     """Simulator seed (int in [0, 2**63)) of episode `index` of `split`, for the dataset seed `seed`."""
