@@ -310,6 +310,7 @@ def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str)
         "score_mean": float(np.mean([o.score for log in logs for o in log])),
         "recovered": int(sum(o.note == "recovered" for log in logs for o in log)),
         "recovery_failed": int(sum("recovery failed" in o.note for log in logs for o in log)),
+        "kept_previous": int(sum("kept the previous pose" in o.note for log in logs for o in log)),
         "register_success": None,
         "register_adds_cm": None,
         "register_ms": None,
@@ -356,7 +357,8 @@ def sequential(
         whose position passed 5 cm or geodesic angle 45 deg), diverged_at (list, None = never),
         diverged_share_axis (the same with the long-axis angle), diverged_frames_share (frames with position
         > 5 cm or long-axis angle > 45 deg), lost_precision, lost_recall (status "lost" against those
-        frames; None without any), status_share, score_mean, recovered, recovery_failed, registrations,
+        frames; None without any), status_share, score_mean, recovered, recovery_failed, kept_previous
+        (refinements refused by the keep-previous rule or the jump guard), registrations,
         registration_ms_mean (every registration, first and recoveries), register_success (init "register":
         share of episodes whose first pose is within 10 % of the tool's diameter in ADD-S; else None),
         register_adds_cm, register_ms (the first registrations), curve_pos_cm, curve_ang_deg, curve_axis_deg
