@@ -21,6 +21,11 @@ tolerance (position error <= 2 cm and long-axis angle <= 20 deg). The status thr
 >= `ok` is "ok", < `lost` is "lost", "uncertain" between. Both are stored beside the checkpoint's config.json
 as `tracking.json` (`save_calibration`); a checkpoint without one falls back to `DEFAULT_CALIBRATION` with a
 `CalibrationWarning`.
+
+Haptic consistency (`hand_max_cm`): the tool is held, so an estimate whose centre lies farther from the
+fingertips' centroid (camera frame, through the hand-eye transform) than the tool's centre ever was on the
+calibration episodes, plus the lost tolerance, has left the hand: "lost" whatever its score (the tracker
+checks it where it knows the hand: T_cam_palm and a haptic record). Otherwise the score's thresholds decide.
 """
 
 from __future__ import annotations
@@ -61,6 +66,8 @@ class Calibration:
         palm_axis: the grasp prior, the tool's long axis in the palm frame (unit 3-vector, the mean over the
             calibration episodes, kept only where >= 95 % of their frames agree with it in sign): fixes the
             axis sign of a first registration; None = no prior (registration compares colours instead).
+        hand_max_cm: an estimate whose centre is farther than this (cm) from the fingertips' centroid is
+            "lost" whatever its score (see the module docstring); None = off.
         source: where it was read from ("default" for DEFAULT_CALIBRATION); not saved.
     """
 
@@ -71,6 +78,7 @@ class Calibration:
     features: list[str] = field(default_factory=lambda: list(FEATURES))
     info: dict = field(default_factory=dict)
     palm_axis: list[float] | None = None
+    hand_max_cm: float | None = None
     source: str = "default"
 
     def __post_init__(self) -> None:
@@ -87,6 +95,10 @@ class Calibration:
             if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-6:
                 raise InputError(f"calibration palm_axis: expected a non-zero 3-vector, got {self.palm_axis}")
             self.palm_axis = (a / np.linalg.norm(a)).tolist()
+        if self.hand_max_cm is not None and not (np.isfinite(self.hand_max_cm) and self.hand_max_cm > 0):
+            raise InputError(
+                f"calibration hand_max_cm: expected a positive number or null, got {self.hand_max_cm}"
+            )
 
     def score(self, feats: np.ndarray) -> np.ndarray:
         """Scores in [0, 1] of N,len(FEATURES) features (or one vector). No depth agreement anywhere on the
@@ -97,8 +109,11 @@ class Calibration:
         s = 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
         return np.where(f[..., FEATURES.index("sil_fit")] > 0, s, 0.0)
 
-    def status(self, score: float) -> str:
-        """ "ok", "uncertain" or "lost" for a score."""
+    def status(self, score: float, hand_cm: float | None = None) -> str:
+        """ "ok", "uncertain" or "lost" for a score, and the estimate's distance from the fingertips' centroid
+        (cm; None = unknown: the score alone decides)."""
+        if hand_cm is not None and self.hand_max_cm is not None and hand_cm > self.hand_max_cm:
+            return "lost"
         if score >= self.ok:
             return "ok"
         return "lost" if score < self.lost else "uncertain"
@@ -144,7 +159,7 @@ def load_calibration(run_dir: str | Path | None) -> Calibration:
         d = json.loads(path.read_text())
         if d.get("format") != "kinefuse-tracking-calibration":
             raise ValueError("not a kinefuse tracking calibration")
-        keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis")
+        keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis", "hand_max_cm")
         return Calibration(**{k: d[k] for k in keys if k in d}, source=str(path))
     except (OSError, ValueError, TypeError, KeyError) as e:
         raise InputError(f"{path}: unreadable tracking calibration ({e})") from e
@@ -238,3 +253,12 @@ def auroc(score_pos: np.ndarray, score_neg: np.ndarray) -> float:
         idx = allv == v
         ranks[idx] = ranks[idx].mean()
     return float((ranks[: len(a)].sum() - len(a) * (len(a) + 1) / 2) / (len(a) * len(b)))
+
+
+def hand_distance_cm(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray, T_cam_obj: np.ndarray) -> float:
+    """Distance (cm) of an estimate's centre from the fingertips' centroid in the camera frame (the centre
+    prior of the registration, `kinefuse.track.register.fingertip_prior`)."""
+    from kinefuse.track.register import fingertip_prior
+
+    centre, _ = fingertip_prior(hand, joint_pos, T_cam_palm)
+    return float(np.linalg.norm(np.asarray(T_cam_obj)[:3, 3] - centre) * 100.0)
