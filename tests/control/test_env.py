@@ -163,3 +163,15 @@ def test_two_fingers_holding_costs_reward():
     _, r_four, *_ = f.step(np.zeros(16))
     f.close()
     assert r_four - r_two == pytest.approx(E.GRASP_WARN_PENALTY, abs=1e-6)
+
+
+def test_a_target_not_reached_in_time_is_replaced_without_a_success():
+    e = ToolTipReorientEnv("gt", max_steps=E.TARGET_TIMEOUT_STEPS + 5)
+    e.reset(seed=0)
+    first = e.target_tip.copy()
+    for _ in range(E.TARGET_TIMEOUT_STEPS):
+        _, _, terminated, _, info = e.step(np.zeros(16))  # the hand holds still: the target is never reached
+        assert not terminated
+    assert info["successes"] == 0 and info["target_timeouts"] == 1
+    assert not np.array_equal(first, e.target_tip)
+    e.close()

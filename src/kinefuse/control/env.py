@@ -16,11 +16,16 @@ Episode (docs/manipulation.md):
   the physics. The grasp holds while at least GRASP_MIN_FINGERS fingertips are within GRASP_REACH_M of the
   tool's surface; otherwise the guide lets go and the tool falls. When the fingertips move apart
   from the grasp (fit residual above SLIP_M) the grasp slips: it is re-taken where the tool is.
-- target: a tool pose that is reachable by construction. From the current state, a copy of the simulation
-  moves the finger targets by a random offset (uniform +-TARGET_JOINT_OFFSET_RAD per joint) over
-  TARGET_MOVE_STEPS control steps and holds TARGET_HOLD_STEPS; the tool pose it ends in is the target, kept
-  when the tool is still held and the pose is at least TARGET_MIN_TIP_M or TARGET_MIN_ANGLE_DEG away from the
-  current one (else another draw; TARGET_TRIES in all, then the farthest held one).
+- target: a tool pose that is reachable by construction, drawn by kinematics (no simulated probe): a random
+  rigid motion of the tool (a turn of 9-TARGET_MAX_DEG deg about an axis across the tool's, a shift up to
+  TARGET_MAX_MOVE_M), kept when it is at least TARGET_MIN_TIP_M or TARGET_MIN_ANGLE_DEG away from the current
+  pose, within TARGET_MAX_SHIFT_M of where the tool settled, the fingers can carry the grasped fingertips
+  along with it (damped least-squares IK within the joint limits, error <= TARGET_MAX_RESIDUAL_M) and no
+  finger link or the palm would cut into the tool there (mj_collision); TARGET_TRIES draws, else back to the
+  settled pose. `target_q` keeps the finger posture that reaches it; `info["target_fallbacks"]` counts the
+  draws that found nothing. A target not reached within TARGET_TIMEOUT_STEPS is replaced by a new draw
+  (no success; `info["target_timeouts"]` counts them), so one unreachable target does not end an episode's
+  use.
 - success: the tip within SUCCESS_TIP_M (2 cm) and the tool axis within SUCCESS_ANGLE_DEG (15 deg) of the
   target, both from the true pose; then a new target is drawn. `info["successes"]` counts them.
 - end: truncated after max_steps (300) control steps; terminated when the tool is lost (centre farther than
@@ -33,7 +38,9 @@ Episode (docs/manipulation.md):
   tip and axis, and the tip and axis errors. Only the tool pose depends on the pose source
   (`kinefuse.control.pose_sources`: ground truth, ground truth plus noise, or a tracker).
 - reward: progress of the tip distance (per cm) and of the axis angle (per 10 deg) toward the target,
-  SUCCESS_BONUS per success, DROP_PENALTY when the tool is lost, a small action cost.
+  SUCCESS_BONUS per success, DROP_PENALTY when the tool is lost, GRASP_WARN_PENALTY per step on which only
+  GRASP_MIN_FINGERS fingertips hold it (one more off and it falls), a small action cost.
+- privileged=True appends the true pose's block to the observation, for an asymmetric actor-critic.
 """
 
 from __future__ import annotations
@@ -59,6 +66,7 @@ TARGET_JOINT_OFFSET_RAD = 0.35
 TARGET_MIN_TIP_M = 0.025
 TARGET_MIN_ANGLE_DEG = 18.0
 TARGET_TRIES = 128
+TARGET_TIMEOUT_STEPS = 60  # (control steps, 2 s) a target not reached by then is replaced (no success)
 TARGET_MAX_DEG = 40.0  # (deg) largest rotation of a drawn target
 TARGET_MAX_MOVE_M = 0.02  # (m) largest translation of a drawn target
 TARGET_MAX_RESIDUAL_M = 0.005  # (m) fingertip IK error allowed for a target (half of SLIP_M)
@@ -363,6 +371,18 @@ class ToolTipReorientEnv(gym.Env):
                 return True
         return False
 
+    def _target_score(self, T_world_tool: np.ndarray, tip0: np.ndarray, axis0: np.ndarray) -> float:
+        """How far a tool pose is from (tip0, axis0) in units of the target's minimum distance (>= 1: far
+        enough), and inf when its centre leaves TARGET_MAX_SHIFT_M around where the tool settled."""
+        T = self._T_palm_world @ T_world_tool
+        if np.linalg.norm(T[:3, 3] - self._p_settled_palm) > TARGET_MAX_SHIFT_M:
+            return -np.inf
+        tip, axis = self.tip_and_axis(T)
+        return max(
+            float(np.linalg.norm(tip - tip0)) / TARGET_MIN_TIP_M,
+            _angle_deg(axis, axis0) / TARGET_MIN_ANGLE_DEG,
+        )
+
     def _draw_target(self) -> None:
         """A reachable target (module docstring), drawn from self.np_random: a random rigid motion of the
         grasped tool whose fingertip motion the fingers can follow (IK within the joint limits), by kinematics
@@ -383,20 +403,19 @@ class ToolTipReorientEnv(gym.Env):
             dR = Rotation.from_rotvec(rv).as_matrix()
             T_world = np.eye(4)
             T_world[:3, :3], T_world[:3, 3] = dR @ R, p + dp
-            T = self._T_palm_world @ T_world
-            if np.linalg.norm(T[:3, 3] - self._p_settled_palm) > TARGET_MAX_SHIFT_M:
-                continue
-            tip, axis = self.tip_and_axis(T)
-            score = max(
-                float(np.linalg.norm(tip - tip0)) / TARGET_MIN_TIP_M,
-                _angle_deg(axis, axis0) / TARGET_MIN_ANGLE_DEG,
-            )
-            if score < 1.0:
-                continue
-            far_enough = far_enough or (tip, axis, self.data.qpos[sc.joint_qpos].copy())
+            if self._target_score(T_world, tip0, axis0) < 1.0:
+                continue  # the asked motion is too small (or leaves the hand): no IK for it
             kin.qpos[:] = self.data.qpos
-            if self._finger_ik(kin, (tips0 - p) @ dR.T + p + dp) > TARGET_MAX_RESIDUAL_M:
-                continue  # the fingers cannot carry the tool there
+            self._finger_ik(kin, (tips0 - p) @ dR.T + p + dp)
+            # the target is where the grasp model takes the tool for the posture the IK reached
+            dR, t, resid = self._kabsch(self._tips_world(kin))
+            if resid > TARGET_MAX_RESIDUAL_M:
+                continue  # the fingers would not move the tool together: the grasp would slip
+            T_world[:3, :3], T_world[:3, 3] = dR @ R, dR @ p + t
+            if self._target_score(T_world, tip0, axis0) < 1.0:
+                continue  # what the fingers reach is too near
+            tip, axis = self.tip_and_axis(self._T_palm_world @ T_world)
+            far_enough = far_enough or (tip, axis, kin.qpos[sc.joint_qpos].copy())
             if self._blocked(kin, T_world):
                 continue  # a finger's link or the palm would be in the tool's way
             best = (tip, axis, kin.qpos[sc.joint_qpos].copy())
@@ -411,6 +430,7 @@ class ToolTipReorientEnv(gym.Env):
             # ... unless that is already near: then the first far-enough draw, reachable or not
         self.target_tip, self.target_axis, self.target_q = best
         self._prev_err = None
+        self._target_steps = 0
 
     def errors(self) -> tuple[float, float]:
         """(tip distance m, axis angle deg) of the true pose to the target."""
@@ -433,6 +453,7 @@ class ToolTipReorientEnv(gym.Env):
         self._q_settled = self.data.qpos[self.scene.joint_qpos].copy()
         self._steps = 0
         self.target_fallbacks = 0
+        self.target_timeouts = 0
         self._no_contact = 0
         self.successes = 0
         self._draw_target()
@@ -470,7 +491,10 @@ class ToolTipReorientEnv(gym.Env):
             self.successes += 1
         if lost:
             reward -= DROP_PENALTY
-        if success and not lost:
+        self._target_steps += 1
+        timed_out = self._target_steps >= TARGET_TIMEOUT_STEPS
+        if (success or timed_out) and not lost:
+            self.target_timeouts += int(timed_out and not success)
             self._draw_target()
         self._T_est = self.pose_source.estimate(self) if not lost else self._T_est
         truncated = self._steps >= self.max_steps and not lost
@@ -501,6 +525,7 @@ class ToolTipReorientEnv(gym.Env):
             else 0.0,
             "steps": self._steps,
             "target_fallbacks": self.target_fallbacks,
+            "target_timeouts": self.target_timeouts,
         }
 
     def _pose_block(self, T: np.ndarray) -> list[np.ndarray]:
