@@ -35,10 +35,11 @@ demo: setup
 test: setup
 	.venv/bin/ruff check src tests
 	.venv/bin/ruff format --check src tests
+	.venv/bin/lint-imports
 	@.venv/bin/pytest || { rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest: no tests collected'; else exit $$rc; fi; }
 
 lint: setup
-	.venv/bin/ruff check src tests && .venv/bin/ruff format --check src tests
+	.venv/bin/ruff check src tests && .venv/bin/ruff format --check src tests && .venv/bin/lint-imports
 
 format: setup
 	.venv/bin/ruff format src tests && .venv/bin/ruff check --fix src tests

@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from kinefuse.data import schema as S
+from kinefuse import schema as S
 
 
 def _rotation(rng: np.random.Generator) -> np.ndarray:

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
+from kinefuse import schema as S
 from kinefuse.data import io
-from kinefuse.data import schema as S
 from kinefuse.data.dataset import FrameDataset
 from kinefuse.data.haptics import haptic_tensors
 from kinefuse.errors import InputError

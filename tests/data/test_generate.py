@@ -10,10 +10,10 @@ import json
 import numpy as np
 import pytest
 
+from kinefuse import schema as S
 from kinefuse.cli.main import main
 from kinefuse.data import generate as G
 from kinefuse.data import io
-from kinefuse.data import schema as S
 from kinefuse.data.dataset import FrameDataset
 from kinefuse.data.haptics import haptic_tensors
 

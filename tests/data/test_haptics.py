@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from kinefuse import haptic_layout as L
+from kinefuse import schema as S
 from kinefuse.data import haptics as H
-from kinefuse.data import schema as S
 from kinefuse.errors import InputError
 
 

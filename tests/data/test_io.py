@@ -9,8 +9,8 @@ import h5py
 import numpy as np
 import pytest
 
+from kinefuse import schema as S
 from kinefuse.data import io
-from kinefuse.data import schema as S
 from kinefuse.errors import InputError
 
 

@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from kinefuse import schema as S
 from kinefuse.cli.main import main
 from kinefuse.data import io, ros
-from kinefuse.data import schema as S
 from kinefuse.errors import InputError
 
 ROUND_TRIP_KEYS = (S.RGB, S.DEPTH, S.K, S.JOINT_POS, S.JOINT_VEL, S.CONTACT, S.FORCE, S.FT_AVAILABLE)

@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
+from kinefuse import schema as S
 from kinefuse.cli.main import main
 from kinefuse.data import io
-from kinefuse.data import schema as S
 from kinefuse.data.show import axes_pixels, resolve_episode, show_episode
 from kinefuse.data.stats import dataset_stats, rotation_range_deg, translation_range_cm
 

@@ -7,6 +7,7 @@ from kinefuse.cli.main import main
 from kinefuse.data.dataset import FrameDataset
 from kinefuse.errors import InputError
 from kinefuse.eval import evaluate as ev
+from kinefuse.models.checkpoint import load_run
 from kinefuse.objects import get_tool
 
 
@@ -44,12 +45,13 @@ def test_the_tracker_and_the_evaluation_take_identical_steps(tiny_data, tiny_run
     """Issue 17: the sequential evaluation, a Tracker driven as a robot program drives it, and the per-frame
     evaluation's step chained open loop give the same poses, bit for bit, on the same occluded frames (one
     step function, `kinefuse.track.step.refine_step`, with the keep-previous rule and the 5 cm jump guard)."""
-    from kinefuse.eval.sequential import occluded_frames, track_sequence
+    from kinefuse.data.augment import occluded_frames
+    from kinefuse.eval.sequential import track_sequence
     from kinefuse.track.confidence import DEFAULT_CALIBRATION
     from kinefuse.track.offline import record_of
     from kinefuse.track.tracker import Tracker
 
-    model, config = ev.load_run(tiny_run)
+    model, config = load_run(tiny_run)
     tool = get_tool(config["tool"])
     ep = FrameDataset(tiny_data, split="test").episodes[0]
     frames = list(occluded_frames(ev.episode_frames(ep["path"]), 0.5, ev.EVAL_SEED, 0))
@@ -149,7 +151,7 @@ def test_bad_evaluate_input(tiny_data, tmp_path, capsys):
 
 
 def test_components_separate_the_rotation_and_translation_of_one_refinement(tiny_data, tiny_run, capsys):
-    model, config = ev.load_run(tiny_run)
+    model, config = load_run(tiny_run)
     tool = get_tool(config["tool"])
     res = ev.perframe_components(model, FrameDataset(tiny_data, split="val"), tool, n_frames=3)
     assert set(res) == {

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from kinefuse.eval.sequential import occluded_frames, track_sequence
+from kinefuse.data.augment import occluded_frames
+from kinefuse.eval.sequential import track_sequence
 
 PTS = np.random.default_rng(0).uniform(-0.05, 0.05, (200, 3))
 

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from kinefuse.data import schema as S
+from kinefuse import schema as S
 from kinefuse.geometry import geodesic_angle
 from kinefuse.hand import load_hand
 from kinefuse.sim import EpisodeConfig, simulate_episode

@@ -10,7 +10,7 @@ import pytest
 from kinefuse.cli.main import main
 from kinefuse.data.io import read_episode
 from kinefuse.errors import InputError
-from kinefuse.eval.metrics import angular_error_deg, position_error_cm
+from kinefuse.geometry.metrics import angular_error_deg, position_error_cm
 from kinefuse.objects import get_tool
 from kinefuse.track import apriltag as A
 

@@ -7,10 +7,9 @@ import warnings
 import numpy as np
 import pytest
 
-from kinefuse.data.dataset import FrameDataset
+from kinefuse.data.dataset import FrameDataset, episode_frames
 from kinefuse.errors import InputError
-from kinefuse.eval.evaluate import episode_frames
-from kinefuse.eval.metrics import axis_error_deg, position_error_cm
+from kinefuse.geometry.metrics import axis_error_deg, position_error_cm
 from kinefuse.track.confidence import (
     CALIBRATION_FILE,
     DEFAULT_CALIBRATION,
@@ -47,7 +46,7 @@ def sim_frames():
 @pytest.fixture(scope="module")
 def shipped():
     """The shipped V-only checkpoint with its calibration (or the default one, while none is shipped)."""
-    from kinefuse.eval.evaluate import load_run
+    from kinefuse.models.checkpoint import load_run
     from kinefuse.track.pretrained import pretrained
 
     run = pretrained("vonly-cpu")

@@ -5,7 +5,7 @@ training tensor of the same frames (`FrameDataset`): two assemblies of the one l
 import numpy as np
 import pytest
 
-from kinefuse.data import schema as S
+from kinefuse import schema as S
 from kinefuse.data.dataset import FrameDataset
 from kinefuse.data.io import read_episode
 from kinefuse.models import make_model

@@ -1,8 +1,7 @@
 import numpy as np
 import pytest
 
-from kinefuse.data.dataset import FrameDataset
-from kinefuse.eval.evaluate import episode_frames
+from kinefuse.data.dataset import FrameDataset, episode_frames
 from kinefuse.track.inputs import HapticRecord, HapticStreamWarning, TrackerInputError
 from kinefuse.track.tracker import Tracker
 

@@ -4,9 +4,8 @@ behind the camera refused at reset, and a refused frame that changes nothing (is
 import numpy as np
 import pytest
 
-from kinefuse.data.dataset import FrameDataset
+from kinefuse.data.dataset import FrameDataset, episode_frames
 from kinefuse.errors import InputError
-from kinefuse.eval.evaluate import episode_frames
 from kinefuse.track.inputs import HapticRecord, TrackerInputError, check_K
 from kinefuse.track.tracker import Tracker
 

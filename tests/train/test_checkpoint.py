@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from kinefuse.errors import InputError
+from kinefuse.models import checkpoint as mck
 from kinefuse.train import checkpoint as ck
 
 
@@ -13,10 +14,10 @@ def test_model_round_trip_and_config(tmp_path):
     ck.save_model(tmp_path, m, {"encoder": "kinefuse"})
     m2 = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.LayerNorm(4))
     m2.register_buffer("stats", torch.zeros(3))
-    ck.load_weights(tmp_path, m2)
+    mck.load_weights(tmp_path, m2)
     for a, b in zip(m.state_dict().values(), m2.state_dict().values(), strict=True):
         assert torch.equal(a, b)
-    assert ck.load_config(tmp_path)["encoder"] == "kinefuse"
+    assert mck.load_config(tmp_path)["encoder"] == "kinefuse"
     assert not list(tmp_path.glob("*.tmp"))
 
 
@@ -43,5 +44,5 @@ def test_train_state_loads_with_weights_only_and_checks_pointer(tmp_path):
 
 def test_missing_run_folder_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="not a run folder"):
-        ck.load_config(tmp_path)
+        mck.load_config(tmp_path)
     assert ck.load_train_state(tmp_path) is None

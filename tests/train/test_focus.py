@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from kinefuse.data.dataset import FrameDataset
-from kinefuse.eval.evaluate import load_run
 from kinefuse.hand import load_hand
+from kinefuse.models.checkpoint import load_run
 from kinefuse.objects import get_tool
 from kinefuse.track.pretrained import pretrained
 from kinefuse.train.losses import mask_iou

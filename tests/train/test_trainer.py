@@ -8,8 +8,8 @@ from kinefuse.cli.main import main
 from kinefuse.errors import InputError
 from kinefuse.hand import load_hand
 from kinefuse.models import make_model
+from kinefuse.models.checkpoint import MODEL_FILE, load_config
 from kinefuse.objects import get_tool
-from kinefuse.train.checkpoint import MODEL_FILE, load_config
 from kinefuse.train.losses import LossConfig, SurfaceSDF, total_loss
 from kinefuse.train.pairs import PairConfig, PairDataset, collate
 from kinefuse.train.trainer import TrainConfig, surface_samples, train

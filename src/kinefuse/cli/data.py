@@ -88,11 +88,16 @@ def run(args: argparse.Namespace) -> int:
             json.dump({"ok": True, "counts": c}, sys.stdout, indent=2)
             sys.stdout.write("\n")
     elif args.data_command == "export":
-        from kinefuse.data.ros import export_episode
+        if args.tag_plate is None:
+            from kinefuse.data.ros import export_episode
 
-        out = export_episode(
-            args.dir, args.episode, args.out, args.format, args.depth_encoding, args.tag_plate
-        )
+            out = export_episode(args.dir, args.episode, args.out, args.format, args.depth_encoding)
+        else:
+            from kinefuse.track.apriltag import export_episode_with_plate
+
+            out = export_episode_with_plate(
+                args.dir, args.episode, args.out, args.format, args.depth_encoding, args.tag_plate
+            )
         print(f"wrote {out}", file=sys.stderr)
     elif args.data_command == "index":
         m = io.write_manifest(args.dir)

@@ -71,7 +71,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.errors import InputError
-    from kinefuse.eval.evaluate import load_run, perframe, perframe_components, sequential
+    from kinefuse.eval.evaluate import perframe, perframe_components, sequential
+    from kinefuse.models.checkpoint import load_run
     from kinefuse.objects import get_tool
 
     ratios = _ratios(args.occlusion)

@@ -36,7 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from kinefuse.data.io import check_output_dir
-    from kinefuse.eval.experiment import run_experiment
+    from kinefuse.experiment.pipeline import run_experiment
 
     check_output_dir(args.out)
     encoders = tuple(e for e in args.encoders.split(",") if e)

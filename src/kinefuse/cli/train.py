@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         pairs=_pair_config(args),
     )
     if args.resume:
-        from kinefuse.train.checkpoint import load_config
+        from kinefuse.models.checkpoint import load_config
 
         try:
             saved = TrainConfig.from_dict(load_config(args.out)["train"])

@@ -1,4 +1,5 @@
-"""Episode data: schema, HDF5 files and manifest, haptic tensors, torch datasets, generation.
+"""Episode data: HDF5 files and manifest (names in `kinefuse.schema`), haptic tensors, torch datasets,
+generation, augmentation.
 
 See docs/dataset.md.
 """

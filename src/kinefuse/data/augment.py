@@ -12,11 +12,14 @@ paper's sensor-failure case).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
 from kinefuse.haptic_layout import CH_FORCE, CH_FT_AVAILABLE
+
+EVAL_SEED = 0  # evaluation hypotheses and occlusion masks: the same for every model
 
 
 def object_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -143,3 +146,13 @@ def rgbd_noise(
     valid = depth_m > 0
     d = depth_m + np.where(valid, rng.normal(0.0, depth_std_m, depth_m.shape), 0.0)
     return noisy, np.where(valid, np.maximum(d, 0.0), 0.0).astype(np.float32)
+
+
+def occluded_frames(frames: Iterable[dict], ratio: float, seed: int, episode: int) -> Iterable[dict]:
+    """Yield frames with the evaluation occlusion of `ratio` applied to rgb and depth (using the GT mask)."""
+    for t, frame in enumerate(frames):
+        if ratio > 0:
+            rng = eval_occlusion_rng(seed, episode, t, ratio)
+            rgb, depth, _ = occlude_frame(frame["rgb"], frame["depth"], frame["mask"], ratio, rng)
+            frame = {**frame, "rgb": rgb, "depth": depth}
+        yield frame

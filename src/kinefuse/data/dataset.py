@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from kinefuse import schema as S
 from kinefuse.data import io
-from kinefuse.data import schema as S
-from kinefuse.data.haptics import haptic_tensor
+from kinefuse.data.haptics import haptic_tensor, haptic_tensors
 from kinefuse.errors import InputError
 from kinefuse.haptic_layout import TAU
 
@@ -179,3 +179,20 @@ def _records(src: Path) -> list[dict]:
             }
         ]
     raise InputError(f"{src}: no such dataset folder or episode file")
+
+
+def episode_frames(path: Path, tau: int = TAU):
+    """Frames of one episode file as numpy dicts (rgb, depth, mask, K, T_cam_obj, haptics), read lazily."""
+    with io.EpisodeReader(path) as r:
+        low = r.lowdim()
+        haptics = haptic_tensors(low, tau=tau)
+        for t in range(r.n_frames):
+            yield {
+                "rgb": r.image(S.RGB, t),
+                "depth": r.image(S.DEPTH, t),
+                "mask": r.image(S.MASK, t),
+                "K": r.K,
+                "T_cam_obj": low[S.T_CAM_OBJ][t],
+                "haptics": haptics[t],
+                "frame": t,
+            }

@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from kinefuse import schema as S
 from kinefuse.data import io
-from kinefuse.data import schema as S
 from kinefuse.errors import InputError
 
 SPLIT_STREAMS = {"train": 0, "val": 1, "test": 2}

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinefuse.data import schema as S
+from kinefuse import schema as S
 from kinefuse.errors import InputError
 from kinefuse.haptic_layout import TAU, stack_channels
 

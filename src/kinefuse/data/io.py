@@ -5,7 +5,7 @@ lists), are fsync'ed, and the file is renamed over the destination with `os.repl
 write therefore never leaves a file under the real name; at worst a `.NAME.tmp-*` file remains, which
 `kinefuse generate --resume` removes.
 
-Layout of an episode file (docs/dataset.md): every array of `kinefuse.data.schema.ARRAY_SPECS` is a dataset
+Layout of an episode file (docs/dataset.md): every array of `kinefuse.schema.ARRAY_SPECS` is a dataset
 at the root; image stacks are chunked one frame per chunk and compressed (LZF) so that one
 frame can be read without touching the others; the small per-frame arrays are stored contiguous.
 Attributes sit on the root group.
@@ -26,7 +26,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from kinefuse.data import schema as S
+from kinefuse import schema as S
 from kinefuse.errors import InputError
 
 MANIFEST_NAME = "manifest.json"
@@ -139,7 +139,7 @@ def write_episode(path: str | os.PathLike, arrays: dict[str, np.ndarray], attrs:
 
     Args:
         path: destination, conventionally `<split>_<index:05d>.h5`.
-        arrays: the arrays of `kinefuse.data.schema.ARRAY_SPECS` (cast to the spec dtypes on write).
+        arrays: the arrays of `kinefuse.schema.ARRAY_SPECS` (cast to the spec dtypes on write).
         attrs: the attributes of `schema.REQUIRED_ATTRS` (and optionally `schema.OPTIONAL_ATTRS`).
 
     Raises:

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from kinefuse.data import schema as S
+from kinefuse import schema as S
 from kinefuse.errors import InputError
 
 # ---- topic map ---------------------------------------------------------------------------------------------
@@ -756,33 +756,13 @@ def export_episode(
     out: str | os.PathLike,
     fmt: str = "mcap",
     depth_encoding: str = "32FC1",
-    tag_plate: str | os.PathLike | None = None,
 ) -> Path:
     """`kinefuse data export`: one episode of a dataset folder (or an episode file) as a ROS 2 recording.
 
-    `tag_plate`: "auto" (a 40 mm tag36h11 plate beyond the tool's back end, facing the camera at frame 0) or
-    a plate file (`kinefuse.track.apriltag`): the plate is drawn into every frame at the true pose and its
-    description written beside the output (FILE.tag.json, or tag.json in a rosbag2 folder), ready for
-    `kinefuse track --tag`.
+    With an AprilTag plate drawn in (`--tag-plate`): `kinefuse.track.apriltag.export_episode_with_plate`.
     """
     from kinefuse.data.io import read_episode
     from kinefuse.data.show import resolve_episode
 
-    arrays, attrs = read_episode(resolve_episode(root, episode))
-    plate = None
-    if tag_plate is not None:
-        from kinefuse.objects import get_tool
-        from kinefuse.track import apriltag
-
-        if str(tag_plate) == "auto":
-            tool = get_tool(attrs[S.ATTR_OBJECT_NAME])
-            plate = apriltag.plate_behind_tool(tool, arrays[S.T_CAM_OBJ][0])
-        else:
-            plate = apriltag.load_plate(tag_plate, "--tag-plate")
-        arrays = apriltag.render_episode_plate(arrays, plate)
-    out = write_recording(arrays, out, fmt=fmt, depth_encoding=depth_encoding)
-    if plate is not None:
-        from kinefuse.track.apriltag import save_plate
-
-        save_plate(plate, out / "tag.json" if fmt == "rosbag2" else out.with_suffix(".tag.json"))
-    return out
+    arrays, _ = read_episode(resolve_episode(root, episode))
+    return write_recording(arrays, out, fmt=fmt, depth_encoding=depth_encoding)

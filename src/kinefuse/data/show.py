@@ -12,14 +12,48 @@ import json
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 
+from kinefuse import schema as S
 from kinefuse.data import io
-from kinefuse.data import schema as S
 from kinefuse.errors import InputError
+from kinefuse.geometry.camera import project
 
 AXIS_LENGTH_M = 0.04  # (m) length of the drawn tool axes
 AXIS_COLOURS_RGB = ((230, 40, 40), (40, 200, 40), (40, 90, 255))  # x, y, z
+
+
+AXIS_LEN_M = 0.03  # (m) length of the drawn object axes
+COLOURS = {"truth": (255, 255, 255), "vonly": (255, 80, 80), "kinefuse": (60, 220, 60)}
+
+
+def draw_pose(
+    img: np.ndarray, K: np.ndarray, T_cam_obj: np.ndarray, tool, colour, thickness: int = 1
+) -> None:
+    """Draw the tool's silhouette contour and its x/y/z axes at T_cam_obj onto img (HxWx3 uint8, in place)."""
+    mesh = tool.mesh
+    v = np.asarray(mesh.vertices) @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3]
+    if np.any(v[:, 2] <= 1e-3):
+        return
+    uv = np.asarray(project(K, v))
+    sil = np.zeros(img.shape[:2], np.uint8)
+    tris = np.round(uv[np.asarray(mesh.faces)] * 4).astype(np.int32)  # 2 bits of sub-pixel precision
+    cv2.fillPoly(sil, list(tris), 1, lineType=cv2.LINE_8, shift=2)
+    contours, _ = cv2.findContours(sil, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(img, contours, -1, colour, thickness, cv2.LINE_AA)
+    axes = np.array([[0, 0, 0], [AXIS_LEN_M, 0, 0], [0, AXIS_LEN_M, 0], [0, 0, AXIS_LEN_M]])
+    a = np.asarray(project(K, axes @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3]))
+    o = tuple(int(x) for x in np.round(a[0]))
+    for k, c in zip(range(1, 4), ((0, 0, 255), (0, 255, 0), (255, 0, 0)), strict=True):
+        cv2.line(
+            img,
+            o,
+            tuple(int(x) for x in np.round(a[k])),
+            c if colour != COLOURS["truth"] else colour,
+            1,
+            cv2.LINE_AA,
+        )
 
 
 def resolve_episode(root: str | os.PathLike, episode: str | int | None, verify: bool = True) -> Path:

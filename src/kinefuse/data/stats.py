@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kinefuse import schema as S
 from kinefuse.data import io
-from kinefuse.data import schema as S
 
 VIS_BINS = np.linspace(0.0, 1.0, 11)  # visible-fraction histogram edges
 

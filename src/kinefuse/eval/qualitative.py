@@ -6,41 +6,9 @@ from __future__ import annotations
 from itertools import islice
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-from kinefuse.geometry.camera import project
-
-AXIS_LEN_M = 0.03  # (m) length of the drawn object axes
-COLOURS = {"truth": (255, 255, 255), "vonly": (255, 80, 80), "kinefuse": (60, 220, 60)}
-
-
-def draw_pose(
-    img: np.ndarray, K: np.ndarray, T_cam_obj: np.ndarray, tool, colour, thickness: int = 1
-) -> None:
-    """Draw the tool's silhouette contour and its x/y/z axes at T_cam_obj onto img (HxWx3 uint8, in place)."""
-    mesh = tool.mesh
-    v = np.asarray(mesh.vertices) @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3]
-    if np.any(v[:, 2] <= 1e-3):
-        return
-    uv = np.asarray(project(K, v))
-    sil = np.zeros(img.shape[:2], np.uint8)
-    tris = np.round(uv[np.asarray(mesh.faces)] * 4).astype(np.int32)  # 2 bits of sub-pixel precision
-    cv2.fillPoly(sil, list(tris), 1, lineType=cv2.LINE_8, shift=2)
-    contours, _ = cv2.findContours(sil, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    cv2.drawContours(img, contours, -1, colour, thickness, cv2.LINE_AA)
-    axes = np.array([[0, 0, 0], [AXIS_LEN_M, 0, 0], [0, AXIS_LEN_M, 0], [0, 0, AXIS_LEN_M]])
-    a = np.asarray(project(K, axes @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3]))
-    o = tuple(int(x) for x in np.round(a[0]))
-    for k, c in zip(range(1, 4), ((0, 0, 255), (0, 255, 0), (255, 0, 0)), strict=True):
-        cv2.line(
-            img,
-            o,
-            tuple(int(x) for x in np.round(a[k])),
-            c if colour != COLOURS["truth"] else colour,
-            1,
-            cv2.LINE_AA,
-        )
+from kinefuse.data.show import COLOURS, draw_pose
 
 
 def qualitative_strips(
@@ -60,9 +28,11 @@ def qualitative_strips(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from kinefuse.data.dataset import FrameDataset
-    from kinefuse.eval.evaluate import EVAL_SEED, _step_fn, episode_frames, load_run
-    from kinefuse.eval.sequential import occluded_frames, track_sequence
+    from kinefuse.data.augment import EVAL_SEED, occluded_frames
+    from kinefuse.data.dataset import FrameDataset, episode_frames
+    from kinefuse.eval.evaluate import _step_fn
+    from kinefuse.eval.sequential import track_sequence
+    from kinefuse.models.checkpoint import load_run
     from kinefuse.objects import get_tool
 
     test = FrameDataset(data, split="test")

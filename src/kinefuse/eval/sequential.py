@@ -13,8 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinefuse.data.augment import eval_occlusion_rng, occlude_frame
-from kinefuse.eval.metrics import (
+from kinefuse.geometry.metrics import (
     add_cm,
     adds_cm,
     angular_error_deg,
@@ -51,16 +50,6 @@ class SequenceResult:
     diverged_at: int | None
     axis_deg: np.ndarray | None = None
     roll_deg: np.ndarray | None = None
-
-
-def occluded_frames(frames: Iterable[dict], ratio: float, seed: int, episode: int) -> Iterable[dict]:
-    """Yield frames with the evaluation occlusion of `ratio` applied to rgb and depth (using the GT mask)."""
-    for t, frame in enumerate(frames):
-        if ratio > 0:
-            rng = eval_occlusion_rng(seed, episode, t, ratio)
-            rgb, depth, _ = occlude_frame(frame["rgb"], frame["depth"], frame["mask"], ratio, rng)
-            frame = {**frame, "rgb": rgb, "depth": depth}
-        yield frame
 
 
 def track_sequence(

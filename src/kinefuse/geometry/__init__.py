@@ -1,7 +1,7 @@
 """Geometry: rotations (6D, SO(3), wxyz quaternions), SE(3) poses, pinhole camera and crop windows.
 
 Batched torch on any leading dims; numpy in -> numpy out. Poses are 4x4 `T_a_b` (frame b in frame a), SI
-units, OpenCV camera axes; see docs/architecture.md and DESIGN.md.
+units, OpenCV camera axes; see docs/architecture.md, "Conventions".
 """
 
 from kinefuse.geometry.camera import (

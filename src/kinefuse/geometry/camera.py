@@ -1,6 +1,6 @@
 """Pinhole camera: projection, back-projection, crop windows, and MuJoCo camera conversion.
 
-Conventions (DESIGN.md):
+Conventions (docs/architecture.md, "Conventions"):
 - Camera axes are OpenCV: x right, y down, z forward. MuJoCo cameras look along -z with y up; this module is
   the ONE place that converts (`R_CV_FROM_MJCAM`, `T_world_cam_from_mujoco`).
 - Pixel coordinates are OpenCV's: integer (u, v) is the CENTRE of pixel (column u, row v); an image W px wide

@@ -1,7 +1,7 @@
 """Rigid transforms T_a_b (4x4, frame b expressed in frame a) and the egocentric pose update.
 
 Batched torch on any leading dims (numpy in -> numpy out), float32/float64, differentiable. The egocentric
-update is FoundationPose's (Wen et al. 2024) and DESIGN.md's: t' = t + dt, R' = dR @ R, with dt and dR in
+update is FoundationPose's (Wen et al. 2024) and the paper's: t' = t + dt, R' = dR @ R, with dt and dR in
 camera-frame axes and the rotation about the object centre (not about the camera origin).
 """
 
@@ -101,7 +101,7 @@ def transform_points(T: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
 
 @array_io("T", "dt", "dR")
 def egocentric_update(T: torch.Tensor, dt: torch.Tensor, dR: torch.Tensor) -> torch.Tensor:
-    """Apply an egocentric update to `T_cam_obj`: t' = t + dt, R' = dR @ R (DESIGN.md; FoundationPose).
+    """Apply an egocentric update to `T_cam_obj`: t' = t + dt, R' = dR @ R (FoundationPose's).
 
     dt and dR are in camera-frame axes; the rotation is about the object centre, so it does not move t.
 

@@ -10,11 +10,14 @@ puts the vertices exactly where they are in the object frame: the body frame is 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from kinefuse.errors import InputError
-from kinefuse.objects.tool import Tool
+
+if TYPE_CHECKING:  # annotations only: Tool.add_to_spec calls this module, so no import back at run time
+    from kinefuse.objects.tool import Tool
 
 COLLISION_GROUP = 3  # MuJoCo geom group of the collision parts (hidden in the viewer by default)
 VISUAL_GROUP = 1  # geom group of the coloured visual meshes

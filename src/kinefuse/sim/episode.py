@@ -22,7 +22,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from kinefuse.data import schema as S
+from kinefuse import schema as S
 from kinefuse.errors import InputError
 from kinefuse.geometry import R_CV_FROM_MJCAM
 from kinefuse.sim import constants as C
@@ -164,18 +164,18 @@ def simulate_episode(
     J = hand.n_joints
     rgb_stack, depth_stack, mask_stack = _image_stacks(T, height, width, reuse_buffers)
     out = {
-        "rgb": rgb_stack,
-        "depth": depth_stack,
-        "mask": mask_stack,
-        "visible_fraction": np.zeros(T, np.float32),
-        "T_cam_obj": np.zeros((T, 4, 4)),
-        "joint_pos": np.zeros((T, J)),
-        "joint_vel": np.zeros((T, J)),
-        "contact": np.zeros((T, J), np.uint8),
-        "force": np.zeros((T, J, 3)),
-        "ft_available": np.zeros((T, J), np.uint8),
-        "timestamps": np.arange(T, dtype=np.float64) / float(config.fps),
-        "penetration_m": np.zeros(T, np.float32),
+        S.RGB: rgb_stack,
+        S.DEPTH: depth_stack,
+        S.MASK: mask_stack,
+        S.VISIBLE_FRACTION: np.zeros(T, np.float32),
+        S.T_CAM_OBJ: np.zeros((T, 4, 4)),
+        S.JOINT_POS: np.zeros((T, J)),
+        S.JOINT_VEL: np.zeros((T, J)),
+        S.CONTACT: np.zeros((T, J), np.uint8),
+        S.FORCE: np.zeros((T, J, 3)),
+        S.FT_AVAILABLE: np.zeros((T, J), np.uint8),
+        S.TIMESTAMPS: np.arange(T, dtype=np.float64) / float(config.fps),
+        S.PENETRATION_M: np.zeros(T, np.float32),
     }
     T_cam_palm = None
     dropped, drop_frame, no_contact = 0, -1, 0
@@ -190,26 +190,26 @@ def simulate_episode(
                     pen = max(pen, hand_tool_contacts(d, hand_mask, tool_mask)[0])
             mujoco.mj_forward(m, d)
             pen_now, n_contacts = hand_tool_contacts(d, hand_mask, tool_mask)
-            out["penetration_m"][k] = max(pen, pen_now)
+            out[S.PENETRATION_M][k] = max(pen, pen_now)
 
             T_cam_world = _inv(_T_world_cam(d, cam_id))
             if T_cam_palm is None:
                 T_cam_palm = T_cam_world @ scene.T_world_palm
-            out["T_cam_obj"][k] = T_cam_world @ _body_T(d, scene.tool_body)
+            out[S.T_CAM_OBJ][k] = T_cam_world @ _body_T(d, scene.tool_body)
 
-            frame = renderer.render(d, rgb_out=out["rgb"][k], mask_out=out["mask"][k])
-            out["visible_fraction"][k] = frame.visible_fraction
-            out["depth"][k] = (
+            frame = renderer.render(d, rgb_out=out[S.RGB][k], mask_out=out[S.MASK][k])
+            out[S.VISIBLE_FRACTION][k] = frame.visible_fraction
+            out[S.DEPTH][k] = (
                 apply_depth_model(frame.depth_m, scene.K, rng_depth) if config.depth_noise else frame.depth_m
             )
 
             h = reader.read(d)
-            out["joint_pos"][k] = h.joint_pos
-            out["joint_vel"][k] = h.joint_vel
-            out["contact"][k] = h.contact
+            out[S.JOINT_POS][k] = h.joint_pos
+            out[S.JOINT_VEL][k] = h.joint_vel
+            out[S.CONTACT][k] = h.contact
             noise = rng_force.normal(0.0, ft_sigma, size=(J, 3))
-            out["force"][k] = np.where(h.ft_available[:, None] > 0, h.force_N + noise, 0.0)
-            out["ft_available"][k] = h.ft_available
+            out[S.FORCE][k] = np.where(h.ft_available[:, None] > 0, h.force_N + noise, 0.0)
+            out[S.FT_AVAILABLE][k] = h.ft_available
 
             no_contact = no_contact + 1 if n_contacts == 0 else 0
             far = float(np.linalg.norm(d.xpos[scene.tool_body] - scene.T_world_tool0[:3, 3]))
@@ -219,11 +219,11 @@ def simulate_episode(
 
     if n_frames < T:
         out = {key: v[:n_frames] for key, v in out.items()}
-    for key in ("T_cam_obj", "joint_pos", "joint_vel", "force"):
+    for key in (S.T_CAM_OBJ, S.JOINT_POS, S.JOINT_VEL, S.FORCE):
         if not np.all(np.isfinite(out[key])):
             raise RuntimeError(f"simulate_episode: non-finite {key} (seed {seed}); the simulation diverged")
-    out["K"] = np.asarray(scene.K, dtype=np.float64)
-    out["T_cam_palm"] = T_cam_palm
+    out[S.K] = np.asarray(scene.K, dtype=np.float64)
+    out[S.T_CAM_PALM] = T_cam_palm
 
     attrs = {
         S.ATTR_HAND_NAME: hand.name,
@@ -235,7 +235,7 @@ def simulate_episode(
         S.ATTR_DROPPED: int(dropped),
         "drop_frame": int(drop_frame),
         "frames": int(n_frames),
-        "max_penetration_m": float(out["penetration_m"].max()),
+        "max_penetration_m": float(out[S.PENETRATION_M].max()),
         "ft_noise_std_N": ft_sigma,
         "contact_threshold_N": C.CONTACT_THRESHOLD_N,
         "timestep_s": dt,

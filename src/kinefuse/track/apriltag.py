@@ -13,7 +13,7 @@ white margin around it.
 For simulated episodes, `render_tag_plate` draws such a plate into the frames (colour and depth, occluded by
 whatever the depth map shows in front of it): a textured square in the plate's pose, composited by ray
 casting, so that the detector is tested on images of the tool's true pose. `kinefuse data export
---tag-plate` uses it.
+--tag-plate` uses it (`export_episode_with_plate`).
 """
 
 from __future__ import annotations
@@ -182,6 +182,38 @@ def render_episode_plate(arrays: dict, plate: TagPlate) -> dict:
     return {**arrays, "rgb": rgb, "depth": depth}
 
 
+def export_episode_with_plate(
+    root: str | os.PathLike,
+    episode: str | int | None,
+    out: str | os.PathLike,
+    fmt: str = "mcap",
+    depth_encoding: str = "32FC1",
+    tag_plate: str | os.PathLike = "auto",
+) -> Path:
+    """`kinefuse data export --tag-plate`: `kinefuse.data.ros.export_episode` with an AprilTag plate drawn in.
+
+    `tag_plate`: "auto" (a 40 mm tag36h11 plate beyond the tool's back end, facing the camera at frame 0) or
+    a plate file: the plate is drawn into every frame at the true pose and its description written beside the
+    output (FILE.tag.json, or tag.json in a rosbag2 folder), ready for `kinefuse track --tag`.
+    """
+    from kinefuse import schema as S
+    from kinefuse.data.io import read_episode
+    from kinefuse.data.ros import write_recording
+    from kinefuse.data.show import resolve_episode
+    from kinefuse.objects import get_tool
+
+    arrays, attrs = read_episode(resolve_episode(root, episode))
+    if str(tag_plate) == "auto":
+        tool = get_tool(attrs[S.ATTR_OBJECT_NAME])
+        plate = plate_behind_tool(tool, arrays[S.T_CAM_OBJ][0])
+    else:
+        plate = load_plate(tag_plate, "--tag-plate")
+    arrays = render_episode_plate(arrays, plate)
+    out = write_recording(arrays, out, fmt=fmt, depth_encoding=depth_encoding)
+    save_plate(plate, out / "tag.json" if fmt == "rosbag2" else out.with_suffix(".tag.json"))
+    return out
+
+
 class TagDetector:
     """Find the plate's tag in colour frames and solve the tool's reference pose."""
 
@@ -235,7 +267,7 @@ def tag_references(frames: list[dict], plate: TagPlate) -> tuple[np.ndarray, np.
 def tag_report(results: dict, frames: list[dict], plate: TagPlate, tool) -> dict:
     """Errors of every model against the tag reference (frames where it is seen) and, with ground truth,
     of the tag reference itself against the truth; with a text table under "table"."""
-    from kinefuse.eval.metrics import angular_error_deg, position_error_cm
+    from kinefuse.geometry.metrics import angular_error_deg, position_error_cm
 
     refs, seen = tag_references(frames, plate)
     n = int(seen.sum())

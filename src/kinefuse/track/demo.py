@@ -130,8 +130,8 @@ def run_demo(
     log=print,
 ) -> dict:
     """Simulate a new occluded episode, track it with V-only and KineFuse, write the outputs into `out`."""
+    from kinefuse.data.augment import occluded_frames
     from kinefuse.errors import InputError
-    from kinefuse.eval.sequential import occluded_frames
     from kinefuse.sim import EpisodeConfig, simulate_episode
 
     if not 0.0 <= occlusion < 1.0:

@@ -34,14 +34,14 @@ LOSSES = ((45.0, 0.05), (90.0, 0.10))  # injected losses (deg, m)
 
 
 def _frames(ep: dict, k: int, ratio: float, n: int) -> list[dict]:
-    from kinefuse.eval.evaluate import EVAL_SEED, episode_frames
-    from kinefuse.eval.sequential import occluded_frames
+    from kinefuse.data.augment import EVAL_SEED, occluded_frames
+    from kinefuse.data.dataset import episode_frames
 
     return list(occluded_frames(islice(episode_frames(Path(ep["path"])), n), ratio, EVAL_SEED, k))
 
 
 def _errors(T, G, tool):
-    from kinefuse.eval.metrics import adds_cm, axis_error_deg, position_error_cm
+    from kinefuse.geometry.metrics import adds_cm, axis_error_deg, position_error_cm
 
     T, G = np.asarray(T).reshape(-1, 4, 4), np.asarray(G).reshape(-1, 4, 4)
     return (
@@ -71,7 +71,7 @@ def _pr(flag: np.ndarray, truth: np.ndarray) -> dict:
 def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5), log=print) -> dict:
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.data.io import EpisodeReader
-    from kinefuse.eval.evaluate import load_run
+    from kinefuse.models.checkpoint import load_run
     from kinefuse.track.confidence import LOST_AXIS_DEG, LOST_POS_CM, auroc, load_calibration
     from kinefuse.track.offline import record_of
     from kinefuse.track.pretrained import pretrained

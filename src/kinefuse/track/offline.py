@@ -14,8 +14,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from kinefuse.eval.metrics import angular_error_deg, position_error_cm
-from kinefuse.eval.qualitative import COLOURS, draw_pose
+from kinefuse.data.show import COLOURS, draw_pose
+from kinefuse.geometry.metrics import angular_error_deg, position_error_cm
 from kinefuse.track.inputs import HapticRecord
 from kinefuse.track.step import haptic_record
 from kinefuse.track.tracker import Tracker

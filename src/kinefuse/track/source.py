@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
-from kinefuse.data import schema as S
+from kinefuse import schema as S
 from kinefuse.errors import InputError
 from kinefuse.track.inputs import HapticRecord
 

@@ -21,7 +21,8 @@ WARMUP_STEPS = 3
 def bench_train(preset: str, args) -> dict:
     from kinefuse.config import get_preset
     from kinefuse.data.generate import generate
-    from kinefuse.train.trainer import METRICS_FILE, TrainConfig, cpu_has_bf16, train
+    from kinefuse.models.precision import cpu_has_bf16
+    from kinefuse.train.trainer import METRICS_FILE, TrainConfig, train
 
     get_preset(preset)
     quick = bool(getattr(args, "quick", False))

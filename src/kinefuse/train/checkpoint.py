@@ -1,6 +1,6 @@
-"""Run-folder files, written atomically and loaded without unpickling arbitrary objects.
+"""Run-folder files of training, written atomically; `kinefuse.models.checkpoint` reads a trained model back.
 
-A run folder holds (DESIGN.md, "Files"):
+A run folder holds (docs/architecture.md, "Files"):
 
 - `config.json`: the model and training configuration, git revision, data manifest hash.
 - `model.safetensors`: the weights, normaliser statistics included (they are buffers of the model).
@@ -19,16 +19,14 @@ import zipfile
 from pathlib import Path
 
 import torch
-from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 from kinefuse.data.io import atomic_output, atomic_write_json, file_sha256
 from kinefuse.errors import InputError
+from kinefuse.models.checkpoint import CONFIG_FILE, MODEL_FILE
 
-__all__ = ["atomic_write_json", "file_sha256", "git_revision", "load_config", "load_weights", "save_model"]
+__all__ = ["atomic_write_json", "file_sha256", "git_revision", "save_model", "save_weights"]
 
-MODEL_FILE = "model.safetensors"
-CONFIG_FILE = "config.json"
 STATE_FILE = "train_state.pt"
 POINTER_FILE = "checkpoint.json"
 
@@ -62,46 +60,6 @@ def save_model(run_dir: Path, model: torch.nn.Module, config: dict) -> None:
     Path(run_dir).mkdir(parents=True, exist_ok=True)
     save_weights(Path(run_dir) / MODEL_FILE, model)
     atomic_write_json(Path(run_dir) / CONFIG_FILE, config)
-
-
-def load_config(run_dir: Path) -> dict:
-    """Read `config.json` of a run folder, with a clear error when it is missing or broken."""
-    path = Path(run_dir) / CONFIG_FILE
-    if not path.is_file():
-        raise InputError(f"{run_dir}: not a run folder (no {CONFIG_FILE})")
-    try:
-        config = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: broken JSON ({exc})") from None
-    if not isinstance(config, dict):
-        raise InputError(f"{path}: expected a JSON object, got {type(config).__name__}")
-    return config
-
-
-def read_weights(path: Path) -> dict[str, torch.Tensor]:
-    """The tensors of a safetensors file; a garbage, truncated or empty file is an InputError naming it."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such weights file")
-    try:
-        return load_file(path)
-    except (SafetensorError, OSError) as exc:
-        raise InputError(f"{path}: not a readable safetensors file, corrupt or truncated ({exc})") from None
-
-
-def load_weights(run_dir: Path, model: torch.nn.Module, strict: bool = True) -> None:
-    """Load `model.safetensors` into `model` (safetensors: no code is unpickled)."""
-    path = Path(run_dir) / MODEL_FILE
-    if not path.is_file():
-        raise InputError(f"{run_dir}: no {MODEL_FILE}")
-    try:
-        missing, unexpected = model.load_state_dict(read_weights(path), strict=strict)
-    except RuntimeError as exc:  # missing, unexpected or mis-shaped tensors
-        first = str(exc).strip().splitlines()
-        why = " ".join(line.strip() for line in first[:2])[:200]
-        raise InputError(f"{path}: weights do not match the model in config.json ({why})") from None
-    if strict and (missing or unexpected):  # pragma: no cover - load_state_dict raises first when strict
-        raise InputError(f"{path}: weights do not match the model")
 
 
 def rng_state() -> dict:

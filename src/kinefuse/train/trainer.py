@@ -31,6 +31,8 @@ from kinefuse.data.io import atomic_output
 from kinefuse.errors import InputError
 from kinefuse.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
 from kinefuse.geometry.se3 import make_T, perturb_pose, transform_points
+from kinefuse.models import checkpoint as mck
+from kinefuse.models.precision import cpu_has_bf16
 from kinefuse.train import checkpoint as ck
 from kinefuse.train.losses import LossConfig, SurfaceSDF, total_loss
 from kinefuse.train.pairs import HAND_POINTS, PairConfig, PairDataset, collate
@@ -213,15 +215,6 @@ def _device(local_rank: int) -> torch.device:
     return torch.device(f"cuda:{local_rank}") if torch.cuda.is_available() else torch.device("cpu")
 
 
-def cpu_has_bf16() -> bool:
-    """True on CPUs with native bfloat16 matrix units (AMX or AVX512-BF16)."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
-    return "amx_bf16" in flags or "avx512_bf16" in flags
-
-
 def _single_tool(frames) -> str:
     names = sorted({e["object"] for e in frames.episodes})
     if len(names) != 1:
@@ -261,7 +254,7 @@ def _trim_metrics(run_dir: Path, step: int) -> None:
 def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> dict:
     """Per-frame ADD (cm) and long-axis angle (deg) on `n_frames` held-out frames from fixed perturbed
     hypotheses: unrefined, after one and after two iterations."""
-    from kinefuse.eval.metrics import add_cm, axis_error_deg
+    from kinefuse.geometry.metrics import add_cm, axis_error_deg
 
     idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
     g = torch.Generator().manual_seed(seed)
@@ -297,7 +290,7 @@ def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> d
 def _load_init(model: nn.Module, cfg: TrainConfig) -> dict:
     """Stage 2: backbone and heads from the V-only run, haptic encoder and normaliser from the stage-1 run."""
     loaded = {}
-    src = ck.read_weights(Path(cfg.init) / ck.MODEL_FILE)
+    src = mck.read_weights(Path(cfg.init) / mck.MODEL_FILE)
     own = model.state_dict()
     take = {
         k: v
@@ -307,7 +300,7 @@ def _load_init(model: nn.Module, cfg: TrainConfig) -> dict:
     model.load_state_dict(take, strict=False)
     loaded["init"] = len(take)
     if cfg.haptic_init is not None:
-        hs = ck.read_weights(Path(cfg.haptic_init) / ck.MODEL_FILE)
+        hs = mck.read_weights(Path(cfg.haptic_init) / mck.MODEL_FILE)
         take = {k: v for k, v in hs.items() if k.startswith(("haptic.", "normalizer."))}
         missing = [k for k in own if k.startswith(("haptic.", "normalizer.")) and k not in take]
         if missing:
@@ -408,11 +401,11 @@ def train(
         "bf16": bool(bf16),
         "world_size": world,
         "loaded": loaded
-        or (json.loads((run_dir / ck.CONFIG_FILE).read_text()).get("loaded", {}) if state else {}),
+        or (json.loads((run_dir / mck.CONFIG_FILE).read_text()).get("loaded", {}) if state else {}),
     }
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
-        ck.atomic_write_json(run_dir / ck.CONFIG_FILE, config)
+        ck.atomic_write_json(run_dir / mck.CONFIG_FILE, config)
 
     train_module = module
     if world > 1:
@@ -581,7 +574,7 @@ def train(
 
 def _mean_palm_translation(frames) -> torch.Tensor:
     """Mean tool position in the palm frame over the training split (m), the stage-1 head's offset."""
-    from kinefuse.data import schema as S
+    from kinefuse import schema as S
     from kinefuse.data.io import EpisodeReader
 
     ts = []

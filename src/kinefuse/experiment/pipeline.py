@@ -6,7 +6,7 @@ stage-2 fine-tune -> per-frame and sequential evaluation under graded synthetic 
 occluded episodes, haptic ablations, attention shares, qualitative strips -> DIR/report.md, report.json,
 plots/*.png.
 
-Every stage is cached in DIR (`kinefuse.eval.stages`): running the command again skips what is done and
+Every stage is cached in DIR (`kinefuse.experiment.stages`): running the command again skips what is done and
 valid, and a training stage that was killed resumes from its last checkpoint.
 """
 
@@ -22,7 +22,7 @@ import torch
 
 from kinefuse.config import EXPERIMENT_PRESETS, ExperimentPreset
 from kinefuse.errors import InputError
-from kinefuse.eval.stages import StageCache, machine_info
+from kinefuse.experiment.stages import StageCache, machine_info
 from kinefuse.models.registry import VONLY, encoder_names
 
 # Inference-time haptic ablations: name -> modalities zeroed (the paper's structural-vs-informational test
@@ -145,7 +145,7 @@ class Experiment:
         self._qualitative()
         if self.manipulation:
             self._manipulation()
-        from kinefuse.eval.report import write_report
+        from kinefuse.experiment.report import write_report
 
         report = write_report(self)
         report["wall_s_total_this_call"] = round(time.time() - t0, 1)
@@ -170,7 +170,7 @@ class Experiment:
 
     def _load(self, name: str):
         from kinefuse.data.dataset import FrameDataset
-        from kinefuse.eval.evaluate import load_run
+        from kinefuse.models.checkpoint import load_run
         from kinefuse.objects import get_tool
 
         model, config = load_run(self.run_dir(name))
@@ -328,8 +328,7 @@ def attention_by_occlusion(model, tool, frames, ratios, n_frames: int) -> dict:
     Returns {ratio: {"trans": H x [visual, haptic], "rot": ...}} averaged over up to `n_frames` test frames,
     refined from the same seeded hypotheses and occlusion masks as the per-frame evaluation.
     """
-    from kinefuse.data.augment import eval_occlusion_rng, occlude_frame
-    from kinefuse.eval.evaluate import EVAL_SEED
+    from kinefuse.data.augment import EVAL_SEED, eval_occlusion_rng, occlude_frame
     from kinefuse.geometry.se3 import perturb_pose
     from kinefuse.models import make_crops
 

@@ -1,6 +1,6 @@
 import json
 
-from kinefuse.eval.stages import STAGE_FILE, StageCache
+from kinefuse.experiment.stages import STAGE_FILE, StageCache
 
 
 def test_stage_runs_once_and_reruns_when_inputs_change(tmp_path):

@@ -1,5 +1,8 @@
 """Episode schema: the names, dtypes, shapes and units of everything stored in one episode file.
 
+A contract of the whole package, below every layer: the simulator writes episodes with these names
+(`kinefuse.sim`), `kinefuse.data` stores, reads and validates them.
+
 One HDF5 file holds one episode of T frames (docs/dataset.md). Every dataset and attribute name used anywhere
 in the code base is a constant of this module; `validate_episode` checks a whole episode against the specs and
 raises `InputError` naming the first offending key.

@@ -8,7 +8,7 @@ from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
 from kinefuse.errors import InputError
-from kinefuse.eval.metrics import (
+from kinefuse.geometry.metrics import (
     add_auc,
     add_cm,
     add_or_adds_cm,

@@ -10,7 +10,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from kinefuse.errors import InputError
-from kinefuse.geometry import geodesic_angle, matrix_to_quat_wxyz
+from kinefuse.geometry.rotations import geodesic_angle, matrix_to_quat_wxyz
 
 __all__ = [
     "position_error_cm",

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from kinefuse.cli.main import main
-from kinefuse.eval.experiment import run_experiment
+from kinefuse.experiment.pipeline import run_experiment
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,76 @@
+"""Haptic consistency of the tracker's status (issue 14): an estimate that left the hand is "lost" whatever
+its score; in the hand, the score decides as before."""
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+from kinefuse.errors import InputError
+from kinefuse.track.confidence import (
+    DEFAULT_CALIBRATION,
+    Calibration,
+    CalibrationWarning,
+    hand_distance_cm,
+    load_calibration,
+    save_calibration,
+)
+from kinefuse.track.offline import record_of
+from kinefuse.track.tracker import Tracker
+
+
+@pytest.fixture(scope="module")
+def sim():
+    """Three clean 640x480 simulated frames, their T_cam_palm, the shipped V-only checkpoint and its
+    calibration with a hand bound."""
+    from kinefuse.sim.config import EpisodeConfig
+    from kinefuse.sim.episode import simulate_episode
+    from kinefuse.track.demo import frames_of
+    from kinefuse.track.pretrained import pretrained
+
+    arrays, _ = simulate_episode(EpisodeConfig(frames=3), seed=5)
+    run = pretrained("vonly-cpu")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CalibrationWarning)
+        cal = load_calibration(run)
+    return frames_of(arrays), arrays["T_cam_palm"], run, dataclasses.replace(cal, hand_max_cm=6.0)
+
+
+def test_status_with_the_hand_bound():
+    cal = dataclasses.replace(DEFAULT_CALIBRATION, hand_max_cm=5.0)
+    assert cal.status(0.95, 7.0) == "lost"  # left the hand: lost whatever the score
+    assert cal.status(0.95, 2.0) == "ok" and cal.status(0.0, 2.0) == "lost"  # in the hand: the score decides
+    assert (
+        cal.status(0.45, None) == "uncertain" and cal.status(0.0, None) == "lost"
+    )  # no hand known: the score
+    assert DEFAULT_CALIBRATION.status(0.95, 7.0) == "ok"  # no bound calibrated: the hand is not consulted
+
+
+def test_hand_bound_round_trip_and_validation(tmp_path):
+    cal = dataclasses.replace(DEFAULT_CALIBRATION, hand_max_cm=5.7)
+    save_calibration(tmp_path, cal)
+    assert load_calibration(tmp_path).hand_max_cm == 5.7
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(InputError, match="hand_max_cm"):
+            Calibration(weights=[0.0] * 6, bias=0.0, hand_max_cm=bad)
+
+
+def test_an_estimate_that_left_the_hand_is_lost_and_recovered(sim):
+    frames, T_cam_palm, run, cal = sim
+    fr = frames[1]
+    hand = Tracker.from_run(run, K=fr["K"], calibration=cal).hand
+    assert hand_distance_cm(hand, record_of(fr).joint_pos, T_cam_palm, fr["T_cam_obj"]) < cal.hand_max_cm
+    out = {}
+    for recovery in (False, True):
+        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, recovery=recovery, calibration=cal)
+        trk.reset(frames[0]["T_cam_obj"])
+        trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
+        T = fr["T_cam_obj"].copy()
+        T[:3, 3] += trk.T_cam_palm[:3, :3] @ np.array([0.0, 0.0, 0.12])  # 12 cm away along the palm normal
+        trk.T = T
+        out[recovery] = trk.update(fr["rgb"], fr["depth"], record_of(fr), 1 / 30)
+    assert out[False].status == "lost" and "cm from the fingertips" in out[False].note
+    assert out[True].note == "recovered" and out[True].status != "lost"
+    err = np.linalg.norm(out[True].T_cam_obj[:3, 3] - fr["T_cam_obj"][:3, 3])
+    assert err < 0.02, err
