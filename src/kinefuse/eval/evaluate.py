@@ -22,9 +22,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinefuse.data.augment import eval_occlusion_rng, occlude_frame
+from kinefuse.data.augment import EVAL_SEED, eval_occlusion_rng, occlude_frame, occluded_frames
+from kinefuse.data.dataset import episode_frames
 from kinefuse.errors import InputError
-from kinefuse.eval.metrics import (
+from kinefuse.eval.sequential import (
+    DIVERGE_ANG_DEG,
+    DIVERGE_POS_CM,
+    SequenceResult,
+    track_sequence,
+)
+from kinefuse.geometry.metrics import (
     add_auc,
     add_cm,
     adds_cm,
@@ -33,35 +40,11 @@ from kinefuse.eval.metrics import (
     position_error_cm,
     roll_error_deg,
 )
-from kinefuse.eval.sequential import (
-    DIVERGE_ANG_DEG,
-    DIVERGE_POS_CM,
-    SequenceResult,
-    occluded_frames,
-    track_sequence,
-)
 from kinefuse.geometry.se3 import perturb_pose
 
 DEFAULT_OCCLUSION = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9)
-EVAL_SEED = 0  # hypotheses and occlusion masks: the same for every model
 INITS = ("truth", "register")
 REGISTER_ADDS_SHARE = 0.1  # a registration succeeds within this share of the tool's diameter (ADD-S)
-
-
-def load_run(run_dir: str | Path):
-    """Rebuild a trained refiner from its run folder (config.json, model.safetensors): (model, config)."""
-    from kinefuse.models import RefinerConfig, model_from_config
-    from kinefuse.train.checkpoint import load_config, load_weights
-
-    config = load_config(run_dir)
-    if "model" not in config:
-        raise InputError(f"--run {run_dir}: config.json has no model section (a stage-1 haptic run?)")
-    if config.get("stage") == "haptic":
-        raise InputError(f"--run {run_dir}: a stage-1 (haptic-only) run cannot refine poses")
-    model = model_from_config(RefinerConfig.from_dict(config["model"]))
-    load_weights(run_dir, model)
-    model.eval()
-    return model, config
 
 
 def _summary(pos, ang, add, adds, axis=None, roll=None) -> dict:
@@ -209,27 +192,6 @@ def perframe(
         key = ratio if isinstance(ratio, str) else f"{ratio:.1f}"
         out[key] = _score(E, G, tool)
     return out
-
-
-def episode_frames(path: Path, tau: int = 4):
-    """Frames of one episode file as numpy dicts (rgb, depth, mask, K, T_cam_obj, haptics), read lazily."""
-    from kinefuse.data import schema as S
-    from kinefuse.data.haptics import haptic_tensors
-    from kinefuse.data.io import EpisodeReader
-
-    with EpisodeReader(path) as r:
-        low = r.lowdim()
-        haptics = haptic_tensors(low, tau=tau)
-        for t in range(r.n_frames):
-            yield {
-                "rgb": r.image(S.RGB, t),
-                "depth": r.image(S.DEPTH, t),
-                "mask": r.image(S.MASK, t),
-                "K": r.K,
-                "T_cam_obj": low[S.T_CAM_OBJ][t],
-                "haptics": haptics[t],
-                "frame": t,
-            }
 
 
 def _tracker_step(tracker, init: str, fps: float = 30.0):

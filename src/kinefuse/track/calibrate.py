@@ -48,7 +48,7 @@ OK_PRECISION = 0.98
 
 def is_good(E: np.ndarray, G: np.ndarray, tool) -> np.ndarray:
     """Estimates within the lost tolerance (position <= 2 cm and long-axis angle <= 20 deg): N bool."""
-    from kinefuse.eval.metrics import axis_error_deg, position_error_cm
+    from kinefuse.geometry.metrics import axis_error_deg, position_error_cm
 
     return (position_error_cm(E, G) <= LOST_POS_CM) & (axis_error_deg(E, G, tool.axis) <= LOST_AXIS_DEG)
 
@@ -71,7 +71,7 @@ def hypotheses_around(G: np.ndarray, seed: int) -> np.ndarray:
 def collect(tracker, episodes: list[dict], every: int = 3, max_frames: int | None = None, seed: int = 0):
     """Samples (features N,F, good N bool, kind N int: the PERTURBATIONS index) from the episodes."""
     from kinefuse.data.augment import eval_occlusion_rng, occlude_frame
-    from kinefuse.eval.evaluate import episode_frames
+    from kinefuse.data.dataset import episode_frames
 
     X, y, kind = [], [], []
     for k, ep in enumerate(episodes):
@@ -97,7 +97,7 @@ def palm_axis_prior(episodes: list[dict], agree: float = 0.95) -> tuple[list[flo
     """(grasp prior, agreement): the mean long axis of the tool in the palm frame over every frame of the
     episodes (unit), and the share of frames whose axis agrees with it in sign; the prior is None when that
     share is below `agree` (no consistent grasp)."""
-    from kinefuse.data import schema as S
+    from kinefuse import schema as S
     from kinefuse.data.io import EpisodeReader
     from kinefuse.objects import get_tool
 

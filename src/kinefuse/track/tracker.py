@@ -139,7 +139,7 @@ class Tracker:
         self.K = check_K(K, self.image_hw)
         self.iterations = check_iterations(iterations)
         if bf16 is None:
-            from kinefuse.train.trainer import cpu_has_bf16
+            from kinefuse.models.precision import cpu_has_bf16
 
             on_cuda = next(model.parameters()).is_cuda
             bf16 = on_cuda or (cpu_has_bf16() and model.cfg.dim >= BF16_MIN_DIM)
@@ -170,7 +170,7 @@ class Tracker:
 
         The tool defaults to the one the model was trained on.
         """
-        from kinefuse.eval.evaluate import load_run
+        from kinefuse.models.checkpoint import load_run
         from kinefuse.track.pretrained import pretrained
 
         run_dir = pretrained(str(run))
