@@ -10,7 +10,9 @@ samples: "good" = position error <= 2 cm and long-axis angle <= 20 deg. A logist
 fitted (the score) and the thresholds chosen: `lost` maximises the F1 of "lost" against "not good", `ok` is
 the lowest score at or above it whose "ok" updates are >= 98 % good. tracking.json keeps the AUROC and the
 precision and recall at the thresholds (`info`). It also keeps the grasp prior (`palm_axis_prior`): the
-tool's long axis in the palm frame, where the episodes agree on its sign.
+tool's long axis in the palm frame, where the episodes agree on its sign; and the hand bound
+(`hand_bound`): an estimate farther from the fingertips' centroid than the true centre ever was, plus the
+lost tolerance, is "lost" (`kinefuse.track.confidence`).
 
 A pose flipped end for end is not among the samples: its silhouette and depth are those of the right pose,
 so no per-update score separates the two (measured: AUROC 0.75 with flips, 0.95 without); registration
@@ -115,6 +117,27 @@ def palm_axis_prior(episodes: list[dict], agree: float = 0.95) -> tuple[list[flo
     return (m.tolist() if share >= agree else None), share
 
 
+def hand_bound(episodes: list[dict], hand=None) -> tuple[float, float]:
+    """(hand_max_cm, the largest true distance): the tool's true centre's largest distance (cm) from the
+    fingertips' centroid over every frame of the episodes, plus the lost tolerance `LOST_POS_CM`; an estimate
+    farther than that from the fingertips has left the hand (`Calibration.hand_max_cm`)."""
+    from kinefuse import schema as S
+    from kinefuse.data.haptics import haptic_tensors
+    from kinefuse.data.io import EpisodeReader
+    from kinefuse.hand import load_hand
+    from kinefuse.track.confidence import hand_distance_cm
+
+    hand = hand if hand is not None else load_hand()
+    worst = 0.0
+    for ep in episodes:
+        with EpisodeReader(ep["path"]) as r:
+            low, T_cam_palm = r.lowdim(), r.T_cam_palm
+        q = haptic_tensors(low, tau=1)[:, :, -1, 0]  # T,J joint positions
+        for t, G in enumerate(low[S.T_CAM_OBJ]):
+            worst = max(worst, hand_distance_cm(hand, q[t], T_cam_palm, G))
+    return worst + LOST_POS_CM, worst
+
+
 def thresholds(score: np.ndarray, good: np.ndarray) -> tuple[float, float, dict]:
     """(ok, lost, info) from scores and labels (see the module docstring)."""
     cands = np.unique(np.r_[score, 0.0, 1.0])
@@ -189,6 +212,7 @@ def calibrate(
         }
     )
     cal.palm_axis, info["palm_axis_agreement"] = palm_axis_prior(eps)
+    cal.hand_max_cm, info["hand_true_max_cm"] = hand_bound(eps)
     cal.info = info
     path = save_calibration(run, cal)
     log(f"{path}: ok >= {t_ok:.3f}, lost < {t_lost:.3f}; " + ", ".join(f"{k} {v}" for k, v in info.items()))

@@ -276,16 +276,21 @@ class Tracker:
             score = 0.0 if note else float(self.calibration.score(self.tap.features()[0]))
             t_score = time.perf_counter() - t_s
             self.T = step.T
+        t_h = time.perf_counter()
+        hand_cm = self._hand_cm(self.T, haptics)
+        t_score += time.perf_counter() - t_h
         t2 = time.perf_counter()
-        status = self.calibration.status(score)
+        status = self.calibration.status(score, hand_cm)
         if status == "lost" and self.recovery and note != "registered":
             if self._lost_since_try % RECOVERY_EVERY == 0:
                 t_r = time.perf_counter()
                 T_r, s_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
                 t_register += time.perf_counter() - t_r
-                if s_r > score:
-                    self.T, score, note = T_r, s_r, "recovered"
-                    status = self.calibration.status(score)
+                h_r = self._hand_cm(T_r, haptics)
+                # better: a higher score, or back in the hand when the hand rule said the estimate left it
+                if not self._off_hand(h_r) and (s_r > score or self._off_hand(hand_cm)):
+                    self.T, score, note, hand_cm = T_r, s_r, "recovered", h_r
+                    status = self.calibration.status(score, hand_cm)
                 else:
                     note = (note + "; " if note else "") + "recovery failed"
             self._lost_since_try = 0 if status != "lost" else self._lost_since_try + 1
@@ -293,6 +298,8 @@ class Tracker:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok = self.T.copy()
+        if self._off_hand(hand_cm):
+            note = (note + "; " if note else "") + f"{hand_cm:.1f} cm from the fingertips"
         attention = None
         if return_attention:
             attention = self._attention(rgb, depth_m, window)
@@ -314,6 +321,18 @@ class Tracker:
             float(score),
             note,
         )
+
+    def _hand_cm(self, T: np.ndarray, haptics: HapticRecord | None) -> float | None:
+        """The estimate's distance from the fingertips' centroid (cm), where the hand rule applies: the
+        calibration has `hand_max_cm` and the tracker knows T_cam_palm and this frame's joints; else None."""
+        if self.calibration.hand_max_cm is None or self.T_cam_palm is None or haptics is None:
+            return None
+        from kinefuse.track.confidence import hand_distance_cm
+
+        return hand_distance_cm(self.hand, haptics.joint_pos, self.T_cam_palm, T)
+
+    def _off_hand(self, hand_cm: float | None) -> bool:
+        return hand_cm is not None and hand_cm > self.calibration.hand_max_cm
 
     def _priors(self, haptics: HapticRecord | None, seeded: bool) -> list:
         """Registration priors [(centre, axis)]: the fingertips (with T_cam_palm and a haptic record), and
