@@ -16,6 +16,7 @@ import numpy as np
 
 from kinefuse.data.show import COLOURS, draw_pose
 from kinefuse.geometry.metrics import angular_error_deg, position_error_cm
+from kinefuse.haptic_layout import CH_FORCE
 from kinefuse.track.inputs import HapticRecord
 from kinefuse.track.step import haptic_record
 from kinefuse.track.tracker import Tracker
@@ -249,7 +250,7 @@ def write_rerun(
             for j in np.nonzero(hand.ft_mask)[0]:
                 rec.log(
                     f"haptics/force/{hand.joint_names[j]}",
-                    rr.Scalars(float(np.linalg.norm(fr["haptics"][j, -1, 3:6]))),
+                    rr.Scalars(float(np.linalg.norm(fr["haptics"][j, -1, CH_FORCE]))),
                 )
             for f, c in zip(hand.fingers, contact, strict=True):
                 rec.log(f"haptics/contact/{f.name}", rr.Scalars(float(c)))
