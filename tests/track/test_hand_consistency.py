@@ -12,11 +12,11 @@ from kinefuse.track.confidence import (
     DEFAULT_CALIBRATION,
     Calibration,
     CalibrationWarning,
-    hand_distance_cm,
     load_calibration,
     save_calibration,
 )
 from kinefuse.track.offline import record_of
+from kinefuse.track.register import hand_distance_cm
 from kinefuse.track.tracker import Tracker
 
 

@@ -27,12 +27,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     ms.required = True
     t = ms.add_parser("train", help="train the PPO policy (on ground-truth poses unless --pose-source)")
     t.add_argument("--out", required=True, help="policy folder")
-    t.add_argument("--timesteps", type=int, default=None, help="environment steps (default: the shipped policy's)")
+    t.add_argument(
+        "--timesteps", type=int, default=None, help="environment steps (default: the shipped policy's)"
+    )
     t.add_argument("--envs", type=int, default=None, help="parallel environments (default 4)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
     t.add_argument(
-        "--pose-source", default="gt", help="what the actor sees: gt (default) or noise-range:CM,DEG (pose-robust)"
+        "--pose-source",
+        default="gt",
+        help="what the actor sees: gt (default) or noise-range:CM,DEG (pose-robust)",
     )
     t.add_argument("--asymmetric", action="store_true", help="the critic also sees the true pose")
     t.add_argument("--init", default=None, help="warm start from a policy folder or shipped name")
@@ -73,7 +77,12 @@ def run(args: argparse.Namespace) -> int:
         from kinefuse.data.io import check_output_dir
 
         check_output_dir(args.out)
-        kw = {"seed": args.seed, "pose_source": args.pose_source, "asymmetric": args.asymmetric, "init": args.init}
+        kw = {
+            "seed": args.seed,
+            "pose_source": args.pose_source,
+            "asymmetric": args.asymmetric,
+            "init": args.init,
+        }
         if args.timesteps is not None:
             kw["timesteps"] = args.timesteps
         if args.envs is not None:

@@ -146,6 +146,7 @@ class ToolTipReorientEnv(gym.Env):
         self.max_steps = max_steps
         self.image_size = tuple(int(v) for v in image_size)
         self.pose_source = make_pose_source(pose_source, occlusion)
+        self.control_hz = CONTROL_HZ  # read by the pose sources (the tracker's timestamps)
         self._dt = 1.0 / (CONTROL_HZ * SUBSTEPS)
         J = self.hand.n_joints
         self._J = J

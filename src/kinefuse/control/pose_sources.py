@@ -162,9 +162,7 @@ class TrackerSource(PoseSource):
         self._tracker.reset(T_cam_palm @ env.T_palm_tool())
 
     def estimate(self, env) -> np.ndarray:
-        from kinefuse.control.env import CONTROL_HZ
-
-        out = self._tracker.update(*self._frame(env), self._haptics(env), self._t / CONTROL_HZ)
+        out = self._tracker.update(*self._frame(env), self._haptics(env), self._t / env.control_hz)
         self._t += 1
         return self._T_palm_cam @ out.T_cam_obj
 

@@ -125,7 +125,7 @@ def hand_bound(episodes: list[dict], hand=None) -> tuple[float, float]:
     from kinefuse.data.haptics import haptic_tensors
     from kinefuse.data.io import EpisodeReader
     from kinefuse.hand import load_hand
-    from kinefuse.track.confidence import hand_distance_cm
+    from kinefuse.track.register import hand_distance_cm
 
     hand = hand if hand is not None else load_hand()
     worst = 0.0

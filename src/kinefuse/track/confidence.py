@@ -253,12 +253,3 @@ def auroc(score_pos: np.ndarray, score_neg: np.ndarray) -> float:
         idx = allv == v
         ranks[idx] = ranks[idx].mean()
     return float((ranks[: len(a)].sum() - len(a) * (len(a) + 1) / 2) / (len(a) * len(b)))
-
-
-def hand_distance_cm(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray, T_cam_obj: np.ndarray) -> float:
-    """Distance (cm) of an estimate's centre from the fingertips' centroid in the camera frame (the centre
-    prior of the registration, `kinefuse.track.register.fingertip_prior`)."""
-    from kinefuse.track.register import fingertip_prior
-
-    centre, _ = fingertip_prior(hand, joint_pos, T_cam_palm)
-    return float(np.linalg.norm(np.asarray(T_cam_obj)[:3, 3] - centre) * 100.0)

@@ -160,3 +160,10 @@ def flip(tool) -> np.ndarray:
     F = np.eye(4)
     F[:3, :3] = 2 * np.outer(u, u) - np.eye(3)
     return F
+
+
+def hand_distance_cm(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray, T_cam_obj: np.ndarray) -> float:
+    """Distance (cm) of an estimate's centre from the fingertips' centroid in the camera frame (the centre
+    prior of the registration, `fingertip_prior`)."""
+    centre, _ = fingertip_prior(hand, joint_pos, T_cam_palm)
+    return float(np.linalg.norm(np.asarray(T_cam_obj)[:3, 3] - centre) * 100.0)

@@ -327,7 +327,7 @@ class Tracker:
         calibration has `hand_max_cm` and the tracker knows T_cam_palm and this frame's joints; else None."""
         if self.calibration.hand_max_cm is None or self.T_cam_palm is None or haptics is None:
             return None
-        from kinefuse.track.confidence import hand_distance_cm
+        from kinefuse.track.register import hand_distance_cm
 
         return hand_distance_cm(self.hand, haptics.joint_pos, self.T_cam_palm, T)
 
