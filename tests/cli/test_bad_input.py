@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from kinefuse import fileio
 from kinefuse.cli.main import main
 from kinefuse.data import io
 from kinefuse.data.dataset import FrameDataset
@@ -199,5 +200,5 @@ def test_os_errors_about_a_file_are_one_line_exit_2(monkeypatch, tmp_path, capsy
 
 def test_check_output_dir_creates_nothing(tmp_path):
     out = tmp_path / "a" / "b"
-    assert io.check_output_dir(out) == out and not (tmp_path / "a").exists()
-    assert io.check_output_dir(tmp_path) == tmp_path and not list(tmp_path.iterdir())
+    assert fileio.check_output_dir(out) == out and not (tmp_path / "a").exists()
+    assert fileio.check_output_dir(tmp_path) == tmp_path and not list(tmp_path.iterdir())

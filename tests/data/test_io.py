@@ -9,6 +9,7 @@ import h5py
 import numpy as np
 import pytest
 
+from kinefuse import fileio
 from kinefuse import schema as S
 from kinefuse.data import io
 from kinefuse.errors import InputError
@@ -18,7 +19,7 @@ def test_round_trip_is_bitwise(tmp_path, fake_episode):
     arrays, attrs = fake_episode(seed=3)
     path = tmp_path / "train_00000.h5"
     digest = io.write_episode(path, arrays, attrs)
-    assert digest == io.file_sha256(path)
+    assert digest == fileio.file_sha256(path)
     back, back_attrs = io.read_episode(path)
     assert set(back) == set(S.ARRAY_SPECS)
     for key, spec in S.ARRAY_SPECS.items():
@@ -120,7 +121,7 @@ def test_killed_write_leaves_only_a_temp_file(tmp_path, fake_episode):
     assert proc.exitcode == -9
     names = [p.name for p in tmp_path.iterdir()]
     assert "ep.h5" not in names and len(names) == 1
-    assert io.is_temp_file(tmp_path / names[0])
+    assert fileio.is_temp_file(tmp_path / names[0])
     assert io.list_episode_files(tmp_path) == []
 
 

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from kinefuse import fileio
 from kinefuse import schema as S
 from kinefuse.data import io
 from kinefuse.errors import InputError
@@ -198,7 +199,7 @@ def _hand_attrs(hand_urdf: str | None) -> dict:
     hand = load_hand(hand_urdf)
     return {
         S.ATTR_HAND_NAME: str(hand.name),
-        S.ATTR_HAND_URDF_SHA256: io.file_sha256(hand.urdf_path),
+        S.ATTR_HAND_URDF_SHA256: fileio.file_sha256(hand.urdf_path),
         S.ATTR_JOINT_NAMES: json.dumps(list(hand.joint_names)),
         S.ATTR_FINGER_NAMES: json.dumps([f.name for f in hand.fingers]),
         S.ATTR_JOINT_FINGER: json.dumps([int(x) for x in np.asarray(hand.joint_finger)]),
@@ -344,7 +345,7 @@ def _existing_ok(task: EpisodeTask, known: dict | None) -> dict | None:
     if not path.is_file():
         return None
     if known is not None and known.get("seed") == task.seed and known.get("bytes") == path.stat().st_size:
-        if io.file_sha256(path) == known.get("sha256"):
+        if fileio.file_sha256(path) == known.get("sha256"):
             return known
     try:
         attrs = io.verify_episode(path)
@@ -356,7 +357,7 @@ def _existing_ok(task: EpisodeTask, known: dict | None) -> dict | None:
         return None
     if attrs.get(S.ATTR_SIM_CONFIG) != json.dumps(task.sim_config, sort_keys=True):
         return None
-    return io.episode_record(path, attrs, n, io.file_sha256(path))
+    return io.episode_record(path, attrs, n, fileio.file_sha256(path))
 
 
 def generate(
@@ -416,7 +417,7 @@ def generate(
     known: dict[str, dict] = {}
     if resume:
         for p in out.iterdir():
-            if io.is_temp_file(p):
+            if fileio.is_temp_file(p):
                 p.unlink(missing_ok=True)
         if (out / io.MANIFEST_NAME).is_file():
             old = io.read_manifest(out)

@@ -619,7 +619,7 @@ def write_recording(
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from kinefuse.data.io import temp_path_for
+    from kinefuse.fileio import temp_path_for
     from kinefuse.hand import load_hand
 
     if fmt not in ("mcap", "rosbag2"):

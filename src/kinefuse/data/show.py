@@ -15,6 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from kinefuse import fileio
 from kinefuse import schema as S
 from kinefuse.data import io
 from kinefuse.errors import InputError
@@ -198,14 +199,14 @@ def contact_sheet(path: Path, out: Path, n_frames: int = 4) -> None:
     buf = _bytes_io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)
-    io.atomic_write_bytes(out, buf.getvalue())
+    fileio.atomic_write_bytes(out, buf.getvalue())
 
 
 def video(path: Path, out: Path) -> None:
     """Write an MP4 (OpenCV mp4v) of the RGB frames of episode file `path`, with the pose axes, to `out`."""
     import cv2
 
-    with io.EpisodeReader(path) as r, io.atomic_output(out) as tmp:
+    with io.EpisodeReader(path) as r, fileio.atomic_output(out) as tmp:
         K, low = r.K, _checked_lowdim(r)
         fps = float(r.attrs[S.ATTR_FPS])
         writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (r.width, r.height))

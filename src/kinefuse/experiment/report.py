@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from kinefuse.data.io import atomic_write_json
+from kinefuse.fileio import atomic_write_json
 from kinefuse.models.registry import display_name
 
 METRICS = {

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from kinefuse.data.io import atomic_write_json
+from kinefuse.fileio import atomic_write_json
 
 STAGE_FILE = "stage.json"
 

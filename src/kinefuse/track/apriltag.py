@@ -94,7 +94,7 @@ def load_plate(path: str | os.PathLike, flag: str = "--tag") -> TagPlate:
 
 
 def save_plate(plate: TagPlate, path: str | os.PathLike) -> Path:
-    from kinefuse.data.io import atomic_write_json
+    from kinefuse.fileio import atomic_write_json
 
     atomic_write_json(path, plate.to_dict())
     return Path(path)

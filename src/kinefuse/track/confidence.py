@@ -131,7 +131,7 @@ DEFAULT_CALIBRATION = Calibration(weights=[2.0, 1.0, 0.0, 4.0, 2.0, 0.0], bias=-
 
 def save_calibration(run_dir: str | Path, cal: Calibration) -> Path:
     """Write `cal` as run_dir/tracking.json (atomically)."""
-    from kinefuse.data.io import atomic_write_json
+    from kinefuse.fileio import atomic_write_json
 
     path = Path(run_dir) / CALIBRATION_FILE
     atomic_write_json(path, cal.to_dict())

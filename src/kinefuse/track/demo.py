@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinefuse.data.io import atomic_write_json
+from kinefuse.fileio import atomic_write_json
 from kinefuse.track.offline import (
     has_truth,
     summary_table,

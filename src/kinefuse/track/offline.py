@@ -105,7 +105,7 @@ def summary_table(results: dict, jump_mm: float | None = None) -> str:
 
 def write_video(results: dict, frames: list[dict], tool, path: Path) -> Path:
     """Side-by-side MP4 (one panel per model): the true pose in white, the estimate in the model's colour."""
-    from kinefuse.data.io import atomic_output
+    from kinefuse.fileio import atomic_output
 
     panels = []
     for t, fr in enumerate(frames):
@@ -195,7 +195,7 @@ def write_rerun(
     """A Rerun recording: camera image and depth, true and estimated tool poses, hand links, haptic traces."""
     import rerun as rr
 
-    from kinefuse.data.io import atomic_output
+    from kinefuse.fileio import atomic_output
 
     with atomic_output(path) as tmp:
         rec = rr.RecordingStream("kinefuse")

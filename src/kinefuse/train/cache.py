@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinefuse.data.io import atomic_write_json
+from kinefuse.fileio import atomic_write_json
 
 CACHE_DIR = ".cache"
 SMALL = ("K", "T_cam_obj", "T_cam_palm", "haptics", "joint_pos")

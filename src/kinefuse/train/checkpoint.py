@@ -21,8 +21,8 @@ from pathlib import Path
 import torch
 from safetensors.torch import save_file
 
-from kinefuse.data.io import atomic_output, atomic_write_json, file_sha256
 from kinefuse.errors import InputError
+from kinefuse.fileio import atomic_output, atomic_write_json, file_sha256
 from kinefuse.models.checkpoint import CONFIG_FILE, MODEL_FILE
 
 __all__ = ["atomic_write_json", "file_sha256", "git_revision", "save_model", "save_weights"]

@@ -27,8 +27,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from kinefuse.data.io import atomic_output
 from kinefuse.errors import InputError
+from kinefuse.fileio import atomic_output
 from kinefuse.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
 from kinefuse.geometry.se3 import make_T, perturb_pose, transform_points
 from kinefuse.models import checkpoint as mck
