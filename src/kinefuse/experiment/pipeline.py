@@ -158,7 +158,7 @@ class Experiment:
             inputs = {"upstream": self.records[upstream]["key"], **inputs}
 
         def work(d: Path) -> list[str]:
-            from kinefuse.data.io import atomic_write_json
+            from kinefuse.fileio import atomic_write_json
 
             atomic_write_json(d / "result.json", fn())
             return ["result.json"]
@@ -274,7 +274,7 @@ class Experiment:
         """Table II: the fixed policy driven by ground truth and by each model's tracker; tolerance grid."""
         from kinefuse.control.evaluate import evaluate_source, tolerance_grid
         from kinefuse.control.policy import load_policy, resolve_policy
-        from kinefuse.data.io import file_sha256
+        from kinefuse.fileio import file_sha256
 
         p = self.preset
         policy, meta = load_policy(self.policy)
