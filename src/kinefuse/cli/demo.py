@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--size {args.size!r}: expected WxH, e.g. 640x480") from None
     if args.frames < 2:
         raise InputError(f"--frames {args.frames}: need at least 2")
-    from kinefuse.data.io import check_output_dir
+    from kinefuse.fileio import check_output_dir
 
     check_output_dir(args.out)
     s = run_demo(

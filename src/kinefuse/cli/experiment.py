@@ -35,8 +35,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinefuse.data.io import check_output_dir
     from kinefuse.experiment.pipeline import run_experiment
+    from kinefuse.fileio import check_output_dir
 
     check_output_dir(args.out)
     encoders = tuple(e for e in args.encoders.split(",") if e)

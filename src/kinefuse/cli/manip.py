@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.manip_command == "train":
         from kinefuse.control.policy import PPOConfig, train_policy
-        from kinefuse.data.io import check_output_dir
+        from kinefuse.fileio import check_output_dir
 
         check_output_dir(args.out)
         kw = {
@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from kinefuse.control.evaluate import plot_tolerance, tolerance_grid
-    from kinefuse.data.io import atomic_write_json
+    from kinefuse.fileio import atomic_write_json
 
     marks = dict(_mark(m) for m in args.mark)
     tol = tolerance_grid(policy, episodes=args.episodes)

@@ -30,7 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from kinefuse.data.io import check_output_dir
+    from kinefuse.fileio import check_output_dir
     from kinefuse.track.demo import run_track
 
     check_output_dir(args.out)

@@ -86,8 +86,8 @@ def _pair_config(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     from kinefuse.config import get_preset
-    from kinefuse.data.io import check_output_dir
     from kinefuse.errors import InputError
+    from kinefuse.fileio import check_output_dir
     from kinefuse.train.trainer import TrainConfig, train
 
     get_preset(args.preset)
