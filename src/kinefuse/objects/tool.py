@@ -17,6 +17,7 @@ import trimesh
 from scipy.spatial.distance import pdist
 
 from kinefuse.errors import InputError
+from kinefuse.geometry.rot3 import rotation_to_z
 
 SYMMETRIES = ("none", "axis")
 DEFAULT_N_POINTS = 1000
@@ -372,21 +373,6 @@ def _dominant_rgba(mesh: trimesh.Trimesh) -> np.ndarray:
     return uniq[int(np.argmax(area))].astype(np.float64) / 255.0
 
 
-def _rotation_to_z(axis: np.ndarray) -> np.ndarray:
-    """3x3 rotation taking the unit vector `axis` to +z (the shortest rotation; 180 deg about x if -z)."""
-    z = np.array([0.0, 0.0, 1.0])
-    c = float(np.dot(axis, z))
-    if c > 1.0 - 1e-12:
-        return np.eye(3)
-    if c < -1.0 + 1e-12:
-        return np.diag([1.0, -1.0, -1.0])
-    v = np.cross(axis, z)
-    s = np.linalg.norm(v)
-    k = v / s
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * K + (1 - c) * K @ K
-
-
 def _surface_covariance(mesh: trimesh.Trimesh) -> np.ndarray:
     """Exact 3x3 covariance (m^2) of a point uniformly distributed over the surface; works for open meshes."""
     tri = mesh.triangles
@@ -429,7 +415,7 @@ def _frame_from_mesh(mesh: trimesh.Trimesh, axis, tip_point) -> np.ndarray:
         near_neg = mesh.area_faces[sc < s.min() + 0.1 * span].sum()
         sign = 1.0 if near_pos <= near_neg else -1.0
     T = np.eye(4)
-    T[:3, :3] = _rotation_to_z(axis * sign)
+    T[:3, :3] = rotation_to_z(axis * sign)
     return T
 
 

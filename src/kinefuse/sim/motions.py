@@ -37,6 +37,7 @@ import mujoco
 import numpy as np
 
 from kinefuse.errors import InputError
+from kinefuse.geometry.rot3 import matrix_to_rotvec, norm3, rotvec_to_matrix
 
 N_WAYPOINTS = 3  # waypoints per group; one of each group is a peak
 SEGMENT_S = 5.0 / 3.0  # (s) time between waypoints, whatever the episode length (realistic speed)
@@ -64,13 +65,6 @@ def _min_jerk(tau: float) -> tuple[float, float]:
     return s, ds
 
 
-def _norm(v: np.ndarray) -> float:
-    """float(np.linalg.norm(v)) of a vector, bitwise (numpy computes sqrt(v.ravel().dot(v.ravel()))), without
-    the wrapper's overhead: this runs ~25,000 times per 150-frame episode."""
-    v = v.ravel(order="K")
-    return math.sqrt(float(v.dot(v)))
-
-
 try:  # the LAPACK inverse behind np.linalg.inv, without its per-call checks and errstate (~15 us)
     from numpy.linalg import _umath_linalg
 
@@ -82,27 +76,8 @@ except ImportError:  # pragma: no cover - numpy's private module moved
     _inv = np.linalg.inv
 
 
-def _rotvec_to_mat(w: np.ndarray) -> np.ndarray:
-    ang = _norm(w)
-    if ang < 1e-15:
-        return np.eye(3)
-    q = np.zeros(4)
-    mujoco.mju_axisAngle2Quat(q, w / ang, ang)
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, q)
-    return R.reshape(3, 3)
-
-
-def _mat_to_rotvec(R: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
-    w = np.zeros(3)
-    mujoco.mju_quat2Vel(w, q, 1.0)
-    return w
-
-
 def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
-    n = _norm(v)
+    n = norm3(v)
     return v * (vmax / n) if n > vmax else v
 
 
@@ -119,7 +94,7 @@ def apply_guide(model, data, scene, p_des, R_des, v_des=None, w_des=None):
     w = R @ data.qvel[scene.tool_dof + 3 : scene.tool_dof + 6]
     om = GUIDE_OMEGA_RAD_S
     a_lin = om * om * (p_des - p) + 2.0 * om * (v_des - v)
-    e_rot = _mat_to_rotvec(R_des @ R.T)
+    e_rot = matrix_to_rotvec(R_des @ R.T)
     a_ang = om * om * e_rot + 2.0 * om * (w_des - w)
     Ri = data.ximat[b].reshape(3, 3)
     I_world = Ri @ np.diag(model.body_inertia[b]) @ Ri.T
@@ -227,7 +202,7 @@ class GuidedMotion:
         dp = self._trans_wp[k + 1] - self._trans_wp[k]
         r = self._rot_wp[k] + s * dr
         p = self._p0 + self._trans_wp[k] + s * dp
-        return p, _rotvec_to_mat(r) @ self._R0, dp * ds / seg, dr * ds / seg
+        return p, rotvec_to_matrix(r) @ self._R0, dp * ds / seg, dr * ds / seg
 
     # --------------------------------------------------------------------------------------------- control
     def step(self, model: mujoco.MjModel, data: mujoco.MjData, t: float) -> None:
@@ -258,8 +233,8 @@ class GuidedMotion:
                 target = p
             else:
                 n = c - p_tool
-                nn = _norm(n)
-                n = n / nn if nn > 1e-9 else (c - p) / max(_norm(c - p), 1e-9)
+                nn = norm3(n)
+                n = n / nn if nn > 1e-9 else (c - p) / max(norm3(c - p), 1e-9)
                 target = p_tool + n * (self._tip_radius[i] - self._squeeze[i])
             target = R_move @ (target - p) + p_des
             e = _clip_norm(target - c, IK_MAX_STEP_M)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinefuse.errors import InputError
+from kinefuse.geometry.rot3 import quat_wxyz_from_z_to
 from kinefuse.sim import constants as C
 
 KINDS = ("box", "cylinder", "sphere")
@@ -73,17 +74,6 @@ def describe(occluders: list[Occluder]) -> list[dict]:
     return [o.to_dict() for o in occluders]
 
 
-def _quat_from_z_to(direction: np.ndarray) -> np.ndarray:
-    """Unit quaternion (wxyz) rotating +z onto `direction` (unit)."""
-    z = np.array([0.0, 0.0, 1.0])
-    c = float(np.dot(z, direction))
-    if c < -1.0 + 1e-9:
-        return np.array([0.0, 1.0, 0.0, 0.0])
-    axis = np.cross(z, direction)
-    q = np.array([1.0 + c, *axis])
-    return q / np.linalg.norm(q)
-
-
 def sample_occluders(
     rng: np.random.Generator, cam_pos_world_m: np.ndarray, target_world_m: np.ndarray
 ) -> list[Occluder]:
@@ -125,7 +115,7 @@ def sample_occluders(
             pos = pos + (max_along - along) * ray
         direction = rng.normal(size=3)
         direction /= np.linalg.norm(direction)
-        quat = _quat_from_z_to(direction)
+        quat = quat_wxyz_from_z_to(direction)
         if kind == "box":
             size = tuple(float(v) for v in r * rng.uniform(0.5, 1.0, size=3))
         elif kind == "cylinder":

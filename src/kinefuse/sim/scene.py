@@ -24,6 +24,7 @@ import numpy as np
 
 from kinefuse.errors import InputError
 from kinefuse.geometry import R_CV_FROM_MJCAM, K_from_fovy, fovy_from_fy
+from kinefuse.geometry.rot3 import matrix_to_quat_wxyz, rotvec_to_matrix, unit
 from kinefuse.sim import constants as C
 from kinefuse.sim.occluders import Occluder, add_occluders, describe, sample_occluders
 
@@ -40,28 +41,7 @@ CAMERA_UP_TILT_RANGE = (0.3, 1.2)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = float(np.linalg.norm(v))
-    if not np.isfinite(n) or n < 1e-12:
-        raise InputError("scene: degenerate hand geometry (zero-length axis)")
-    return np.asarray(v, dtype=np.float64) / n
-
-
-def _quat_wxyz_from_R(R: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
-    return q
-
-
-def _rotvec_to_R(w: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    w = np.asarray(w, dtype=np.float64)
-    ang = float(np.linalg.norm(w))
-    if ang < 1e-15:
-        return np.eye(3)
-    mujoco.mju_axisAngle2Quat(q, w / ang, ang)
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, q)
-    return R.reshape(3, 3)
+    return unit(v, "scene: degenerate hand geometry (zero-length axis)")
 
 
 @dataclass
@@ -242,7 +222,7 @@ def build_scene(
     R_world_gaxes = np.stack([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], axis=1)
     R_world_palm = R_world_gaxes @ axes.R_palm_grasp.T
     palm.pos = list(PALM_POS_WORLD_M)
-    palm.quat = _quat_wxyz_from_R(R_world_palm).tolist()
+    palm.quat = matrix_to_quat_wxyz(R_world_palm).tolist()
     T_world_palm = np.eye(4)
     T_world_palm[:3, :3] = R_world_palm
     T_world_palm[:3, 3] = PALM_POS_WORLD_M
@@ -319,7 +299,7 @@ def build_scene(
     tilt_axis = _unit(np.cross(axes.lateral, rng.normal(size=3)))
     tilt = np.radians(TOOL_TILT_STD_DEG) * rng.standard_normal()
     R_palm_tool = np.stack([axes.normal, np.cross(axes.lateral, axes.normal), axes.lateral], axis=1)
-    R_palm_tool = _rotvec_to_R(tilt_axis * tilt) @ R_palm_tool @ _rotvec_to_R([0.0, 0.0, roll])
+    R_palm_tool = rotvec_to_matrix(tilt_axis * tilt) @ R_palm_tool @ rotvec_to_matrix([0.0, 0.0, roll])
     T_palm_tool0 = np.eye(4)
     T_palm_tool0[:3, :3] = R_palm_tool
     # in front of the main fingertip pads, clear of them by GRASP_CLEARANCE_M: they close onto it from outside
@@ -335,7 +315,7 @@ def build_scene(
     body = spec.worldbody.add_body(
         name=C.TOOL_BODY,
         pos=T_world_tool0[:3, 3].tolist(),
-        quat=_quat_wxyz_from_R(T_world_tool0[:3, :3]).tolist(),
+        quat=matrix_to_quat_wxyz(T_world_tool0[:3, :3]).tolist(),
     )
     free = body.add_freejoint(name=C.TOOL_JOINT)
     free.armature = C.TOOL_ARMATURE
@@ -431,12 +411,12 @@ def build_scene(
     down = _unit(-axes.finger + np.dot(axes.finger, fwd) * fwd)  # OpenCV +y: image down = -finger axis
     right = np.cross(down, fwd)  # OpenCV +x
     R_palm_cv = np.stack([right, down, fwd], axis=1)
-    R_palm_cv = _rotvec_to_R(np.radians(C.CAMERA_JITTER_ROT_DEG) * rng.standard_normal(3)) @ R_palm_cv
+    R_palm_cv = rotvec_to_matrix(np.radians(C.CAMERA_JITTER_ROT_DEG) * rng.standard_normal(3)) @ R_palm_cv
     R_palm_mjcam = R_palm_cv @ R_CV_FROM_MJCAM  # R_CV_FROM_MJCAM is its own inverse
     fy = C.FX_PX_AT_480 * height / 480.0
     fovy = float(fovy_from_fy(fy, height))
     palm.add_camera(
-        name=C.CAMERA, pos=cam_pos.tolist(), quat=_quat_wxyz_from_R(R_palm_mjcam).tolist(), fovy=fovy
+        name=C.CAMERA, pos=cam_pos.tolist(), quat=matrix_to_quat_wxyz(R_palm_mjcam).tolist(), fovy=fovy
     )
     K = K_from_fovy(fovy, width, height)
 
