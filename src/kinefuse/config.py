@@ -86,7 +86,7 @@ class ExperimentPreset:
         perframe_frames: held-out frames in the per-frame evaluation.
         seq_max_frames: frames tracked per held-out episode (None = all).
         qualitative_steps: tracking steps shown in the qualitative strips.
-        manip_encoders: models whose tracker drives the manipulation policy (--with-manipulation).
+        manip_encoders: models whose tracker drives the manipulation policy (--with-manipulation); None: all.
         manip_episodes: manipulation episodes per seed and occlusion ratio; manip_max_steps: their length.
         manip_tolerance: (cms, degs, episodes) of the noise-tolerance grid.
         pairs: `kinefuse.train.pairs.PairConfig` fields of every image stage (occlusion curriculum, fine
@@ -109,7 +109,7 @@ class ExperimentPreset:
     seq_max_frames: int | None = None
     qualitative_steps: tuple[int, ...] = (0, 10, 20, 35)
     val_every: int = 500
-    manip_encoders: tuple[str, ...] = ("vonly", "kinefuse")
+    manip_encoders: tuple[str, ...] | None = None  # None: every model of the run (Table II in full)
     manip_episodes: int = 3
     manip_max_steps: int = 300
     manip_tolerance: tuple = ((0.0, 1.0, 2.0, 4.0, 8.0), (0.0, 10.0, 20.0, 40.0, 80.0), 4)

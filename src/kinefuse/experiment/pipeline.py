@@ -268,7 +268,8 @@ class Experiment:
         self.records["qualitative"] = self.cache.run("qualitative", inputs, work)
 
     def manip_encoders(self) -> list[str]:
-        return [e for e in self.preset.manip_encoders if e in self.encoders]
+        wanted = self.preset.manip_encoders
+        return [e for e in self.encoders if wanted is None or e in wanted]
 
     def _manipulation(self) -> None:
         """Table II: the fixed policy driven by ground truth and by each model's tracker; tolerance grid."""
