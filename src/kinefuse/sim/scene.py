@@ -182,6 +182,10 @@ def build_scene(
 ) -> Scene:
     """Build and compile the episode scene.
 
+    The pieces are added in a fixed order, which is also the order of the draws from `rng`: options, the
+    hand (fixed palm, links, drives, sensors), the tool, the lights, the floor, the wrist camera, the
+    occluders.
+
     Args:
         hand: HandSpec (its URDF is loaded into the MjSpec).
         tool: kinefuse.objects Tool.
@@ -193,13 +197,55 @@ def build_scene(
     Returns:
         the Scene.
     """
-    from kinefuse.objects import add_to_spec
-
     axes = palm_axes(hand)
     spec = _hand_spec(hand.urdf_path)
     spec.modelname = f"kinefuse_{hand.name}_{tool.name}"
+    _set_options(spec, width, height, timestep_s)
 
-    # --- options -------------------------------------------------------------------------------------------
+    palm, T_world_palm = _fix_palm(spec, hand, axes)
+    _set_hand_links(spec, palm)
+    _add_joint_drives(spec, hand)
+    _add_touch_sensors(spec, hand)
+    _add_ft_sensors(spec, hand)
+
+    T_palm_tool0, pose_draws = _initial_tool_pose(hand, tool, axes, rng)
+    T_world_tool0 = T_world_palm @ T_palm_tool0
+    look_draws = _add_tool(spec, tool, T_world_tool0, rng)
+    light_draws = _add_lights(spec, rng)
+    floor_draws = _add_floor(spec, rng)
+    tool_centre = T_palm_tool0[:3, 3]
+    K, cam_pos, camera_draws = _add_camera(spec, palm, axes, tool_centre, width, height, rng)
+
+    occ: list[Occluder] = []
+    if occluders == "physical":
+        cam_world = T_world_palm[:3, :3] @ cam_pos + T_world_palm[:3, 3]
+        occ = sample_occluders(rng, cam_world, T_world_tool0[:3, 3])
+        add_occluders(spec, occ)
+    elif occluders != "none":
+        raise InputError(f"occluders: must be 'none' or 'physical', got {occluders!r}")
+
+    try:
+        model = spec.compile()
+    except Exception as exc:
+        raise InputError(f"scene: MuJoCo cannot compile the scene ({' '.join(str(exc).split())})") from None
+
+    randomisation = {
+        **camera_draws,
+        **pose_draws,
+        **look_draws,
+        **light_draws,
+        **floor_draws,
+        "occluders": describe(occ),
+    }
+    scene = Scene(
+        model, hand, tool, axes, T_world_palm, T_world_tool0, K, int(width), int(height), occ, randomisation
+    )
+    _resolve_ids(scene)
+    return scene
+
+
+def _set_options(spec: mujoco.MjSpec, width: int, height: int, timestep_s: float) -> None:
+    """Physics options (step, gravity, elliptic cones, implicit integrator) and the offscreen renderer's."""
     spec.option.timestep = float(timestep_s)
     spec.option.gravity = list(C.GRAVITY_M_S2)
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
@@ -214,11 +260,15 @@ def build_scene(
     spec.visual.map.znear = C.CAMERA_ZNEAR_M
     spec.visual.map.zfar = C.CAMERA_ZFAR_M
 
-    # --- hand: fixed palm, actuators, sensors ---------------------------------------------------------------
+
+def _fix_palm(spec: mujoco.MjSpec, hand, axes: PalmAxes) -> tuple[mujoco.MjsBody, np.ndarray]:
+    """Place the palm link (the URDF root, welded to the world) palm up; returns it and T_world_palm.
+
+    Palm up: grasp normal -> world +z, lateral -> world +x, finger axis -> world +y.
+    """
     palm = spec.body(hand.palm_link)
     if palm is None or palm.parent.name != "world":
         raise InputError(f"{hand.urdf_path}: palm link {hand.palm_link!r} is not the URDF root")
-    # palm up: grasp normal -> world +z, lateral -> world +x, finger axis -> world +y
     R_world_gaxes = np.stack([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], axis=1)
     R_world_palm = R_world_gaxes @ axes.R_palm_grasp.T
     palm.pos = list(PALM_POS_WORLD_M)
@@ -226,8 +276,13 @@ def build_scene(
     T_world_palm = np.eye(4)
     T_world_palm[:3, :3] = R_world_palm
     T_world_palm[:3, 3] = PALM_POS_WORLD_M
+    return palm, T_world_palm
 
-    for b in spec.bodies:  # hand links: gravity compensated, as a real hand's joint controller does
+
+def _set_hand_links(spec: mujoco.MjSpec, palm: mujoco.MjsBody) -> None:
+    """Hand links gravity compensated (as a real hand's joint controller does), palm-child contacts excluded,
+    the hand's contact parameters; without visual geoms in the URDF the collision geoms are drawn."""
+    for b in spec.bodies:
         if b.name not in ("world", palm.name):
             b.gravcomp = 1.0
     for child in palm.bodies:  # the palm is welded to the world, so MuJoCo's parent filter does not apply
@@ -241,6 +296,11 @@ def build_scene(
             g.condim = C.TOOL_CONDIM
             if not has_visual:
                 g.group = C.GROUP_HAND_VISUAL
+
+
+def _add_joint_drives(spec: mujoco.MjSpec, hand) -> None:
+    """Per hand joint: damping and armature, a position actuator within the joint limits, and the joint
+    position and velocity sensors."""
     for k, name in enumerate(hand.joint_names):
         j = spec.joint(name)
         if j is None:
@@ -265,6 +325,10 @@ def build_scene(
             objtype=mujoco.mjtObj.mjOBJ_JOINT,
             objname=name,
         )
+
+
+def _add_touch_sensors(spec: mujoco.MjSpec, hand) -> None:
+    """A touch sensor on a site around the tip of each finger with contact sensing."""
     for f in hand.fingers:
         if not f.contact:
             continue
@@ -282,6 +346,10 @@ def build_scene(
             objtype=mujoco.mjtObj.mjOBJ_SITE,
             objname=C.touch_site(f.name),
         )
+
+
+def _add_ft_sensors(spec: mujoco.MjSpec, hand) -> None:
+    """A force sensor on the child link of each joint with F/T (hand.ft_mask)."""
     for name, ft in zip(hand.joint_names, hand.ft_mask, strict=True):
         if not ft:
             continue
@@ -294,7 +362,13 @@ def build_scene(
             objname=C.ft_site(name),
         )
 
-    # --- tool: free body, convex parts + coloured visual meshes --------------------------------------------
+
+def _initial_tool_pose(hand, tool, axes: PalmAxes, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+    """The tool's start pose in the palm frame, T_palm_tool0, and its draws (roll about the tool axis, tilt).
+
+    The tool lies along the lateral axis, rolled and tilted at random, in front of the main fingertip pads and
+    clear of them by GRASP_CLEARANCE_M, so that they close onto it from outside.
+    """
     roll = rng.uniform(0.0, 2.0 * np.pi)
     tilt_axis = _unit(np.cross(axes.lateral, rng.normal(size=3)))
     tilt = np.radians(TOOL_TILT_STD_DEG) * rng.standard_normal()
@@ -302,7 +376,6 @@ def build_scene(
     R_palm_tool = rotvec_to_matrix(tilt_axis * tilt) @ R_palm_tool @ rotvec_to_matrix([0.0, 0.0, roll])
     T_palm_tool0 = np.eye(4)
     T_palm_tool0[:3, :3] = R_palm_tool
-    # in front of the main fingertip pads, clear of them by GRASP_CLEARANCE_M: they close onto it from outside
     tool_radius = float(np.max(np.linalg.norm(np.asarray(tool.mesh.vertices)[:, :2], axis=1)))
     tip_radius = max(f.tip_radius for f in hand.fingers)
     reach = tip_radius + tool_radius + GRASP_CLEARANCE_M
@@ -311,7 +384,14 @@ def build_scene(
     else:  # symmetric hand: at the mean pre-grasp fingertip position, fingers start open
         tool_centre = axes.grasp_centre_m
     T_palm_tool0[:3, 3] = tool_centre
-    T_world_tool0 = T_world_palm @ T_palm_tool0
+    return T_palm_tool0, {"tool_roll_rad": float(roll), "tool_tilt_rad": float(tilt)}
+
+
+def _add_tool(spec: mujoco.MjSpec, tool, T_world_tool0: np.ndarray, rng: np.random.Generator) -> dict:
+    """The tool as a free body at T_world_tool0: convex collision parts and coloured visual meshes, with a
+    random share of its weight compensated and a random tint and gloss. Returns the draws."""
+    from kinefuse.objects import add_to_spec
+
     body = spec.worldbody.add_body(
         name=C.TOOL_BODY,
         pos=T_world_tool0[:3, 3].tolist(),
@@ -344,8 +424,17 @@ def build_scene(
                 name=f"{C.TOOL_MATERIAL}_{g.name}", rgba=rgba.tolist(), specular=specular, shininess=shininess
             )
             g.material = mat.name
+    return {
+        "tool_gravcomp": gravcomp,
+        "tool_colour_mix": colour_mix,
+        "tool_colour_target_rgb": colour_target.tolist(),
+        "tool_specular": specular,
+        "tool_shininess": shininess,
+    }
 
-    # --- lights ---------------------------------------------------------------------------------------------
+
+def _add_lights(spec: mujoco.MjSpec, rng: np.random.Generator) -> dict:
+    """A random headlight and 1-2 directional lights from above, slightly tinted. Returns the draws."""
     head_amb = float(rng.uniform(0.05, 0.3))
     head_dif = float(rng.uniform(0.2, 0.6))
     spec.visual.headlight.ambient = [head_amb] * 3
@@ -369,8 +458,12 @@ def build_scene(
             type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
         )
         lights.append({"dir": d.tolist(), "diffuse_rgb": tint.tolist()})
+    return {"headlight_ambient": head_amb, "headlight_diffuse": head_dif, "lights": lights}
 
-    # --- background: a textured floor far below the hand (visual only) ---
+
+def _add_floor(spec: mujoco.MjSpec, rng: np.random.Generator) -> dict:
+    """The background: a textured floor (checker or gradient) far below the hand, visual only. Returns the
+    draws."""
     rgb1 = rng.uniform(0.1, 0.9, size=3)
     rgb2 = np.clip(rgb1 + rng.normal(0.0, 0.25, size=3), 0.0, 1.0)
     floor_builtin = [mujoco.mjtBuiltin.mjBUILTIN_CHECKER, mujoco.mjtBuiltin.mjBUILTIN_GRADIENT][
@@ -398,8 +491,22 @@ def build_scene(
         conaffinity=0,
         group=C.GROUP_BACKGROUND,
     )
+    return {"floor_z_m": floor_z, "floor_rgb": [rgb1.tolist(), rgb2.tolist()]}
 
-    # --- wrist camera (child of the palm link), D435i-like colour intrinsics ---
+
+def _add_camera(
+    spec: mujoco.MjSpec,
+    palm: mujoco.MjsBody,
+    axes: PalmAxes,
+    tool_centre: np.ndarray,
+    width: int,
+    height: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The wrist camera, a child of the palm link, looking at the tool with D435i-like colour intrinsics.
+
+    Returns K, the camera position in the palm frame (m) and the draws.
+    """
     dist = float(rng.uniform(*C.CAMERA_DISTANCE_RANGE_M))
     jitter_dir = rng.normal(0.0, 0.1, size=3)
     up_tilt = float(rng.uniform(*CAMERA_UP_TILT_RANGE))
@@ -419,45 +526,13 @@ def build_scene(
         name=C.CAMERA, pos=cam_pos.tolist(), quat=matrix_to_quat_wxyz(R_palm_mjcam).tolist(), fovy=fovy
     )
     K = K_from_fovy(fovy, width, height)
-
-    # --- occluders ----------------------------------------------------------------------------------------
-    occ: list[Occluder] = []
-    if occluders == "physical":
-        cam_world = T_world_palm[:3, :3] @ cam_pos + T_world_palm[:3, 3]
-        occ = sample_occluders(rng, cam_world, T_world_tool0[:3, 3])
-        add_occluders(spec, occ)
-    elif occluders != "none":
-        raise InputError(f"occluders: must be 'none' or 'physical', got {occluders!r}")
-
-    try:
-        model = spec.compile()
-    except Exception as exc:
-        raise InputError(f"scene: MuJoCo cannot compile the scene ({' '.join(str(exc).split())})") from None
-
-    randomisation = {
+    draws = {
         "camera_distance_m": dist,
         "camera_up_tilt": up_tilt,
         "camera_pos_palm_m": cam_pos.tolist(),
         "fovy_deg": fovy,
-        "tool_roll_rad": float(roll),
-        "tool_tilt_rad": float(tilt),
-        "tool_gravcomp": gravcomp,
-        "tool_colour_mix": colour_mix,
-        "tool_colour_target_rgb": colour_target.tolist(),
-        "tool_specular": specular,
-        "tool_shininess": shininess,
-        "headlight_ambient": head_amb,
-        "headlight_diffuse": head_dif,
-        "lights": lights,
-        "floor_z_m": floor_z,
-        "floor_rgb": [rgb1.tolist(), rgb2.tolist()],
-        "occluders": describe(occ),
     }
-    scene = Scene(
-        model, hand, tool, axes, T_world_palm, T_world_tool0, K, int(width), int(height), occ, randomisation
-    )
-    _resolve_ids(scene)
-    return scene
+    return K, cam_pos, draws
 
 
 def _resolve_ids(s: Scene) -> None:
