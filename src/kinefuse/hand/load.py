@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import xml.etree.ElementTree as ET
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import networkx as nx
@@ -21,6 +21,8 @@ from kinefuse.errors import InputError
 from kinefuse.hand.constants import KINEFUSE_HAND_URDF, SENSING_SUFFIX
 from kinefuse.hand.features import PAIR_FEATURE_NAMES, finger_pair_features
 from kinefuse.hand.kinematics import KinematicTree
+from kinefuse.hand.mujoco_urdf import load_mesh
+from kinefuse.hand.packages import resolve_mesh, search_path
 from kinefuse.hand.sensing import FingerSensing, SensingLayout, load_sensing
 from kinefuse.hand.spec import CollisionShape, FingerSpec, HandSpec
 
@@ -33,7 +35,13 @@ def default_sensing_path(urdf: str | Path) -> Path:
     return urdf.with_name(urdf.stem + SENSING_SUFFIX)
 
 
-def load_hand(urdf: str | Path | None = None, sensing: str | Path | None = None) -> HandSpec:
+def load_hand(
+    urdf: str | Path | None = None,
+    sensing: str | Path | None = None,
+    *,
+    palm: str | None = None,
+    package_path: str | Path | Sequence[str | Path] | None = None,
+) -> HandSpec:
     """Build the HandSpec of a hand.
 
     Args:
@@ -41,13 +49,18 @@ def load_hand(urdf: str | Path | None = None, sensing: str | Path | None = None)
         sensing: the sensing layout (schema in `kinefuse.hand.sensing`); None for `<urdf stem>.sensing.json`
             next to the URDF, or, when there is none, an inferred layout: one finger per leaf link, a contact
             sensor on every tip, no F/T.
+        palm: the palm link (`--palm`), overriding the sensing file's `palm_link`; default the URDF root. Only
+            the palm's subtree is the hand: links and joints above it (a mount, a wrist, an arm) are left out.
+        package_path: folders searched for the packages of `package://` meshes before `ROS_PACKAGE_PATH`
+            (`--package-path`; see `kinefuse.hand.packages`).
 
     Returns:
         The HandSpec.
 
     Raises:
         InputError: missing or malformed file, no revolute joints, unsupported joint types, a chain without a
-            declared tip link, or a sensing layout naming links or joints the URDF does not have.
+            declared tip link, a sensing layout naming links or joints the URDF does not have, a mesh that
+            cannot be found or read.
     """
     path = Path(KINEFUSE_HAND_URDF if urdf is None else urdf)
     model = _read_urdf(path)
@@ -56,7 +69,9 @@ def load_hand(urdf: str | Path | None = None, sensing: str | Path | None = None)
         layout = load_sensing(candidate) if candidate.is_file() else None
     else:
         layout = load_sensing(sensing)
-    return _build(path, model, layout)
+    if palm is not None and (not isinstance(palm, str) or not palm):
+        raise InputError(f"--palm: expected a link name, got {palm!r}")
+    return _build(path, model, layout, palm, search_path(package_path))
 
 
 def _read_urdf(path: Path) -> yourdfpy.URDF:
@@ -81,7 +96,9 @@ def _read_urdf(path: Path) -> yourdfpy.URDF:
         logger.setLevel(level)
 
 
-def _build(path: Path, model: yourdfpy.URDF, layout: SensingLayout | None) -> HandSpec:
+def _build(
+    path: Path, model: yourdfpy.URDF, layout: SensingLayout | None, palm_arg: str | None, search: tuple
+) -> HandSpec:
     """Check the tree, find the fingers, and assemble the HandSpec."""
     robot = model.robot
     where_s = layout.path if layout is not None and layout.path is not None else "sensing layout"
@@ -130,12 +147,25 @@ def _build(path: Path, model: yourdfpy.URDF, layout: SensingLayout | None) -> Ha
                 )
 
     palm = layout.palm_link if layout is not None and layout.palm_link is not None else root
+    if palm_arg is not None:
+        palm, where_palm = palm_arg, "--palm"
+    else:
+        where_palm = f"{where_s}: palm_link"
     if palm not in tree:
-        raise InputError(f"{where_s}: palm_link {palm!r} is not a link of {path}")
+        raise InputError(f"{where_palm} {palm!r} is not a link of {path}")
     below_palm = nx.descendants(tree, palm) | {palm}
-    for j in actuated:
-        if j.child not in below_palm:
-            raise InputError(f"{path}: joint {j.name!r} is not below the palm link {palm!r}")
+    if palm != root:  # the hand is the palm's subtree: a mount, a wrist or an arm above it is left out
+        tree = nx.DiGraph(tree.subgraph(below_palm))
+        actuated = [j for j in actuated if j.child in below_palm]
+        if not actuated:
+            raise InputError(f"{path}: no revolute joint below the palm link {palm!r}")
+        root = palm
+        inside = {j.name for j in actuated}
+        for j in revolute:
+            if j.mimic is not None and j.child in below_palm and j.mimic.joint not in inside:
+                raise InputError(
+                    f"{path}: joint {j.name!r} mimics {j.mimic.joint!r}, above the palm {palm!r}"
+                )
     actuated_names = {j.name for j in actuated}
 
     def chain_joints(tip: str) -> list[str]:
@@ -148,6 +178,7 @@ def _build(path: Path, model: yourdfpy.URDF, layout: SensingLayout | None) -> Ha
         where_s = "inferred sensing layout"
     fingers_in = layout.fingers
 
+    mesh_files = _resolve_meshes(path, model, below_palm, search)
     finger_specs: list[FingerSpec] = []
     owner: dict[str, str] = {}
     for fs in fingers_in:
@@ -176,7 +207,7 @@ def _build(path: Path, model: yourdfpy.URDF, layout: SensingLayout | None) -> Ha
                 raise InputError(f"{where_s}: finger {fs.name!r} F/T joint {j!r} does not exist in {path}")
             if j not in joints:
                 raise InputError(f"{where_s}: F/T joint {j!r} is not an actuated joint of finger {fs.name!r}")
-        radius, centre = _tip_geometry(path, where_s, model, fs)
+        radius, centre = _tip_geometry(path, where_s, model, fs, tree, mesh_files)
         finger_specs.append(
             FingerSpec(
                 name=fs.name,
@@ -234,8 +265,10 @@ def _build(path: Path, model: yourdfpy.URDF, layout: SensingLayout | None) -> Ha
         pair_features=features,
         pair_feature_names=PAIR_FEATURE_NAMES,
         kinematics=kin,
-        collision_shapes=_collision_shapes(path, model),
+        collision_shapes=_collision_shapes(model, below_palm, mesh_files),
         sensing_path=layout.path,
+        mesh_files=tuple(sorted(mesh_files.items())),
+        package_path=tuple(str(p) for p in search),
         effort_limit=effort,
         velocity_limit=velocity,
     )
@@ -273,9 +306,18 @@ def _infer_layout(
 
 
 def _tip_geometry(
-    path: Path, where_s: object, model: yourdfpy.URDF, fs: FingerSensing
+    path: Path,
+    where_s: object,
+    model: yourdfpy.URDF,
+    fs: FingerSensing,
+    tree: nx.DiGraph,
+    mesh_files: dict[str, Path],
 ) -> tuple[float, tuple]:
-    """Fingertip radius (m) and centre in the tip link frame, from the tip link's largest sphere collision."""
+    """Fingertip radius (m) and centre in the tip link frame.
+
+    From the tip link's largest sphere collision when it has one; else inferred from the tip's geometry (see
+    `_tip_from_points`); `tip_radius_m` of the sensing file overrides the radius.
+    """
     spheres = [
         (c.geometry.sphere.radius, c.origin)
         for c in model.link_map[fs.tip_link].collisions
@@ -284,15 +326,116 @@ def _tip_geometry(
     if spheres:
         radius, origin = max(spheres, key=lambda s: s[0])
         centre = tuple(float(x) for x in (np.eye(4) if origin is None else origin)[:3, 3])
-    else:
-        radius, centre = None, (0.0, 0.0, 0.0)
-    if fs.tip_radius_m is not None:
-        radius = float(fs.tip_radius_m)
-    if radius is None:
+        if fs.tip_radius_m is not None:
+            radius = float(fs.tip_radius_m)
+        return float(radius), centre
+    points, joint_origin = _tip_points(path, model, fs.tip_link, tree, mesh_files)
+    if points is None:
+        if fs.tip_radius_m is not None:
+            return float(fs.tip_radius_m), (0.0, 0.0, 0.0)
         raise InputError(
-            f"{where_s}: tip link {fs.tip_link!r} of {path} has no sphere collision; give tip_radius_m for it"
+            f"{where_s}: tip link {fs.tip_link!r} of {path} has no sphere collision and no geometry to infer "
+            "a fingertip from; give tip_radius_m for it"
         )
-    return float(radius), centre
+    radius, centre = _tip_from_points(points, joint_origin, fs.tip_radius_m)
+    if not TIP_RADIUS_RANGE_M[0] <= radius <= TIP_RADIUS_RANGE_M[1]:
+        raise InputError(
+            f"{where_s}: tip link {fs.tip_link!r} of {path}: the fingertip radius inferred from its "
+            f"geometry, {radius * 1000:.1f} mm, is outside {TIP_RADIUS_RANGE_M[0] * 1000:.0f}-"
+            f"{TIP_RADIUS_RANGE_M[1] * 1000:.0f} mm (mesh units not metres?); give tip_radius_m for it"
+        )
+    return radius, centre
+
+
+TIP_RADIUS_RANGE_M = (0.002, 0.05)  # plausible fingertip radii; an inferred one outside is an error
+_TIP_SLAB = 0.35  # share of the tip geometry's length (along the finger) whose cross-section gives the radius
+
+
+def _tip_points(
+    path: Path, model: yourdfpy.URDF, tip: str, tree: nx.DiGraph, mesh_files: dict[str, Path]
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """Surface points (N, 3) of the rigid fingertip in the tip link frame, and the last joint's origin there.
+
+    The rigid fingertip is the tip link and the links above it up to the child of the finger's last revolute
+    joint (fixed joints only); their collision geometry, else their visual geometry. Points: None when none.
+    """
+    import trimesh
+
+    group = [(tip, np.eye(4))]  # (link, T_tip_link)
+    link = tip
+    while True:
+        parents = list(tree.predecessors(link))
+        if not parents:
+            break
+        j = model.joint_map[tree.edges[parents[0], link]["joint"]]
+        if j.type != "fixed":
+            break
+        T_parent_link = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=np.float64)
+        T_tip_link = group[-1][1] @ np.linalg.inv(T_parent_link)  # T_tip_parent
+        link = parents[0]
+        group.append((link, T_tip_link))
+    joint_origin = group[-1][1][:3, 3].copy()  # the top link's origin is the last revolute joint's
+    for kind in ("collisions", "visuals"):
+        pts = []
+        for name, T_tip_link in group:
+            for el in getattr(model.link_map[name], kind):
+                g = el.geometry
+                if g is None:
+                    continue
+                T = T_tip_link @ (np.eye(4) if el.origin is None else np.asarray(el.origin, dtype=np.float64))
+                if g.mesh is not None:
+                    scale = np.broadcast_to(1.0 if g.mesh.scale is None else g.mesh.scale, (3,))
+                    v = np.asarray(load_mesh(mesh_files[g.mesh.filename], f"mesh of link {name!r}").vertices)
+                    v = v * scale
+                elif g.box is not None:
+                    v = trimesh.creation.box(extents=g.box.size).vertices
+                elif g.cylinder is not None:
+                    v = trimesh.creation.cylinder(radius=g.cylinder.radius, height=g.cylinder.length).vertices
+                elif g.sphere is not None:
+                    v = trimesh.creation.icosphere(subdivisions=2, radius=g.sphere.radius).vertices
+                else:
+                    continue
+                pts.append(np.asarray(v, dtype=np.float64) @ T[:3, :3].T + T[:3, 3])
+        if pts:
+            return np.concatenate(pts), joint_origin
+    return None, joint_origin
+
+
+def _tip_from_points(
+    points: np.ndarray, joint_origin: np.ndarray, radius: float | None
+) -> tuple[float, tuple[float, float, float]]:
+    """Radius and centre of the sphere that fits the distal end of a fingertip's geometry.
+
+    The finger's distal direction d runs from the last joint's origin to the geometry's centre (its principal
+    axis when they coincide); the radius is half the mean width of the cross-section over the distal
+    `_TIP_SLAB` of the length along d, and the centre lies on the middle of that cross-section, one radius
+    in from the farthest point along d: the sphere touches the pad and the end of the tip, not the joint.
+    """
+    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    d = centre - joint_origin
+    if np.linalg.norm(d) < 1e-3:
+        _, _, vt = np.linalg.svd(points - points.mean(axis=0), full_matrices=False)
+        d = (
+            vt[0]
+            if np.max((points - joint_origin) @ vt[0]) >= -np.min((points - joint_origin) @ vt[0])
+            else -vt[0]
+        )
+    d = d / np.linalg.norm(d)
+    s = (points - joint_origin) @ d
+    lo, hi = float(s.min()), float(s.max())
+    slab = points[s >= hi - _TIP_SLAB * (hi - lo)]
+    perp = slab - np.outer((slab - joint_origin) @ d, d)
+    _, _, vt = np.linalg.svd(perp - perp.mean(axis=0), full_matrices=False)
+    e1 = vt[0] - (vt[0] @ d) * d
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(d, e1)
+    a, b = perp @ e1, perp @ e2
+    width = 0.5 * ((a.max() - a.min()) + (b.max() - b.min()))
+    r = float(radius) if radius is not None else 0.5 * float(width)
+    mid = joint_origin + 0.5 * (a.max() + a.min()) * e1 + 0.5 * (b.max() + b.min()) * e2
+    mid = mid - ((mid - joint_origin) @ d) * d  # on the axis through the cross-section's middle
+    c = mid + (hi - r) * d
+    return r, (float(c[0]), float(c[1]), float(c[2]))
 
 
 def _kinematic_tree(
@@ -341,10 +484,27 @@ def _kinematic_tree(
     )
 
 
-def _collision_shapes(path: Path, model: yourdfpy.URDF) -> tuple[CollisionShape, ...]:
-    """All links' URDF collision primitives; mesh files are resolved next to the URDF but read only on use."""
+def _resolve_meshes(path: Path, model: yourdfpy.URDF, links: set, search: tuple) -> dict[str, Path]:
+    """{`<mesh filename>` as written: the resolved file} for the collision and visual meshes of `links`."""
+    out: dict[str, Path] = {}
+    for link in model.robot.links:
+        if link.name not in links:
+            continue
+        for el in (*link.collisions, *link.visuals):
+            g = el.geometry
+            if g is not None and g.mesh is not None and g.mesh.filename not in out:
+                out[g.mesh.filename] = resolve_mesh(g.mesh.filename, path, link.name, search)
+    return out
+
+
+def _collision_shapes(
+    model: yourdfpy.URDF, links: set, mesh_files: dict[str, Path]
+) -> tuple[CollisionShape, ...]:
+    """The collision primitives of `links` (the hand); mesh files are resolved but read only on use."""
     shapes = []
     for link in model.robot.links:
+        if link.name not in links:
+            continue
         for c in link.collisions:
             g = c.geometry
             T = np.eye(4) if c.origin is None else np.asarray(c.origin, dtype=np.float64)
@@ -362,6 +522,5 @@ def _collision_shapes(path: Path, model: yourdfpy.URDF) -> tuple[CollisionShape,
                 scale = (
                     (1.0, 1.0, 1.0) if scale is None else tuple(np.broadcast_to(scale, (3,)).astype(float))
                 )
-                mesh_path = Path(yourdfpy.filename_handler_magic(g.mesh.filename, dir=str(path.parent)))
-                shapes.append(CollisionShape(link.name, "mesh", scale, T, mesh_path))
+                shapes.append(CollisionShape(link.name, "mesh", scale, T, mesh_files[g.mesh.filename]))
     return tuple(shapes)

@@ -106,12 +106,9 @@ class CollisionShape:
         elif self.kind == "cylinder":
             mesh = trimesh.creation.cylinder(radius=self.size[0], height=self.size[1], sections=32)
         else:
-            try:
-                mesh = trimesh.load(self.mesh_path, force="mesh")
-            except Exception as exc:  # trimesh raises many types for unreadable files
-                raise InputError(
-                    f"{self.mesh_path}: cannot load collision mesh of {self.link!r} ({exc})"
-                ) from None
+            from kinefuse.hand.mujoco_urdf import load_mesh
+
+            mesh = load_mesh(self.mesh_path, f"collision mesh of {self.link!r}").copy()
             mesh.apply_scale(self.size)
         mesh.apply_transform(self.T_link_shape)
         points, _ = trimesh.sample.sample_surface(mesh, count, seed=seed)
@@ -158,6 +155,9 @@ class HandSpec:
         sensing_path: the sensing file used, or None when the layout was inferred.
         effort_limit: (J,) float64 N m, from the URDF.
         velocity_limit: (J,) float64 rad/s, from the URDF.
+        mesh_files: ((`<mesh filename>` as the URDF writes it, resolved file), ...) of the hand's meshes
+            (`package://` resolved, see `kinefuse.hand.packages`).
+        package_path: the package search path the meshes were resolved on.
         n_fingers, n_joints, joints_per_finger, joint_finger (J,) int, joint_index_in_finger (J,) int:
             derived from `fingers`.
     """
@@ -178,6 +178,8 @@ class HandSpec:
     sensing_path: Path | None = None
     effort_limit: np.ndarray | None = None
     velocity_limit: np.ndarray | None = None
+    mesh_files: tuple[tuple[str, Path], ...] = ()
+    package_path: tuple[str, ...] = ()
     n_fingers: int = field(init=False)
     n_joints: int = field(init=False)
     joints_per_finger: tuple[int, ...] = field(init=False)
