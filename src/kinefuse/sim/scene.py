@@ -15,9 +15,7 @@ a right-handed frame (finger x normal).
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -160,21 +158,18 @@ class Scene:
     tip_bodies: np.ndarray = field(default=None)
 
 
-def _hand_spec(urdf_path: Path) -> mujoco.MjSpec:
-    """MjSpec of a URDF, keeping visual geoms and fixed-joint links (tip links carry the touch sites)."""
-    text = Path(urdf_path).read_text()
-    block = (
-        f'<mujoco><compiler discardvisual="false" fusestatic="false" balanceinertia="true" '
-        f'meshdir="{Path(urdf_path).resolve().parent}/"/></mujoco>'
-    )
-    if "<mujoco>" in text:
-        text = re.sub(r"<mujoco>.*?</mujoco>", block, text, count=1, flags=re.S)
-    else:
-        text = re.sub(r"(<robot[^>]*>)", r"\1" + block, text, count=1)
+def _hand_spec(hand) -> mujoco.MjSpec:
+    """MjSpec of the hand's URDF, keeping visual geoms and fixed-joint links (tip links carry the touch
+    sites); meshes resolved and converted, links above the palm left out (`kinefuse.hand.mujoco_urdf`)."""
+    from kinefuse.hand.mujoco_urdf import mujoco_urdf_text
+
+    text = mujoco_urdf_text(hand)
     try:
         return mujoco.MjSpec.from_string(text)
     except Exception as exc:  # mujoco raises ValueError with the parser message
-        raise InputError(f"{urdf_path}: MuJoCo cannot load the URDF ({' '.join(str(exc).split())})") from None
+        raise InputError(
+            f"{hand.urdf_path}: MuJoCo cannot load the URDF ({' '.join(str(exc).split())})"
+        ) from None
 
 
 def build_scene(
@@ -198,7 +193,7 @@ def build_scene(
         the Scene.
     """
     axes = palm_axes(hand)
-    spec = _hand_spec(hand.urdf_path)
+    spec = _hand_spec(hand)
     spec.modelname = f"kinefuse_{hand.name}_{tool.name}"
     _set_options(spec, width, height, timestep_s)
 
