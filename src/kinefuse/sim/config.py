@@ -25,6 +25,9 @@ class EpisodeConfig:
         width, height: image size, px, at render_scale 1 (D435i-like colour stream at 640x480).
         fps: camera rate, Hz; physics runs ceil(1 / (fps * 2 ms)) steps per frame.
         hand_urdf: URDF path of the hand; None = ours (`kinefuse.hand.load_hand()`).
+        hand_sensing: its sensing file; None = `<urdf stem>.sensing.json` if there is one, else inferred.
+        hand_palm: its palm link when that is not the URDF root (`load_hand(palm=...)`).
+        package_path: folders searched for `package://` meshes before ROS_PACKAGE_PATH.
         depth_noise: apply the depth sensor model (False: clean metric depth, for tests and ablations).
         render_scale: images are rendered at round(width * s) x round(height * s) with K scaled alike
             (small images for tests).
@@ -40,6 +43,9 @@ class EpisodeConfig:
     hand_urdf: str | None = None
     depth_noise: bool = True
     render_scale: float = 1.0
+    hand_sensing: str | None = None
+    hand_palm: str | None = None
+    package_path: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         from kinefuse.sim.motions import MOTIONS
@@ -66,6 +72,11 @@ class EpisodeConfig:
             raise InputError(f"EpisodeConfig.fps: must be a number in [1, 500] Hz, got {self.fps!r}")
         if self.hand_urdf is not None and not Path(self.hand_urdf).is_file():
             raise InputError(f"EpisodeConfig.hand_urdf: no such file {self.hand_urdf!r}")
+        if self.hand_sensing is not None and not Path(self.hand_sensing).is_file():
+            raise InputError(f"EpisodeConfig.hand_sensing: no such file {self.hand_sensing!r}")
+        if (self.hand_sensing is not None or self.hand_palm is not None) and self.hand_urdf is None:
+            raise InputError("EpisodeConfig.hand_sensing / hand_palm: given without hand_urdf")
+        object.__setattr__(self, "package_path", tuple(str(p) for p in self.package_path))
         if not isinstance(self.depth_noise, bool):
             raise InputError(f"EpisodeConfig.depth_noise: must be a bool, got {self.depth_noise!r}")
         s = self.render_scale

@@ -35,10 +35,17 @@ from kinefuse.sim.scene import build_scene
 
 
 @cache
-def _load_hand(urdf: str | None):
+def _load_hand(urdf: str | None, sensing: str | None = None, palm: str | None = None, package_path=()):
     from kinefuse.hand import load_hand
 
-    return load_hand(urdf)
+    if urdf is None and sensing is None and palm is None and not package_path:
+        return load_hand()
+    return load_hand(urdf, sensing, palm=palm, package_path=list(package_path))
+
+
+def hand_of(config: EpisodeConfig):
+    """The HandSpec an EpisodeConfig simulates (loaded once per process)."""
+    return _load_hand(config.hand_urdf, config.hand_sensing, config.hand_palm, tuple(config.package_path))
 
 
 @cache
@@ -117,7 +124,8 @@ def simulate_episode(
             (deepest hand-tool penetration since the previous frame, m); K (3,3) float64; T_cam_palm (4,4)
             float64. T = config.frames unless the tool was dropped.
         attrs: hand_name, hand_urdf_sha256, object_name, occluders (list of dicts), seed, fps, dropped (0/1),
-            drop_frame (-1 if none), frames, max_penetration_m, ft_noise_std_N, contact_threshold_N,
+            drop_frame (-1 if none), frames, max_penetration_m, contact_share, tip_contact_share,
+            finger_contact_share (the grasp check, `grasp_summary`), ft_noise_std_N, contact_threshold_N,
             timestep_s, substeps, motion (dict), randomisation (dict), sim_seconds.
     """
     if not isinstance(config, EpisodeConfig):
@@ -131,7 +139,7 @@ def simulate_episode(
 
     from kinefuse.objects import get_tool
 
-    hand = _load_hand(config.hand_urdf)
+    hand = hand_of(config)
     tool = get_tool(config.tool)
     width, height = config.image_size
     dt = config.timestep_s
@@ -179,6 +187,7 @@ def simulate_episode(
     }
     T_cam_palm = None
     dropped, drop_frame, no_contact = 0, -1, 0
+    touching = np.zeros(T, bool)  # the grasp check: frames with any hand-tool contact
     n_frames = T
     with SceneRenderer(m, width, height, scene.tool_visual_geoms) as renderer:
         for k in range(T):
@@ -211,6 +220,7 @@ def simulate_episode(
             out[S.FORCE][k] = np.where(h.ft_available[:, None] > 0, h.force_N + noise, 0.0)
             out[S.FT_AVAILABLE][k] = h.ft_available
 
+            touching[k] = n_contacts > 0
             no_contact = no_contact + 1 if n_contacts == 0 else 0
             far = float(np.linalg.norm(d.xpos[scene.tool_body] - scene.T_world_tool0[:3, 3]))
             if far > C.DROP_DISTANCE_M or no_contact >= C.DROP_NO_CONTACT_FRAMES:
@@ -236,6 +246,7 @@ def simulate_episode(
         "drop_frame": int(drop_frame),
         "frames": int(n_frames),
         "max_penetration_m": float(out[S.PENETRATION_M].max()),
+        **grasp_summary(touching[:n_frames], out[S.CONTACT], hand),
         "ft_noise_std_N": ft_sigma,
         "contact_threshold_N": C.CONTACT_THRESHOLD_N,
         "timestep_s": dt,
@@ -245,6 +256,33 @@ def simulate_episode(
         "sim_seconds": time.perf_counter() - t_start,
     }
     return out, attrs
+
+
+def grasp_summary(touching: np.ndarray, contact: np.ndarray, hand) -> dict:
+    """The grasp check of an episode: how much of it the hand held the tool.
+
+    Args:
+        touching: (T,) bool, frames with any hand-tool contact.
+        contact: (T, J) uint8 fingertip contact sensors (joint-indexed, `hand.contact_mask`).
+        hand: the HandSpec.
+
+    Returns:
+        contact_share: share of frames with hand-tool contact; tip_contact_share: share of frames with at
+        least one fingertip contact sensor on; finger_contact_share: {finger: share of frames its tip sensor
+        is on} for the fingers with a contact sensor.
+    """
+    n = max(1, len(touching))
+    tips = np.asarray(contact, dtype=bool)[:, np.asarray(hand.contact_mask, dtype=bool)]
+    per_finger = {
+        f.name: round(float(contact[:, hand.joint_names.index(f.joints[-1])].sum()) / n, 6)
+        for f in hand.fingers
+        if f.contact
+    }
+    return {
+        "contact_share": round(float(np.count_nonzero(touching)) / n, 6),
+        "tip_contact_share": round(float(np.count_nonzero(tips.any(axis=1))) / n, 6) if tips.size else 0.0,
+        "finger_contact_share": per_finger,
+    }
 
 
 def bench_simulate(
