@@ -29,11 +29,11 @@ from torch import nn
 
 from kinefuse.errors import InputError
 from kinefuse.fileio import atomic_output
-from kinefuse.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
-from kinefuse.geometry.se3 import make_T, perturb_pose, transform_points
+from kinefuse.geometry.se3 import perturb_pose
 from kinefuse.models import checkpoint as mck
 from kinefuse.models.precision import cpu_has_bf16
 from kinefuse.train import checkpoint as ck
+from kinefuse.train.haptic_stage import HapticOnly, haptic_stage_loss, mean_palm_translation
 from kinefuse.train.losses import LossConfig, SurfaceSDF, total_loss
 from kinefuse.train.pairs import HAND_POINTS, PairConfig, PairDataset, collate
 from kinefuse.train.schedule import ResumableBatchSampler, apply_schedule, param_groups
@@ -161,48 +161,6 @@ class TrainConfig:
             pairs["force"] = ForceAugment(**tup(pairs["force"]))
         loss = LossConfig(**d.pop("loss", {}))
         return TrainConfig(**d, loss=loss, pairs=PairConfig(**pairs))
-
-
-# ---- the haptic-only head of stage 1 -----------------------------------------------------------------------
-class HapticPoseHead(nn.Module):
-    """Stage-1 head: mean-pooled haptic tokens -> the tool's pose in the palm frame (translation about the
-    training set's mean, in units of the 1 cm normaliser, and the 6D rotation)."""
-
-    def __init__(self, dim: int) -> None:
-        super().__init__()
-        self.mlp = nn.Sequential(nn.LayerNorm(dim), nn.Linear(dim, dim), nn.GELU(), nn.Linear(dim, 9))
-        self.register_buffer("t_mean", torch.zeros(3))
-
-    def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        out = self.mlp(tokens.float().mean(1))
-        offset = torch.tensor([1.0, 0, 0, 0, 1.0, 0], device=out.device)
-        return out[:, :3], out[:, 3:] + offset
-
-
-class HapticOnly(nn.Module):
-    """The refiner's normaliser and haptic encoder with the stage-1 head; saved as a stage-1 run."""
-
-    def __init__(self, refiner: nn.Module) -> None:
-        super().__init__()
-        self.normalizer = refiner.normalizer
-        self.haptic = refiner.haptic
-        self.head = HapticPoseHead(refiner.cfg.dim)
-        self._refiner = [refiner]  # not a submodule: only the haptic pieces are trained and saved
-
-    def forward(self, haptics: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.head(self._refiner[0].haptic_tokens(haptics))
-
-
-def haptic_stage_loss(head_out, batch: dict, model_pts: torch.Tensor, t_mean: torch.Tensor, n: float) -> dict:
-    """Stage-1 loss: MSE on translation (units of n) and 6D rotation of T_palm_obj, plus palm-frame ADD."""
-    t_pred, r_pred = head_out
-    T = batch["T_palm_obj"].to(t_pred)
-    lt = (t_pred - (T[:, :3, 3] - t_mean) / n).pow(2).mean()
-    lr = (r_pred - matrix_to_rot6d(T[:, :3, :3])).pow(2).mean()
-    T_pred = make_T(rot6d_to_matrix(r_pred), t_pred * n + t_mean)
-    pts = model_pts.to(T).expand(T.shape[0], -1, -1)
-    add = (transform_points(T_pred, pts) - transform_points(T, pts)).norm(dim=-1).mean() / n
-    return {"pose": lt + lr, "add": add, "loss": lt + lr + add}
 
 
 # ---- helpers -----------------------------------------------------------------------------------------------
@@ -337,19 +295,9 @@ def train(
 
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.hand import load_hand
-    from kinefuse.models import make_model
     from kinefuse.objects import get_tool
 
-    rank, local_rank, world = _dist_info()
-    if world > 1 and not torch.distributed.is_initialized():
-        torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
-    device = _device(local_rank)
-    if cfg.threads is not None:
-        torch.set_num_threads(cfg.threads)
-    elif device.type == "cpu" and cfg.workers > 0:
-        # leave the rendering workers their cores: 144 vs 81 pairs/s, 1 worker on 2 cores (docs/benchmarks.md)
-        torch.set_num_threads(max(1, (os.cpu_count() or 1) - cfg.workers))
-    bf16 = cfg.bf16 if cfg.bf16 is not None else (torch.cuda.is_available() or cpu_has_bf16())
+    rank, local_rank, world, device, bf16 = _runtime(cfg)
     stage = cfg.resolved_stage
     run_dir = Path(cfg.out)
     state = ck.load_train_state(run_dir) if resume else None
@@ -360,25 +308,7 @@ def train(
     frames = FrameDataset(cfg.data, split="train")
     val_frames = FrameDataset(cfg.data, split="val")
     tool = get_tool(_single_tool(frames))
-    torch.manual_seed(cfg.seed)
-    model = make_model(cfg.encoder, cfg.preset, hand, seed=cfg.seed, focus=cfg.focus)
-    module: nn.Module = HapticOnly(model) if stage == "haptic" else model
-
-    spe = len(frames) // (cfg.batch_size * world)
-    if spe == 0:
-        raise InputError(
-            f"--data {cfg.data}: {len(frames)} training frames, fewer than one batch of {cfg.batch_size}"
-        )
-    total = cfg.steps if cfg.steps is not None else max(1, math.ceil(cfg.epochs * spe))
-    frozen_until = int(round(cfg.frozen_epochs * spe)) if stage == "finetune" else 0
-    loaded: dict = {}
-    if state is None:
-        if model.normalizer is not None:
-            fit_normalizer(model, frames)
-        if stage == "finetune":
-            loaded = _load_init(model, cfg)
-        if stage == "haptic":
-            module.head.t_mean.copy_(_mean_palm_translation(frames))
+    model, module, loaded, (spe, total, frozen_until) = _build_model(cfg, stage, hand, frames, world, state)
     module.to(device)
     opt = torch.optim.AdamW(param_groups(module, cfg.lr, cfg.haptic_lr_mult, cfg.weight_decay))
     step = 0
@@ -390,19 +320,7 @@ def train(
         step = int(state["step"])
         best.update(state.get("best", {}))
         _trim_metrics(run_dir, step)
-    config = {
-        "train": cfg.to_dict(),
-        "stage": stage,
-        "model": model.cfg.to_dict(),
-        "hand": hand.name,
-        "tool": tool.name,
-        "git_revision": ck.git_revision(),
-        "data_manifest_sha256": ck.file_sha256(Path(cfg.data) / "manifest.json"),
-        "bf16": bool(bf16),
-        "world_size": world,
-        "loaded": loaded
-        or (json.loads((run_dir / mck.CONFIG_FILE).read_text()).get("loaded", {}) if state else {}),
-    }
+    config = _run_config(cfg, stage, model, hand, tool, bf16, world, loaded, run_dir, resumed=bool(state))
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
         ck.atomic_write_json(run_dir / mck.CONFIG_FILE, config)
@@ -412,36 +330,8 @@ def train(
         train_module = nn.parallel.DistributedDataParallel(
             module, device_ids=[local_rank] if device.type == "cuda" else None
         )
-    surf_pts, surf_n = surface_samples(tool)
-    geom = {
-        "model_pts": torch.as_tensor(np.array(tool.model_points)),
-        "tip_radius": torch.as_tensor([f.tip_radius for f in hand.fingers], dtype=torch.float64),
-        "hand_pt_radius": torch.zeros(HAND_POINTS, dtype=torch.float64),  # points lie on the surface
-    }
-    geom = {k: v.to(device) for k, v in geom.items()}
-    geom["sdf"] = SurfaceSDF(surf_pts.to(device), surf_n.to(device))
-    pair_cfg = replace(cfg.pairs, render=stage != "haptic")
-    source = frames
-    if cfg.cache:  # the haptic stage needs no images, but reading them from HDF5 would cost ~20 ms a pair
-        from kinefuse.train.cache import CachedFrames, build_cache
-
-        source = CachedFrames(
-            build_cache(frames, Path(cfg.data), "train", hand, progress=progress and rank == 0)
-        )
-    pairs = PairDataset(source, tool, hand, model.cfg.crop_px, model.cfg.crop_ratio, pair_cfg)
-    sampler = ResumableBatchSampler(
-        len(frames), cfg.batch_size, cfg.seed, start_step=step, rank=rank, world_size=world
-    )
-    loader = torch.utils.data.DataLoader(
-        pairs,
-        batch_sampler=sampler,
-        num_workers=cfg.workers,
-        collate_fn=collate,
-        multiprocessing_context="spawn" if cfg.workers > 0 else None,
-        persistent_workers=cfg.workers > 0,
-        prefetch_factor=4 if cfg.workers > 0 else None,
-        timeout=LOADER_TIMEOUT_S if cfg.workers > 0 else 0,
-    )
+    geom = _loss_geometry(tool, hand, device)
+    loader = _loader(cfg, stage, frames, tool, hand, model, step, rank, world, progress)
     writer = None
     if rank == 0:
         from torch.utils.tensorboard import SummaryWriter
@@ -468,27 +358,9 @@ def train(
         t_wait = time.time() - t0
         wait_s += t_wait
         batch = {k: v.to(device) for k, v in batch.items()}
-        apply_schedule(
-            opt, model if stage != "haptic" else module, step, total, cfg.warmup_steps, frozen_until
+        losses = _train_step(
+            cfg, stage, model, module, train_module, opt, batch, geom, step, total, frozen_until, device, bf16
         )
-        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bool(bf16)):
-            if stage == "haptic":
-                losses = haptic_stage_loss(
-                    train_module(batch["haptics"]),
-                    batch,
-                    geom["model_pts"],
-                    module.head.t_mean,
-                    cfg.loss.trans_norm_m,
-                )
-            else:
-                pred = train_module(batch["A"], batch["B"], batch.get("haptics"), batch["T_hyp"])
-                losses = total_loss(pred, batch, geom, cfg.loss)
-        opt.zero_grad(set_to_none=True)
-        losses["loss"].backward()
-        gnorm = torch.nn.utils.clip_grad_norm_(module.parameters(), cfg.grad_clip)
-        if not torch.isfinite(gnorm):
-            raise FloatingPointError(f"non-finite gradient at step {step}; lower --lr")
-        opt.step()
         step += 1
         pairs_done += cfg.batch_size * world
         bar.update(1)
@@ -508,38 +380,13 @@ def train(
             if stage != "haptic" and (step % cfg.val_every == 0 or step == total):
                 row.update(validate(model, val_frames, tool, cfg.val_frames, bool(bf16)))
                 module.train()
-                for k in ("val_add_cm", "val_add_cm_it1"):
-                    writer.add_scalar(f"val/{k}", row[k], step)
-                writer.add_scalar("val/val_axis_deg", row["val_axis_deg"], step)
-                v1, v2 = row["val_add_cm_it1"], row["val_add_cm"]
-                improved = best["val_add_cm"] is None or v2 < best["val_add_cm"]
-                if improved:
-                    best.update(val_add_cm=v2, step=step, bad=0)
-                    ck.save_model(run_dir, model, config)  # model.safetensors = the best validation
-                else:
-                    best["bad"] += 1
-                bar.write(
-                    f"step {step}: val ADD {v2:.3f} cm (after 1 iteration: {v1:.3f}; unrefined "
-                    f"{row['val_add_cm_unrefined']:.3f}), long axis {row['val_axis_deg']:.2f} deg"
-                    + (" *best*" if improved else f" (best {best['val_add_cm']:.3f} at {best['step']})")
-                )
+                _select(row, step, best, model, run_dir, config, writer, bar)
                 early_stopped = bool(cfg.patience) and best["bad"] >= cfg.patience
             _append_metrics(run_dir, row)
             if step % cfg.ckpt_every == 0 or step == stop_at or early_stopped:
                 if best["val_add_cm"] is None:  # nothing validated yet: the latest weights
                     ck.save_model(run_dir, module if stage == "haptic" else model, config)
-                ck.save_train_state(
-                    run_dir,
-                    step,
-                    {
-                        "step": step,
-                        "model": module.state_dict(),
-                        "optimizer": opt.state_dict(),
-                        "rng": ck.rng_state(),
-                        "best": dict(best),
-                        "early_stopped": early_stopped,
-                    },
-                )
+                _save_state(run_dir, step, module, opt, best, early_stopped)
         last = row
         if world > 1 and cfg.patience:  # every process stops at the same step
             flag = torch.tensor([float(early_stopped)], device=device)
@@ -572,13 +419,198 @@ def train(
     return summary
 
 
-def _mean_palm_translation(frames) -> torch.Tensor:
-    """Mean tool position in the palm frame over the training split (m), the stage-1 head's offset."""
-    from kinefuse import schema as S
-    from kinefuse.data.io import EpisodeReader
+def _runtime(cfg: TrainConfig) -> tuple[int, int, int, torch.device, bool]:
+    """Join the process group under torchrun, pick the device and CPU threads, decide bf16.
 
-    ts = []
-    for e in frames.episodes:
-        with EpisodeReader(e["path"]) as r:
-            ts.append((np.linalg.inv(r.T_cam_palm) @ r.lowdim()[S.T_CAM_OBJ])[:, :3, 3])
-    return torch.as_tensor(np.concatenate(ts).mean(0), dtype=torch.float32)
+    Returns rank, local rank, world size, device and whether to autocast to bf16.
+    """
+    rank, local_rank, world = _dist_info()
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    device = _device(local_rank)
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
+    elif device.type == "cpu" and cfg.workers > 0:
+        # leave the rendering workers their cores: 144 vs 81 pairs/s, 1 worker on 2 cores (docs/benchmarks.md)
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) - cfg.workers))
+    bf16 = cfg.bf16 if cfg.bf16 is not None else (torch.cuda.is_available() or cpu_has_bf16())
+    return rank, local_rank, world, device, bf16
+
+
+def _build_model(
+    cfg: TrainConfig, stage: str, hand, frames, world: int, state: dict | None
+) -> tuple[nn.Module, nn.Module, dict, tuple[int, int, int]]:
+    """The refiner and the module this stage trains (the refiner, or its haptic part with the stage-1 head),
+    initialised for a fresh run (normaliser fit, stage-2 weights, stage-1 offset), and the stage's length.
+
+    Returns the refiner, the trained module, what was loaded into it (`_load_init`) and (steps per epoch,
+    total steps, steps with a frozen backbone).
+    """
+    from kinefuse.models import make_model
+
+    torch.manual_seed(cfg.seed)
+    model = make_model(cfg.encoder, cfg.preset, hand, seed=cfg.seed, focus=cfg.focus)
+    module: nn.Module = HapticOnly(model) if stage == "haptic" else model
+
+    spe = len(frames) // (cfg.batch_size * world)
+    if spe == 0:
+        raise InputError(
+            f"--data {cfg.data}: {len(frames)} training frames, fewer than one batch of {cfg.batch_size}"
+        )
+    total = cfg.steps if cfg.steps is not None else max(1, math.ceil(cfg.epochs * spe))
+    frozen_until = int(round(cfg.frozen_epochs * spe)) if stage == "finetune" else 0
+    loaded: dict = {}
+    if state is None:
+        if model.normalizer is not None:
+            fit_normalizer(model, frames)
+        if stage == "finetune":
+            loaded = _load_init(model, cfg)
+        if stage == "haptic":
+            module.head.t_mean.copy_(mean_palm_translation(frames))
+    return model, module, loaded, (spe, total, frozen_until)
+
+
+def _run_config(
+    cfg: TrainConfig,
+    stage: str,
+    model,
+    hand,
+    tool,
+    bf16: bool,
+    world: int,
+    loaded: dict,
+    run_dir: Path,
+    resumed: bool,
+) -> dict:
+    """The run's config.json: the training and model configs, data checksum, code revision; a resumed run
+    keeps what its first call loaded."""
+    return {
+        "train": cfg.to_dict(),
+        "stage": stage,
+        "model": model.cfg.to_dict(),
+        "hand": hand.name,
+        "tool": tool.name,
+        "git_revision": ck.git_revision(),
+        "data_manifest_sha256": ck.file_sha256(Path(cfg.data) / "manifest.json"),
+        "bf16": bool(bf16),
+        "world_size": world,
+        "loaded": loaded
+        or (json.loads((run_dir / mck.CONFIG_FILE).read_text()).get("loaded", {}) if resumed else {}),
+    }
+
+
+def _loss_geometry(tool, hand, device: torch.device) -> dict:
+    """What the losses need of the tool and the hand: model points, fingertip radii, the surface SDF."""
+    surf_pts, surf_n = surface_samples(tool)
+    geom = {
+        "model_pts": torch.as_tensor(np.array(tool.model_points)),
+        "tip_radius": torch.as_tensor([f.tip_radius for f in hand.fingers], dtype=torch.float64),
+        "hand_pt_radius": torch.zeros(HAND_POINTS, dtype=torch.float64),  # points lie on the surface
+    }
+    geom = {k: v.to(device) for k, v in geom.items()}
+    geom["sdf"] = SurfaceSDF(surf_pts.to(device), surf_n.to(device))
+    return geom
+
+
+def _loader(
+    cfg: TrainConfig, stage: str, frames, tool, hand, model, step: int, rank: int, world: int, progress: bool
+) -> torch.utils.data.DataLoader:
+    """The training pairs in the resumable sample order from `step` on (no rendering in the haptic stage;
+    frames from the small-array cache with `cfg.cache`)."""
+    pair_cfg = replace(cfg.pairs, render=stage != "haptic")
+    source = frames
+    if cfg.cache:  # the haptic stage needs no images, but reading them from HDF5 would cost ~20 ms a pair
+        from kinefuse.train.cache import CachedFrames, build_cache
+
+        source = CachedFrames(
+            build_cache(frames, Path(cfg.data), "train", hand, progress=progress and rank == 0)
+        )
+    pairs = PairDataset(source, tool, hand, model.cfg.crop_px, model.cfg.crop_ratio, pair_cfg)
+    sampler = ResumableBatchSampler(
+        len(frames), cfg.batch_size, cfg.seed, start_step=step, rank=rank, world_size=world
+    )
+    return torch.utils.data.DataLoader(
+        pairs,
+        batch_sampler=sampler,
+        num_workers=cfg.workers,
+        collate_fn=collate,
+        multiprocessing_context="spawn" if cfg.workers > 0 else None,
+        persistent_workers=cfg.workers > 0,
+        prefetch_factor=4 if cfg.workers > 0 else None,
+        timeout=LOADER_TIMEOUT_S if cfg.workers > 0 else 0,
+    )
+
+
+def _train_step(
+    cfg: TrainConfig,
+    stage: str,
+    model: nn.Module,
+    module: nn.Module,
+    train_module: nn.Module,
+    opt: torch.optim.Optimizer,
+    batch: dict,
+    geom: dict,
+    step: int,
+    total: int,
+    frozen_until: int,
+    device: torch.device,
+    bf16: bool,
+) -> dict:
+    """One optimizer step on one batch (learning-rate schedule, forward, loss, clipped backward); returns the
+    losses."""
+    apply_schedule(opt, model if stage != "haptic" else module, step, total, cfg.warmup_steps, frozen_until)
+    with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bool(bf16)):
+        if stage == "haptic":
+            losses = haptic_stage_loss(
+                train_module(batch["haptics"]),
+                batch,
+                geom["model_pts"],
+                module.head.t_mean,
+                cfg.loss.trans_norm_m,
+            )
+        else:
+            pred = train_module(batch["A"], batch["B"], batch.get("haptics"), batch["T_hyp"])
+            losses = total_loss(pred, batch, geom, cfg.loss)
+    opt.zero_grad(set_to_none=True)
+    losses["loss"].backward()
+    gnorm = torch.nn.utils.clip_grad_norm_(module.parameters(), cfg.grad_clip)
+    if not torch.isfinite(gnorm):
+        raise FloatingPointError(f"non-finite gradient at step {step}; lower --lr")
+    opt.step()
+    return losses
+
+
+def _select(row: dict, step: int, best: dict, model, run_dir: Path, config: dict, writer, bar) -> None:
+    """Log a validation, keep the best model (model.safetensors is the best validation ADD) and count the
+    validations without improvement for early stopping (`best` is updated in place)."""
+    for k in ("val_add_cm", "val_add_cm_it1"):
+        writer.add_scalar(f"val/{k}", row[k], step)
+    writer.add_scalar("val/val_axis_deg", row["val_axis_deg"], step)
+    v1, v2 = row["val_add_cm_it1"], row["val_add_cm"]
+    improved = best["val_add_cm"] is None or v2 < best["val_add_cm"]
+    if improved:
+        best.update(val_add_cm=v2, step=step, bad=0)
+        ck.save_model(run_dir, model, config)
+    else:
+        best["bad"] += 1
+    bar.write(
+        f"step {step}: val ADD {v2:.3f} cm (after 1 iteration: {v1:.3f}; unrefined "
+        f"{row['val_add_cm_unrefined']:.3f}), long axis {row['val_axis_deg']:.2f} deg"
+        + (" *best*" if improved else f" (best {best['val_add_cm']:.3f} at {best['step']})")
+    )
+
+
+def _save_state(run_dir: Path, step: int, module, opt, best: dict, early_stopped: bool) -> None:
+    """The exact-resume checkpoint: weights, optimizer, RNG states, checkpoint selection, early stop."""
+    ck.save_train_state(
+        run_dir,
+        step,
+        {
+            "step": step,
+            "model": module.state_dict(),
+            "optimizer": opt.state_dict(),
+            "rng": ck.rng_state(),
+            "best": dict(best),
+            "early_stopped": early_stopped,
+        },
+    )
