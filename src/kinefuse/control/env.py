@@ -39,7 +39,8 @@ Episode (docs/manipulation.md):
   (`kinefuse.control.pose_sources`: ground truth, ground truth plus noise, or a tracker).
 - reward: progress of the tip distance (per cm) and of the axis angle (per 10 deg) toward the target,
   SUCCESS_BONUS per success, DROP_PENALTY when the tool is lost, GRASP_WARN_PENALTY per step on which only
-  GRASP_MIN_FINGERS fingertips hold it (one more off and it falls), a small action cost.
+  GRASP_MIN_FINGERS fingertips hold it (one more off and it falls), NO_CONTACT_PENALTY per step without any
+  hand-tool contact (fingertips hovering near the tool), a small action cost.
 - privileged=True appends the true pose's block to the observation, for an asymmetric actor-critic.
 """
 
@@ -81,6 +82,7 @@ DROP_NO_CONTACT_STEPS = 15
 SUCCESS_BONUS = 10.0
 DROP_PENALTY = 50.0
 GRASP_WARN_PENALTY = 0.5  # per step with only GRASP_MIN_FINGERS fingertips holding
+NO_CONTACT_PENALTY = 1.0  # per step without any hand-tool contact
 ACTION_COST = 0.01
 POS_SCALE_M = 0.05  # observation scale of positions
 OBS_CLIP = 10.0  # observations are clipped to +-this
@@ -481,6 +483,10 @@ class ToolTipReorientEnv(gym.Env):
         reward -= ACTION_COST * float(np.mean(a * a))
         if self._fingers_holding(d) <= GRASP_MIN_FINGERS:
             reward -= GRASP_WARN_PENALTY  # one more finger off and the tool falls
+        if self._no_contact:
+            reward -= (
+                NO_CONTACT_PENALTY  # hovering fingertips hold nothing: DROP_NO_CONTACT_STEPS of it is lost
+            )
         self._prev_err = (dtip, dang)
         success = is_success(dtip, dang)
         far = float(np.linalg.norm(d.xpos[sc.tool_body] - self._p_settled))
