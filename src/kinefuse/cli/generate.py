@@ -53,7 +53,28 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=30.0, help="camera rate, Hz (default 30)")
     p.add_argument("--motion", default="guided", help="motion source (default guided)")
     p.add_argument("--no-depth-noise", action="store_true", help="clean metric depth (no sensor model)")
-    p.add_argument("--hand-urdf", help="URDF of another hand (default: ours)")
+    p.add_argument(
+        "--hand-urdf", help="URDF of another hand (default: ours); docs/hand.md, 'Bring your own hand'"
+    )
+    p.add_argument(
+        "--hand-sensing", help="its sensing file (default: <urdf stem>.sensing.json, else inferred)"
+    )
+    p.add_argument(
+        "--palm", help="its palm link, when that is not the URDF root (links above it are left out)"
+    )
+    p.add_argument(
+        "--package-path",
+        action="append",
+        default=[],
+        metavar="FOLDER",
+        help="folder holding the ROS packages of package:// meshes (repeatable; before ROS_PACKAGE_PATH)",
+    )
+    p.add_argument(
+        "--drop-retries",
+        type=int,
+        default=2,
+        help="re-simulate an episode that drops the tool with the next seed draw, up to N times (default 2)",
+    )
     p.add_argument("--shard", help="k/n: do only episodes j with j %% n == k (one machine of n)")
     p.add_argument("--json", action="store_true", help="machine-readable summary on stdout")
     return p
@@ -99,6 +120,10 @@ def run(args: argparse.Namespace) -> int:
         motion=args.motion,
         depth_noise=not args.no_depth_noise,
         hand_urdf=args.hand_urdf,
+        hand_sensing=args.hand_sensing,
+        hand_palm=args.palm,
+        package_path=tuple(args.package_path),
+        drop_retries=args.drop_retries,
         occluded_fraction=args.occluded_fraction,
         shard=_shard(args.shard),
         **values,
@@ -110,6 +135,16 @@ def run(args: argparse.Namespace) -> int:
         f"{summary['frames_per_s']:.1f} frames/s",
         file=sys.stderr,
     )
+    g = summary["grasp"]
+    if g["contact_share_mean"] is not None:
+        print(
+            f"grasp: {g['dropped_episodes']} of {g['episodes']} episodes dropped the tool "
+            f"({g['retried_episodes']} retried); hand-tool contact in {100 * g['contact_share_mean']:.0f} % "
+            f"of frames (lowest episode {100 * g['contact_share_min']:.0f} %), fingertip contact in "
+            f"{100 * g['tip_contact_share_mean']:.0f} %"
+            + (f"; dropped: {', '.join(g['dropped'])}" if g["dropped"] else ""),
+            file=sys.stderr,
+        )
     if args.json:
         out = {k: v for k, v in summary.items() if k != "manifest"}
         out["counts"] = c

@@ -1,4 +1,4 @@
-"""`kinefuse hand [--urdf PATH] [--sensing PATH] [--json]`: print a hand's HandSpec.
+"""`kinefuse hand [--urdf PATH] [--sensing PATH] [--palm LINK] [--package-path DIR] [--json]`: a HandSpec.
 
 Shows the fingers, each finger's joints with limits, the sensing layout (F/T joints, contact sensors) and the
 finger-pair feature table. `--json` prints the same as JSON on stdout.
@@ -17,6 +17,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--urdf", default=None, help="hand URDF (default: the KineFuse hand)")
     p.add_argument("--sensing", default=None, help="sensing layout JSON (default: <urdf stem>.sensing.json)")
+    p.add_argument("--palm", default=None, help="palm link when it is not the URDF root (default: the root)")
+    p.add_argument(
+        "--package-path",
+        action="append",
+        default=[],
+        metavar="FOLDER",
+        help="folder holding the ROS packages of package:// meshes (repeatable; before ROS_PACKAGE_PATH)",
+    )
     p.add_argument("--json", action="store_true", help="machine-readable description on stdout")
     return p
 
@@ -24,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from kinefuse.hand import load_hand
 
-    spec = load_hand(args.urdf, args.sensing)
+    spec = load_hand(args.urdf, args.sensing, palm=args.palm, package_path=args.package_path or None)
     if args.json:
         json.dump(spec.to_dict(), sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -48,9 +56,10 @@ def format_hand(spec) -> str:
         f"  sensing: {spec.sensing_path or 'inferred (contact on every tip, no F/T)'}",
     ]
     for f in spec.fingers:
+        centre = ", ".join(f"{round(1000 * c, 1) + 0.0:.1f}" for c in f.tip_centre_m)  # no -0.0
         lines.append(
-            f"  finger {f.name}: base {f.base_link}, tip {f.tip_link} (r = {f.tip_radius * 1000:.1f} mm, "
-            f"contact {'yes' if f.contact else 'no'})"
+            f"  finger {f.name}: base {f.base_link}, tip {f.tip_link} (r = {f.tip_radius * 1000:.1f} mm at "
+            f"({centre}) mm, contact {'yes' if f.contact else 'no'})"
         )
         for j in f.joints:
             k = spec.joint_names.index(j)

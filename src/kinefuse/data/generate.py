@@ -39,6 +39,7 @@ from kinefuse.data import io
 from kinefuse.errors import InputError
 
 SPLIT_STREAMS = {"train": 0, "val": 1, "test": 2}
+DEFAULT_DROP_RETRIES = 2  # an episode that drops the tool is simulated again with up to this many new seeds
 OCCLUDER_CHOICES = ("none", "physical", "mixed")
 # Bytes per pixel and frame assumed by the free-space check: raw rgb 3 + depth 4 + mask 1 = 8 B/px; LZF on
 # simulated 640x480 frames measured 2.25 B/px (docs/benchmarks.md, "## generate"); this leaves a 1.8x margin.
@@ -49,6 +50,16 @@ DISK_MARGIN_BYTES = 64 << 20
 def episode_seed(seed: int, split: str, index: int) -> int:
     """Simulator seed (int in [0, 2**63)) of episode `index` of `split`, for the dataset seed `seed`."""
     ss = np.random.SeedSequence(entropy=int(seed), spawn_key=(SPLIT_STREAMS[split], int(index)))
+    lo, hi = ss.generate_state(2, np.uint32)
+    return int((int(hi) << 32 | int(lo)) >> 1)
+
+
+def retry_seed(episode_seed_: int, attempt: int) -> int:
+    """Simulator seed of retry `attempt` (>= 1) of an episode whose first draw dropped the tool; attempt 0 is
+    the episode seed itself. Drawn from `SeedSequence(episode_seed, spawn_key=(attempt,))`."""
+    if attempt == 0:
+        return int(episode_seed_)
+    ss = np.random.SeedSequence(entropy=int(episode_seed_), spawn_key=(int(attempt),))
     lo, hi = ss.generate_state(2, np.uint32)
     return int((int(hi) << 32 | int(lo)) >> 1)
 
@@ -74,6 +85,10 @@ class GenerateConfig:
         resume: continue an interrupted or partial run in `out`.
         width, height: image size, px. fps: camera rate, Hz. motion: motion source. render_scale: see
             kinefuse.sim.EpisodeConfig. depth_noise: apply the depth sensor model. hand_urdf: None = our hand.
+        hand_sensing, hand_palm, package_path: the hand's sensing file, palm link and `package://` search
+            folders (`kinefuse.hand.load_hand`).
+        drop_retries: an episode that drops the tool is simulated again with the next seed draw
+            (`retry_seed`) up to this many times; the longest attempt is kept, flagged `dropped`, when all do.
         shard: (k, n): do only the episodes j (global plan order) with j % n == k.
     """
 
@@ -96,6 +111,10 @@ class GenerateConfig:
     test_episodes: int = 0
     occluded_fraction: float = 1.0 / 3.0
     shard: tuple[int, int] = (0, 1)
+    hand_sensing: str | None = None
+    hand_palm: str | None = None
+    package_path: tuple[str, ...] = ()
+    drop_retries: int = DEFAULT_DROP_RETRIES
 
     def __post_init__(self) -> None:
         def posint(name: str, minimum: int) -> None:
@@ -105,7 +124,7 @@ class GenerateConfig:
 
         for name in ("episodes", "frames", "workers", "width", "height"):
             posint(name, 1)
-        for name in ("seed", "val_episodes", "test_episodes"):
+        for name in ("seed", "val_episodes", "test_episodes", "drop_retries"):
             posint(name, 0)
         if self.occluders not in OCCLUDER_CHOICES:
             raise InputError(f"--occluders: {self.occluders!r} is not one of {', '.join(OCCLUDER_CHOICES)}")
@@ -123,6 +142,11 @@ class GenerateConfig:
             raise InputError(f"--shard: must be k/n with 0 <= k < n, got {k}/{n}")
         if self.hand_urdf is not None and not Path(self.hand_urdf).is_file():
             raise InputError(f"--hand-urdf: no such file {self.hand_urdf!r}")
+        if self.hand_sensing is not None and not Path(self.hand_sensing).is_file():
+            raise InputError(f"--hand-sensing: no such file {self.hand_sensing!r}")
+        if (self.hand_sensing is not None or self.hand_palm is not None) and self.hand_urdf is None:
+            raise InputError("--hand-sensing / --palm: need --hand-urdf")
+        object.__setattr__(self, "package_path", tuple(str(p) for p in self.package_path))
 
     def generate_args(self) -> dict:
         """What determines the episodes (stored in the manifest; `resume` must match it)."""
@@ -131,7 +155,24 @@ class GenerateConfig:
             d.pop(k)
         d["objects"] = list(self.objects)
         d["shard"] = f"{self.shard[0]}/{self.shard[1]}"
+        # the hand options appear only when given, so a dataset of our hand keeps its arguments (and resumes)
+        for k in ("hand_sensing", "hand_palm", "package_path"):
+            if not d[k]:
+                d.pop(k)
+        if "package_path" in d:
+            d["package_path"] = list(d["package_path"])
+        if d["drop_retries"] == DEFAULT_DROP_RETRIES:  # datasets from before the grasp check still resume
+            d.pop("drop_retries")
         return d
+
+    def hand_options(self) -> dict:
+        """The EpisodeConfig hand fields beyond hand_urdf that were given (empty for a plain URDF)."""
+        out = {
+            "hand_sensing": self.hand_sensing,
+            "hand_palm": self.hand_palm,
+            "package_path": self.package_path,
+        }
+        return {k: v for k, v in out.items() if v}
 
 
 @dataclass(frozen=True)
@@ -145,6 +186,7 @@ class EpisodeTask:
     occluders: str  # "none" | "physical"
     path: str
     sim_config: dict = field(default_factory=dict)
+    drop_retries: int = 0
 
     @property
     def episode_id(self) -> str:
@@ -173,10 +215,20 @@ def plan_episodes(cfg: GenerateConfig) -> list[EpisodeTask]:
                 hand_urdf=cfg.hand_urdf,
                 depth_noise=cfg.depth_noise,
                 render_scale=cfg.render_scale,
+                **cfg.hand_options(),
             )
             path = out / f"{split}_{i:05d}{S.FILE_SUFFIX}"
             tasks.append(
-                EpisodeTask(split, i, episode_seed(cfg.seed, split, i), tool, occ, str(path), sim_config)
+                EpisodeTask(
+                    split,
+                    i,
+                    episode_seed(cfg.seed, split, i),
+                    tool,
+                    occ,
+                    str(path),
+                    sim_config,
+                    cfg.drop_retries,
+                )
             )
     return tasks
 
@@ -192,11 +244,9 @@ def _init_worker(env: dict[str, str]) -> None:
     os.environ.update(env)
 
 
-def _hand_attrs(hand_urdf: str | None) -> dict:
+def _hand_attrs(sim_config: dict) -> dict:
     """Hand name, URDF sha256 and the joint/finger layout, from kinefuse.hand."""
-    from kinefuse.hand import load_hand
-
-    hand = load_hand(hand_urdf)
+    hand = _hand(sim_config)
     return {
         S.ATTR_HAND_NAME: str(hand.name),
         S.ATTR_HAND_URDF_SHA256: fileio.file_sha256(hand.urdf_path),
@@ -204,6 +254,23 @@ def _hand_attrs(hand_urdf: str | None) -> dict:
         S.ATTR_FINGER_NAMES: json.dumps([f.name for f in hand.fingers]),
         S.ATTR_JOINT_FINGER: json.dumps([int(x) for x in np.asarray(hand.joint_finger)]),
     }
+
+
+def _hand(sim_config: dict):
+    from kinefuse.sim import EpisodeConfig
+    from kinefuse.sim.episode import hand_of
+
+    keys = ("hand_urdf", "hand_sensing", "hand_palm", "package_path")
+    return hand_of(EpisodeConfig(**{k: sim_config[k] for k in keys if k in sim_config}))
+
+
+def hand_record_of(cfg: GenerateConfig) -> dict:
+    """The manifest's "hand" entry of a run (`kinefuse.hand.hand_record`)."""
+    from kinefuse.hand import hand_record
+
+    opts = cfg.hand_options()
+    hand = _hand({"hand_urdf": cfg.hand_urdf, **opts})
+    return hand_record(hand, cfg.hand_sensing, cfg.hand_palm, list(hand.package_path))
 
 
 def _jsonable(value):
@@ -267,22 +334,50 @@ def episode_attrs(task: EpisodeTask, sim_attrs: dict, hand: dict) -> dict:
 
 
 def run_episode(task: EpisodeTask) -> dict:
-    """Simulate and write one episode; returns its manifest record plus timings and the worker's peak RSS."""
+    """Simulate and write one episode; returns its manifest record plus timings and the worker's peak RSS.
+
+    The grasp check: an attempt that drops the tool is simulated again with the next seed draw
+    (`retry_seed`), up to `task.drop_retries` times; the first attempt that holds it is written, else the
+    longest one (flagged `dropped`). The attempts and the dropped seeds are in the episode's sim attributes.
+    """
     from kinefuse.sim import EpisodeConfig, simulate_episode
 
     path = Path(task.path)
     t0 = time.perf_counter()
-    try:
-        # the image stacks of the previous episode of this process are reused: it is written and dropped
-        arrays, sim_attrs = simulate_episode(EpisodeConfig(**task.sim_config), task.seed, reuse_buffers=True)
-    except InputError:
-        raise
-    except Exception as exc:  # name the episode: the traceback alone does not say which one failed
-        raise RuntimeError(
-            f"episode {task.episode_id} (seed {task.seed}): simulation failed: {exc!r}"
-        ) from exc
+    best, dropped_seeds = None, []
+    for attempt in range(task.drop_retries + 1):
+        seed = retry_seed(task.seed, attempt)
+        try:
+            # the image stacks of the previous episode of this process are reused: it is written and dropped
+            arrays, sim_attrs = simulate_episode(EpisodeConfig(**task.sim_config), seed, reuse_buffers=True)
+        except InputError:
+            raise
+        except Exception as exc:  # name the episode: the traceback alone does not say which one failed
+            raise RuntimeError(
+                f"episode {task.episode_id} (seed {seed}): simulation failed: {exc!r}"
+            ) from exc
+        n = int(np.asarray(arrays[S.DEPTH]).shape[0])
+        if best is None or n > best[2]:
+            # a copy: the next attempt reuses the image stacks
+            best = (
+                arrays if not sim_attrs[S.ATTR_DROPPED] else {k: np.array(v) for k, v in arrays.items()},
+                sim_attrs,
+                n,
+                seed,
+            )
+        if not sim_attrs[S.ATTR_DROPPED]:
+            best = (arrays, sim_attrs, n, seed)
+            break
+        dropped_seeds.append(int(seed))
+    arrays, sim_attrs, n, seed = best
+    sim_attrs = dict(sim_attrs)
+    if dropped_seeds:  # only where a retry happened, so an episode that held the tool keeps its attributes
+        sim_attrs["grasp_attempts"] = len(dropped_seeds) + (0 if sim_attrs[S.ATTR_DROPPED] else 1)
+        sim_attrs["dropped_seeds"] = dropped_seeds
     t1 = time.perf_counter()
-    attrs = episode_attrs(task, sim_attrs, _cached_hand_attrs(task.sim_config["hand_urdf"]))
+    attrs = episode_attrs(
+        dataclasses.replace(task, seed=seed), sim_attrs, _cached_hand_attrs(task.sim_config)
+    )
     try:
         digest = io.write_episode(path, arrays, attrs)
     except OSError as exc:
@@ -290,8 +385,7 @@ def run_episode(task: EpisodeTask) -> dict:
             raise InputError(f"--out {path.parent}: disk full while writing {path.name}") from None
         raise
     t2 = time.perf_counter()
-    n = int(np.asarray(arrays[S.DEPTH]).shape[0])
-    record = io.episode_record(path, S.validate_attrs(attrs), n, digest)
+    record = grasp_record(io.episode_record(path, S.validate_attrs(attrs), n, digest), attrs)
     return {
         "record": record,
         "sim_s": t1 - t0,
@@ -301,13 +395,43 @@ def run_episode(task: EpisodeTask) -> dict:
     }
 
 
+def grasp_record(record: dict, attrs: dict) -> dict:
+    """A manifest record with the episode's grasp check: contact_share, tip_contact_share, attempts."""
+    try:
+        sim = json.loads(attrs.get(S.ATTR_SIM_ATTRS, "{}"))
+    except (TypeError, json.JSONDecodeError):
+        sim = {}
+    out = dict(record)
+    for key in ("contact_share", "tip_contact_share"):
+        if key in sim:
+            out[key] = sim[key]
+    out["attempts"] = int(sim.get("grasp_attempts", 1))
+    return out
+
+
+def grasp_summary(records: list[dict]) -> dict:
+    """Dataset-level grasp check from manifest records: dropped and retried episodes, contact shares."""
+    shares = [r["contact_share"] for r in records if "contact_share" in r]
+    tips = [r["tip_contact_share"] for r in records if "tip_contact_share" in r]
+    return {
+        "episodes": len(records),
+        "dropped_episodes": sum(int(r.get("dropped", 0)) for r in records),
+        "retried_episodes": sum(int(r.get("attempts", 1)) > 1 for r in records),
+        "contact_share_mean": float(np.mean(shares)) if shares else None,
+        "contact_share_min": float(np.min(shares)) if shares else None,
+        "tip_contact_share_mean": float(np.mean(tips)) if tips else None,
+        "dropped": [r["file"] for r in records if int(r.get("dropped", 0))],
+    }
+
+
 _HAND_CACHE: dict = {}
 
 
-def _cached_hand_attrs(hand_urdf: str | None) -> dict:
-    if hand_urdf not in _HAND_CACHE:
-        _HAND_CACHE[hand_urdf] = _hand_attrs(hand_urdf)
-    return _HAND_CACHE[hand_urdf]
+def _cached_hand_attrs(sim_config: dict) -> dict:
+    key = json.dumps({k: v for k, v in sim_config.items() if k.startswith("hand_") or k == "package_path"})
+    if key not in _HAND_CACHE:
+        _HAND_CACHE[key] = _hand_attrs(sim_config)
+    return _HAND_CACHE[key]
 
 
 # ---- driver side -------------------------------------------------------------------------------------------
@@ -344,7 +468,8 @@ def _existing_ok(task: EpisodeTask, known: dict | None) -> dict | None:
     path = Path(task.path)
     if not path.is_file():
         return None
-    if known is not None and known.get("seed") == task.seed and known.get("bytes") == path.stat().st_size:
+    seeds = {retry_seed(task.seed, a) for a in range(task.drop_retries + 1)}  # a retried episode's seed too
+    if known is not None and known.get("seed") in seeds and known.get("bytes") == path.stat().st_size:
         if fileio.file_sha256(path) == known.get("sha256"):
             return known
     try:
@@ -353,11 +478,11 @@ def _existing_ok(task: EpisodeTask, known: dict | None) -> dict | None:
             n = r.n_frames
     except InputError:
         return None
-    if attrs[S.ATTR_SEED] != task.seed or attrs[S.ATTR_OBJECT_NAME] != task.tool:
+    if attrs[S.ATTR_SEED] not in seeds or attrs[S.ATTR_OBJECT_NAME] != task.tool:
         return None
     if attrs.get(S.ATTR_SIM_CONFIG) != json.dumps(task.sim_config, sort_keys=True):
         return None
-    return io.episode_record(path, attrs, n, fileio.file_sha256(path))
+    return grasp_record(io.episode_record(path, attrs, n, fileio.file_sha256(path)), attrs)
 
 
 def generate(
@@ -381,10 +506,12 @@ def generate(
         in_process: run episodes in this process (default: when workers == 1).
         progress: show a tqdm bar (stderr).
         **options: further GenerateConfig fields (width, height, fps, motion, render_scale, depth_noise,
-            hand_urdf, val_episodes, test_episodes, occluded_fraction, shard).
+            hand_urdf, hand_sensing, hand_palm, package_path, drop_retries, val_episodes, test_episodes,
+            occluded_fraction, shard).
 
     Returns:
-        {"manifest": the manifest, "generated": episodes simulated now, "reused": episodes kept by resume,
+        {"manifest": the manifest (its "hand": `kinefuse.hand.hand_record`), "grasp": `grasp_summary` of all
+         its episodes, "generated": episodes simulated now, "reused": episodes kept by resume,
          "frames_generated", "wall_s", "frames_per_s", "sim_s", "write_s" (summed over episodes),
          "worker_max_rss_mb": peak RSS of the process(es) that simulated}.
 
@@ -413,6 +540,7 @@ def generate(
         raise InputError(f"--shard {k}/{n}: no episodes for this shard ({len(plan)} in all)")
     out = _prepare_out(cfg)
     args = cfg.generate_args()
+    hand = hand_record_of(cfg)
 
     known: dict[str, dict] = {}
     if resume:
@@ -428,6 +556,12 @@ def generate(
                     f"--resume: {out} was generated with other arguments ({', '.join(diff)} differ); "
                     "use the same arguments or another folder"
                 )
+            if isinstance(old.get("hand"), dict):
+                from kinefuse.hand import record_signature, signature_difference
+
+                diff = signature_difference(record_signature(old["hand"]), hand["signature"])
+                if diff is not None:
+                    raise InputError(f"--resume: {out} was generated with another hand ({diff})")
             known = {e["file"]: e for e in old["episodes"]}
         planned = {Path(t.path).name for t in mine} | {io.MANIFEST_NAME}
         # .cache holds derived data of the training code (kinefuse.train.cache), never episodes
@@ -448,7 +582,7 @@ def generate(
             todo.append(t)
     reused = len(records)
     _check_space(cfg, out, len(todo))
-    io.write_manifest(out, args, list(records.values()), complete=not todo)
+    io.write_manifest(out, args, list(records.values()), complete=not todo, hand=hand)
 
     stats = {"sim_s": 0.0, "write_s": 0.0, "rss": {}}
     t_start = time.perf_counter()
@@ -462,7 +596,7 @@ def generate(
         stats["sim_s"] += result["sim_s"]
         stats["write_s"] += result["write_s"]
         stats["rss"][result["pid"]] = max(stats["rss"].get(result["pid"], 0.0), result["max_rss_mb"])
-        io.write_manifest(out, args, list(records.values()), complete=len(records) == len(mine))
+        io.write_manifest(out, args, list(records.values()), complete=len(records) == len(mine), hand=hand)
         bar.update(cfg.frames)
 
     try:
@@ -482,10 +616,11 @@ def generate(
     finally:
         bar.close()
     wall = time.perf_counter() - t_start
-    manifest = io.write_manifest(out, args, list(records.values()), complete=True)
+    manifest = io.write_manifest(out, args, list(records.values()), complete=True, hand=hand)
     n_frames = sum(records[Path(t.path).name]["frames"] for t in todo)
     return {
         "manifest": manifest,
+        "grasp": grasp_summary(manifest["episodes"]),
         "generated": len(todo),
         "reused": reused,
         "frames_generated": n_frames,

@@ -259,8 +259,11 @@ def _counts(records: list[dict]) -> dict:
     return out
 
 
-def build_manifest(records: list[dict], generate_args: dict | None = None, complete: bool = True) -> dict:
-    """Assemble a manifest from episode records (see `episode_record`), sorted by split then index."""
+def build_manifest(
+    records: list[dict], generate_args: dict | None = None, complete: bool = True, hand: dict | None = None
+) -> dict:
+    """Assemble a manifest from episode records (see `episode_record`), sorted by split then index; `hand` is
+    the hand's record (`kinefuse.hand.hand_record`: signature and source), stored under "hand" when given."""
     order = {s: i for i, s in enumerate(S.SPLITS)}
     records = sorted(
         records, key=lambda r: (order[r["split"]], r["index"] if r["index"] is not None else -1, r["file"])
@@ -270,7 +273,7 @@ def build_manifest(records: list[dict], generate_args: dict | None = None, compl
         if r["seed"] in seen:
             raise InputError(f"manifest: episodes {seen[r['seed']]} and {r['file']} share seed {r['seed']}")
         seen[r["seed"]] = r["file"]
-    return {
+    manifest = {
         "format": MANIFEST_FORMAT,
         "schema_version": S.SCHEMA_VERSION,
         "generator_version": S.GENERATOR_VERSION,
@@ -280,6 +283,23 @@ def build_manifest(records: list[dict], generate_args: dict | None = None, compl
         "seeds": {s: [r["seed"] for r in records if r["split"] == s] for s in S.SPLITS},
         "episodes": records,
     }
+    if hand is not None:
+        manifest["hand"] = hand
+    return manifest
+
+
+def dataset_hand(root: str | os.PathLike):
+    """The HandSpec a dataset was generated with: its manifest's "hand" record loaded and checked against the
+    recorded signature (`kinefuse.hand.hand_from_record`); our hand for a manifest from before hand records.
+
+    Raises:
+        InputError: no manifest, the hand's URDF is gone, or it no longer has the recorded signature.
+    """
+    from kinefuse.hand import hand_from_record
+
+    root = Path(root)
+    manifest = read_manifest(root)
+    return hand_from_record(manifest.get("hand"), str(root / MANIFEST_NAME))
 
 
 def list_episode_files(root: str | os.PathLike) -> list[Path]:
@@ -304,6 +324,7 @@ def write_manifest(
     generate_args: dict | None = None,
     records: list[dict] | None = None,
     complete: bool = True,
+    hand: dict | None = None,
 ) -> dict:
     """Write `root/manifest.json` atomically and return it.
 
@@ -312,16 +333,19 @@ def write_manifest(
         generate_args: the arguments that made the dataset (kept from an existing manifest when None).
         records: episode records; None scans every `*.h5` file of the folder (reads metadata, hashes bytes).
         complete: False while `kinefuse generate` is still running (the manifest then doubles as its journal).
+        hand: the hand's record (kept from an existing manifest when None, like generate_args).
     """
     root = Path(root)
     if not root.is_dir():
         raise InputError(f"{root}: no such dataset folder")
     if records is None:
         records = [scan_episode(p) for p in list_episode_files(root)]
-    if generate_args is None and (root / MANIFEST_NAME).is_file():
+    if (generate_args is None or hand is None) and (root / MANIFEST_NAME).is_file():
         with contextlib.suppress(InputError):
-            generate_args = read_manifest(root).get("generate_args")
-    manifest = build_manifest(records, generate_args, complete)
+            old = read_manifest(root)
+            generate_args = old.get("generate_args") if generate_args is None else generate_args
+            hand = old.get("hand") if hand is None else hand
+    manifest = build_manifest(records, generate_args, complete, hand)
     try:
         atomic_write_json(root / MANIFEST_NAME, manifest)
     except OSError as exc:  # a read-only dataset, a full disk

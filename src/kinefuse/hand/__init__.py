@@ -8,6 +8,13 @@ from kinefuse.hand.constants import KINEFUSE_HAND_URDF, TRI_HAND_URDF
 from kinefuse.hand.features import PAIR_FEATURE_NAMES
 from kinefuse.hand.load import default_sensing_path, load_hand
 from kinefuse.hand.sensing import SENSING_SCHEMA, FingerSensing, SensingLayout, load_sensing
+from kinefuse.hand.signature import (
+    hand_from_record,
+    hand_record,
+    hand_signature,
+    record_signature,
+    signature_difference,
+)
 from kinefuse.hand.spec import CollisionShape, FingerSpec, HandSpec
 
 __all__ = [
@@ -21,6 +28,11 @@ __all__ = [
     "HandSpec",
     "SensingLayout",
     "default_sensing_path",
+    "hand_from_record",
+    "hand_record",
+    "hand_signature",
     "load_hand",
     "load_sensing",
+    "record_signature",
+    "signature_difference",
 ]

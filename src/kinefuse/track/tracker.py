@@ -168,14 +168,25 @@ class Tracker:
     def from_run(cls, run: str | Path, K, tool=None, hand=None, **kw) -> Tracker:
         """Build from a run folder of `kinefuse train` or a shipped checkpoint's name ("kinefuse-cpu").
 
-        The tool defaults to the one the model was trained on.
+        The tool defaults to the one the model was trained on, the hand to the one recorded in its
+        config.json (our hand for checkpoints without a hand signature). A model that reads haptics refuses a
+        `hand` whose signature (`kinefuse.hand.signature`: joints, sensing layout, finger-pair features, URDF)
+        differs from the one it was trained on, with a one-line TrackerInputError naming the difference.
         """
+        from kinefuse.hand import hand_from_record, hand_signature, record_signature, signature_difference
         from kinefuse.models.checkpoint import load_run
         from kinefuse.track.pretrained import pretrained
 
         run_dir = pretrained(str(run))
         model, config = load_run(run_dir)
         kw.setdefault("calibration", run_dir)
+        record = config.get("hand")
+        if hand is None:
+            hand = hand_from_record(record, f"{run_dir}/config.json")
+        elif model.uses_haptics:
+            diff = signature_difference(record_signature(record), hand_signature(hand))
+            if diff is not None:
+                raise TrackerInputError(f"hand: {diff}")
         return cls(model, tool if tool is not None else config["tool"], hand, K, **kw)
 
     def reset(self, T_cam_obj: np.ndarray | None) -> None:
