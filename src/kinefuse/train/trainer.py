@@ -364,14 +364,7 @@ def train(
         step += 1
         pairs_done += cfg.batch_size * world
         bar.update(1)
-        row = {
-            "step": step,
-            **{k: float(v.detach()) for k, v in losses.items()},
-            "lr": opt.param_groups[0]["lr"],
-        }
-        elapsed = time.time() - t_start
-        row["pairs_per_s"] = pairs_done / max(elapsed, 1e-9)
-        row["step_s"], row["wait_s"] = time.time() - t0, t_wait
+        row = _train_row(step, losses, opt, pairs_done / max(time.time() - t_start, 1e-9), t0, t_wait)
         bar.set_postfix(loss=f"{row['loss']:.4f}", pairs_s=f"{row['pairs_per_s']:.0f}")
         if rank == 0:
             for k, v in row.items():
@@ -399,7 +392,39 @@ def train(
     bar.close()
     if writer is not None:
         writer.close()
-    summary = {
+    summary = _summary(cfg, stage, step, total, spe, t_start, pairs_done, wait_s, last, best, early_stopped)
+    if rank == 0:
+        ck.atomic_write_json(run_dir / SUMMARY_FILE, summary)
+    return summary
+
+
+def _train_row(step: int, losses: dict, opt, pairs_per_s: float, t0: float, t_wait: float) -> dict:
+    """The metrics.jsonl row of a training step: the losses, learning rate, throughput and timing."""
+    row = {
+        "step": step,
+        **{k: float(v.detach()) for k, v in losses.items()},
+        "lr": opt.param_groups[0]["lr"],
+    }
+    row["pairs_per_s"] = pairs_per_s
+    row["step_s"], row["wait_s"] = time.time() - t0, t_wait
+    return row
+
+
+def _summary(
+    cfg: TrainConfig,
+    stage: str,
+    step: int,
+    total: int,
+    spe: int,
+    t_start: float,
+    pairs_done: int,
+    wait_s: float,
+    last: dict,
+    best: dict,
+    early_stopped: bool,
+) -> dict:
+    """summary.json of this call: steps, throughput, the last row, the best validation, whether finished."""
+    return {
         "encoder": cfg.encoder,
         "stage": stage,
         "steps": step,
@@ -414,9 +439,6 @@ def train(
         "early_stopped": early_stopped,
         "finished": step >= total or early_stopped,
     }
-    if rank == 0:
-        ck.atomic_write_json(run_dir / SUMMARY_FILE, summary)
-    return summary
 
 
 def _runtime(cfg: TrainConfig) -> tuple[int, int, int, torch.device, bool]:
