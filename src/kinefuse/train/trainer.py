@@ -294,7 +294,7 @@ def train(
     from tqdm import tqdm
 
     from kinefuse.data.dataset import FrameDataset
-    from kinefuse.hand import load_hand
+    from kinefuse.data.io import dataset_hand
     from kinefuse.objects import get_tool
 
     rank, local_rank, world, device, bf16 = _runtime(cfg)
@@ -304,7 +304,7 @@ def train(
     if not resume and (run_dir / ck.POINTER_FILE).exists():
         raise InputError(f"--out {run_dir}: already holds a run; use --resume or another folder")
 
-    hand = load_hand()
+    hand = dataset_hand(cfg.data)  # the hand the data was simulated with (our hand for older manifests)
     frames = FrameDataset(cfg.data, split="train")
     val_frames = FrameDataset(cfg.data, split="val")
     tool = get_tool(_single_tool(frames))
@@ -492,6 +492,16 @@ def _build_model(
     return model, module, loaded, (spe, total, frozen_until)
 
 
+def _hand_entry(data: str, hand) -> dict:
+    """config.json's "hand": the dataset manifest's hand record (signature and source), or one made from the
+    hand for a manifest without it; `Tracker.from_run` checks a hand against its signature."""
+    from kinefuse.data.io import read_manifest
+    from kinefuse.hand import hand_record
+
+    record = read_manifest(data).get("hand")
+    return record if isinstance(record, dict) else hand_record(hand)
+
+
 def _run_config(
     cfg: TrainConfig,
     stage: str,
@@ -510,7 +520,7 @@ def _run_config(
         "train": cfg.to_dict(),
         "stage": stage,
         "model": model.cfg.to_dict(),
-        "hand": hand.name,
+        "hand": _hand_entry(cfg.data, hand),
         "tool": tool.name,
         "git_revision": ck.git_revision(),
         "data_manifest_sha256": ck.file_sha256(Path(cfg.data) / "manifest.json"),
