@@ -54,6 +54,9 @@ import numpy as np
 from gymnasium import spaces
 
 from kinefuse.errors import InputError
+from kinefuse.geometry.rot3 import angle_between_deg as _angle_deg
+from kinefuse.geometry.rot3 import rotvec_to_matrix
+from kinefuse.geometry.rot3 import unit as _unit
 from kinefuse.sim import constants as C
 
 MAX_STEPS = 300
@@ -96,14 +99,6 @@ SLIP_M = 0.01  # (m) RMS fingertip fit residual above which the grasp slips (is 
 def is_success(tip_error_m: float, axis_error_deg: float) -> bool:
     """Success: the tip within SUCCESS_TIP_M and the axis within SUCCESS_ANGLE_DEG of the target."""
     return bool(tip_error_m < SUCCESS_TIP_M and axis_error_deg < SUCCESS_ANGLE_DEG)
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / max(float(np.linalg.norm(v)), 1e-12)
-
-
-def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    return math.degrees(math.acos(float(np.clip(np.dot(_unit(a), _unit(b)), -1.0, 1.0))))
 
 
 class ToolTipReorientEnv(gym.Env):
@@ -391,8 +386,6 @@ class ToolTipReorientEnv(gym.Env):
         grasped tool whose fingertip motion the fingers can follow (IK within the joint limits), by kinematics
         alone; `target_q` keeps the finger posture that reaches it."""
         sc, kin = self.scene, self._kin
-        from scipy.spatial.transform import Rotation
-
         tip0, axis0 = self.tip_and_axis(self.T_palm_tool())
         b = sc.tool_body
         R, p = self.data.xmat[b].reshape(3, 3).copy(), self.data.xpos[b].copy()
@@ -403,7 +396,7 @@ class ToolTipReorientEnv(gym.Env):
             across = _unit(np.cross(R @ self._axis_local, self.np_random.normal(size=3)))
             rv = across * math.radians(self.np_random.uniform(0.5 * TARGET_MIN_ANGLE_DEG, TARGET_MAX_DEG))
             dp = _unit(self.np_random.normal(size=3)) * self.np_random.uniform(0, TARGET_MAX_MOVE_M)
-            dR = Rotation.from_rotvec(rv).as_matrix()
+            dR = rotvec_to_matrix(rv)
             T_world = np.eye(4)
             T_world[:3, :3], T_world[:3, 3] = dR @ R, p + dp
             if self._target_score(T_world, tip0, axis0) < 1.0:

@@ -136,7 +136,7 @@ def plot_tolerance(tol: dict, out: str | Path, points: dict[str, tuple[float, fl
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from kinefuse.data.io import atomic_output
+    from kinefuse.fileio import atomic_output
 
     cms, degs = np.array(tol["cm"]), np.array(tol["deg"])
     S = np.array(tol["successes"])

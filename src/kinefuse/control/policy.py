@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from kinefuse.control.env import OBS_CLIP
-from kinefuse.data.io import atomic_output, atomic_write_json
 from kinefuse.errors import InputError
+from kinefuse.fileio import atomic_output, atomic_write_json
 
 SHIPPED = Path(__file__).parent / "policies"
 

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from kinefuse.errors import InputError
+from kinefuse.geometry.rot3 import rotvec_to_matrix
 
 NOISE_HOLD_STEPS = 30  # (control steps, 1 s) how long one drawn noise offset lasts
 
@@ -48,12 +49,6 @@ class GroundTruth(PoseSource):
         return env.T_palm_tool()
 
 
-def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_rotvec(axis * angle).as_matrix()
-
-
 class Noisy(PoseSource):
     """The true pose with a persistent rigid error of fixed size (module docstring)."""
 
@@ -70,7 +65,7 @@ class Noisy(PoseSource):
         d = self._rng.normal(size=3)
         a = self._rng.normal(size=3)
         self._dp = 0.01 * self.cm * d / np.linalg.norm(d)
-        self._R = _rotation(a / np.linalg.norm(a), math.radians(self.deg))
+        self._R = rotvec_to_matrix(a / np.linalg.norm(a) * math.radians(self.deg))
 
     def reset(self, env, seed: int) -> None:
         self._rng = np.random.default_rng(seed)

@@ -18,6 +18,7 @@ import numpy as np
 from kinefuse.errors import InputError
 
 __all__ = [
+    "angle_between_deg",
     "matrix_to_quat_wxyz",
     "matrix_to_rotvec",
     "norm3",
@@ -98,3 +99,9 @@ def rotation_to_z(axis: np.ndarray) -> np.ndarray:
     k = v / s
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     return np.eye(3) + s * K + (1 - c) * K @ K
+
+
+def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle (deg) between two non-zero 3-vectors."""
+    c = float(np.dot(unit(a), unit(b)))
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
