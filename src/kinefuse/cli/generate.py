@@ -44,7 +44,22 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--occluded-fraction", type=float, default=1.0 / 3.0, help="with mixed: share of occluded episodes"
     )
-    p.add_argument("--objects", help="comma-separated tool names, used in turn; default pencil")
+    p.add_argument(
+        "--objects",
+        help="comma-separated tools, used in turn: built-in names (pencil, screwdriver, marker) or mesh "
+        "files (.obj, .stl, .ply); default pencil. docs/dataset.md, 'Bring your own tool'",
+    )
+    p.add_argument(
+        "--tool-scale",
+        type=float,
+        default=1.0,
+        help="the mesh files' units in metres (0.001 for millimetres; default 1)",
+    )
+    p.add_argument(
+        "--tool-symmetry",
+        choices=("none", "axis"),
+        help="the mesh files' symmetry: none (default) or axis (round about the long axis)",
+    )
     p.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
@@ -124,6 +139,8 @@ def run(args: argparse.Namespace) -> int:
         hand_palm=args.palm,
         package_path=tuple(args.package_path),
         drop_retries=args.drop_retries,
+        tool_scale=args.tool_scale,
+        tool_symmetry=args.tool_symmetry,
         occluded_fraction=args.occluded_fraction,
         shard=_shard(args.shard),
         **values,

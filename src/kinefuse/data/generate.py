@@ -79,7 +79,10 @@ class GenerateConfig:
         frames: frames per episode T (>= 1).
         occluders: "none" (clean), "physical" (occluder primitives) or "mixed" (`occluded_fraction` of each
             split's episodes physical, spread evenly).
-        objects: tool names, used in turn (episode i of a split gets objects[i % len(objects)]).
+        objects: tools, used in turn (episode i of a split gets objects[i % len(objects)]): built-in names or
+            mesh files (.obj, .stl, .ply; stored as absolute paths). tool_scale: the mesh files' units in
+            metres; tool_symmetry: their symmetry ("none" or "axis"; None = "none"). Every tool is loaded
+            and units-checked here (`kinefuse.objects.resolve_tool`); names (a mesh's file stem) must differ.
         seed: dataset seed (>= 0); see `episode_seed`.
         workers: processes (>= 1).
         resume: continue an interrupted or partial run in `out`.
@@ -115,6 +118,8 @@ class GenerateConfig:
     hand_palm: str | None = None
     package_path: tuple[str, ...] = ()
     drop_retries: int = DEFAULT_DROP_RETRIES
+    tool_scale: float = 1.0
+    tool_symmetry: str | None = None
 
     def __post_init__(self) -> None:
         def posint(name: str, minimum: int) -> None:
@@ -132,11 +137,23 @@ class GenerateConfig:
             raise InputError(f"--occluded-fraction: must be in (0, 1], got {self.occluded_fraction}")
         if not self.objects:
             raise InputError("--objects: no tool name given")
-        from kinefuse.objects import TOOL_NAMES
+        from kinefuse.objects import check_tool_spec, is_mesh_spec, resolve_tool
+        from kinefuse.objects.record import check_scale
 
-        for name in self.objects:
-            if name not in TOOL_NAMES:
-                raise InputError(f"--objects: unknown tool {name!r} (choose from {', '.join(TOOL_NAMES)})")
+        object.__setattr__(self, "objects", tuple(check_tool_spec(o) for o in self.objects))
+        object.__setattr__(self, "tool_scale", check_scale(self.tool_scale))
+        meshes = [o for o in self.objects if is_mesh_spec(o)]
+        if not meshes and (self.tool_scale != 1.0 or self.tool_symmetry is not None):
+            raise InputError("--tool-scale / --tool-symmetry: apply to mesh files in --objects, none given")
+        names: dict[str, str] = {}
+        for spec in dict.fromkeys(self.objects):
+            tool = resolve_tool(spec, *self.tool_options(spec))
+            if tool.name in names:
+                raise InputError(
+                    f"--objects {spec}: its tool name {tool.name!r} is also that of {names[tool.name]}; "
+                    "rename the mesh file"
+                )
+            names[tool.name] = spec
         k, n = self.shard
         if not (isinstance(k, int) and isinstance(n, int) and n >= 1 and 0 <= k < n):
             raise InputError(f"--shard: must be k/n with 0 <= k < n, got {k}/{n}")
@@ -163,7 +180,34 @@ class GenerateConfig:
             d["package_path"] = list(d["package_path"])
         if d["drop_retries"] == DEFAULT_DROP_RETRIES:  # datasets from before the grasp check still resume
             d.pop("drop_retries")
+        if d["tool_scale"] == 1.0:  # the tool options appear only when given, as the hand's
+            d.pop("tool_scale")
+        if d["tool_symmetry"] is None:
+            d.pop("tool_symmetry")
         return d
+
+    def tool_options(self, spec: str) -> tuple[float, str | None]:
+        """(scale, symmetry) of one tool of `objects`: the --tool-* options for a mesh, (1, None) for a
+        built-in."""
+        from kinefuse.objects import is_mesh_spec
+
+        return (self.tool_scale, self.tool_symmetry) if is_mesh_spec(spec) else (1.0, None)
+
+    def tool_names(self) -> dict[str, str]:
+        """{spec: tool name} of `objects` (a built-in's name, a mesh's file stem)."""
+        from kinefuse.objects import resolve_tool
+
+        return {o: resolve_tool(o, *self.tool_options(o)).name for o in dict.fromkeys(self.objects)}
+
+    def tool_records(self) -> dict[str, dict]:
+        """The manifest's "tools": each tool's record (`kinefuse.objects.tool_record`) by name."""
+        from kinefuse.objects import spec_record
+
+        out = {}
+        for spec in dict.fromkeys(self.objects):
+            rec = spec_record(spec, *self.tool_options(spec))
+            out[rec["signature"]["name"]] = rec
+        return out
 
     def hand_options(self) -> dict:
         """The EpisodeConfig hand fields beyond hand_urdf that were given (empty for a plain URDF)."""
@@ -196,6 +240,7 @@ class EpisodeTask:
 def plan_episodes(cfg: GenerateConfig) -> list[EpisodeTask]:
     """Every episode of the dataset (all shards), in order train, val, test."""
     out = Path(cfg.out)
+    names = cfg.tool_names()
     tasks = []
     for split, n in (("train", cfg.episodes), ("val", cfg.val_episodes), ("test", cfg.test_episodes)):
         for i in range(n):
@@ -203,9 +248,14 @@ def plan_episodes(cfg: GenerateConfig) -> list[EpisodeTask]:
                 occ = "physical" if is_occluded_index(i, cfg.occluded_fraction) else "none"
             else:
                 occ = cfg.occluders
-            tool = cfg.objects[i % len(cfg.objects)]
+            spec = cfg.objects[i % len(cfg.objects)]
+            scale, symmetry = cfg.tool_options(spec)
+            # a mesh's scale and symmetry only when given, so a built-in tool's episodes keep their sim config
+            tool_opts = {
+                k: v for k, v in (("tool_scale", scale), ("tool_symmetry", symmetry)) if v not in (1.0, None)
+            }
             sim_config = dict(
-                tool=tool,
+                tool=spec,
                 frames=cfg.frames,
                 occluders=occ,
                 motion=cfg.motion,
@@ -216,6 +266,7 @@ def plan_episodes(cfg: GenerateConfig) -> list[EpisodeTask]:
                 depth_noise=cfg.depth_noise,
                 render_scale=cfg.render_scale,
                 **cfg.hand_options(),
+                **tool_opts,
             )
             path = out / f"{split}_{i:05d}{S.FILE_SUFFIX}"
             tasks.append(
@@ -223,7 +274,7 @@ def plan_episodes(cfg: GenerateConfig) -> list[EpisodeTask]:
                     split,
                     i,
                     episode_seed(cfg.seed, split, i),
-                    tool,
+                    names[spec],
                     occ,
                     str(path),
                     sim_config,
@@ -541,6 +592,7 @@ def generate(
     out = _prepare_out(cfg)
     args = cfg.generate_args()
     hand = hand_record_of(cfg)
+    tools = cfg.tool_records()
 
     known: dict[str, dict] = {}
     if resume:
@@ -562,6 +614,13 @@ def generate(
                 diff = signature_difference(record_signature(old["hand"]), hand["signature"])
                 if diff is not None:
                     raise InputError(f"--resume: {out} was generated with another hand ({diff})")
+            if isinstance(old.get("tools"), dict):
+                from kinefuse.objects import tool_difference
+
+                for name, rec in tools.items():
+                    diff = tool_difference(old["tools"].get(name, name), rec, "it was generated with")
+                    if diff is not None:
+                        raise InputError(f"--resume: {out}: {diff}")
             known = {e["file"]: e for e in old["episodes"]}
         planned = {Path(t.path).name for t in mine} | {io.MANIFEST_NAME}
         # .cache holds derived data of the training code (kinefuse.train.cache), never episodes
@@ -582,7 +641,7 @@ def generate(
             todo.append(t)
     reused = len(records)
     _check_space(cfg, out, len(todo))
-    io.write_manifest(out, args, list(records.values()), complete=not todo, hand=hand)
+    io.write_manifest(out, args, list(records.values()), complete=not todo, hand=hand, tools=tools)
 
     stats = {"sim_s": 0.0, "write_s": 0.0, "rss": {}}
     t_start = time.perf_counter()
@@ -596,7 +655,9 @@ def generate(
         stats["sim_s"] += result["sim_s"]
         stats["write_s"] += result["write_s"]
         stats["rss"][result["pid"]] = max(stats["rss"].get(result["pid"], 0.0), result["max_rss_mb"])
-        io.write_manifest(out, args, list(records.values()), complete=len(records) == len(mine), hand=hand)
+        io.write_manifest(
+            out, args, list(records.values()), complete=len(records) == len(mine), hand=hand, tools=tools
+        )
         bar.update(cfg.frames)
 
     try:
@@ -616,7 +677,7 @@ def generate(
     finally:
         bar.close()
     wall = time.perf_counter() - t_start
-    manifest = io.write_manifest(out, args, list(records.values()), complete=True, hand=hand)
+    manifest = io.write_manifest(out, args, list(records.values()), complete=True, hand=hand, tools=tools)
     n_frames = sum(records[Path(t.path).name]["frames"] for t in todo)
     return {
         "manifest": manifest,

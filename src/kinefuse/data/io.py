@@ -260,10 +260,15 @@ def _counts(records: list[dict]) -> dict:
 
 
 def build_manifest(
-    records: list[dict], generate_args: dict | None = None, complete: bool = True, hand: dict | None = None
+    records: list[dict],
+    generate_args: dict | None = None,
+    complete: bool = True,
+    hand: dict | None = None,
+    tools: dict | None = None,
 ) -> dict:
     """Assemble a manifest from episode records (see `episode_record`), sorted by split then index; `hand` is
-    the hand's record (`kinefuse.hand.hand_record`: signature and source), stored under "hand" when given."""
+    the hand's record (`kinefuse.hand.hand_record`: signature and source), stored under "hand" when given;
+    `tools` the tools' records by name (`kinefuse.objects.tool_record`), stored under "tools" when given."""
     order = {s: i for i, s in enumerate(S.SPLITS)}
     records = sorted(
         records, key=lambda r: (order[r["split"]], r["index"] if r["index"] is not None else -1, r["file"])
@@ -285,7 +290,56 @@ def build_manifest(
     }
     if hand is not None:
         manifest["hand"] = hand
+    if tools is not None:
+        manifest["tools"] = tools
     return manifest
+
+
+def dataset_tool_record(root: str | os.PathLike, name: str | None = None):
+    """The record of a dataset's tool `name` (its manifest's "tools"), or the bare built-in name for a
+    manifest from before tool records. name=None: the dataset's one tool.
+
+    Raises:
+        InputError: no manifest, several tools and no name, or a name the dataset does not hold.
+    """
+    root = Path(root)
+    manifest = read_manifest(root)
+    names = sorted({e["object"] for e in manifest.get("episodes", [])})
+    if name is None:
+        if len(names) != 1:
+            raise InputError(
+                f"{root}: its episodes hold {len(names)} tools ({', '.join(names) or 'none'}); one is needed"
+            )
+        name = names[0]
+    tools = manifest.get("tools")
+    if isinstance(tools, dict):
+        if name not in tools:
+            raise InputError(f"{root / MANIFEST_NAME}: no tool {name!r} (it has {', '.join(sorted(tools))})")
+        return tools[name]
+    return name
+
+
+def dataset_tool(root: str | os.PathLike, name: str | None = None):
+    """The Tool of a dataset (`dataset_tool_record`), loaded and checked against its recorded digest
+    (`kinefuse.objects.tool_from_record`)."""
+    from kinefuse.objects import tool_from_record
+
+    return tool_from_record(dataset_tool_record(root, name), str(Path(root) / MANIFEST_NAME))
+
+
+def episode_tool(attrs: dict):
+    """The Tool an episode file was simulated with, from its attributes: the tool spec of its sim config
+    (a built-in name, or a mesh file with its scale and symmetry), else the built-in named by object_name."""
+    from kinefuse.objects import resolve_tool
+
+    try:
+        sim = json.loads(attrs.get(S.ATTR_SIM_CONFIG) or "{}")
+    except (TypeError, json.JSONDecodeError):
+        sim = {}
+    spec = sim.get("tool") if isinstance(sim, dict) else None
+    if not spec:
+        return resolve_tool(str(attrs[S.ATTR_OBJECT_NAME]))
+    return resolve_tool(str(spec), float(sim.get("tool_scale", 1.0)), sim.get("tool_symmetry"))
 
 
 def dataset_hand(root: str | os.PathLike):
@@ -325,6 +379,7 @@ def write_manifest(
     records: list[dict] | None = None,
     complete: bool = True,
     hand: dict | None = None,
+    tools: dict | None = None,
 ) -> dict:
     """Write `root/manifest.json` atomically and return it.
 
@@ -334,18 +389,20 @@ def write_manifest(
         records: episode records; None scans every `*.h5` file of the folder (reads metadata, hashes bytes).
         complete: False while `kinefuse generate` is still running (the manifest then doubles as its journal).
         hand: the hand's record (kept from an existing manifest when None, like generate_args).
+        tools: the tools' records by name (kept from an existing manifest when None).
     """
     root = Path(root)
     if not root.is_dir():
         raise InputError(f"{root}: no such dataset folder")
     if records is None:
         records = [scan_episode(p) for p in list_episode_files(root)]
-    if (generate_args is None or hand is None) and (root / MANIFEST_NAME).is_file():
+    if (generate_args is None or hand is None or tools is None) and (root / MANIFEST_NAME).is_file():
         with contextlib.suppress(InputError):
             old = read_manifest(root)
             generate_args = old.get("generate_args") if generate_args is None else generate_args
             hand = old.get("hand") if hand is None else hand
-    manifest = build_manifest(records, generate_args, complete, hand)
+            tools = old.get("tools") if tools is None else tools
+    manifest = build_manifest(records, generate_args, complete, hand, tools)
     try:
         atomic_write_json(root / MANIFEST_NAME, manifest)
     except OSError as exc:  # a read-only dataset, a full disk

@@ -11,6 +11,19 @@ from functools import cache
 from kinefuse.errors import InputError
 from kinefuse.objects.catalog import BUILDERS
 from kinefuse.objects.mjspec import add_to_spec, mjspec_meshes
+from kinefuse.objects.record import (
+    MESH_SUFFIXES,
+    check_tool_spec,
+    config_tool,
+    config_tool_record,
+    is_mesh_spec,
+    resolve_tool,
+    spec_record,
+    tool_difference,
+    tool_from_record,
+    tool_record,
+    tool_spec_of,
+)
 from kinefuse.objects.tool import Tool
 
 TOOL_NAMES: tuple[str, ...] = tuple(BUILDERS)
@@ -28,4 +41,21 @@ def get_tool(name: str) -> Tool:
     return _cached_tool(name)
 
 
-__all__ = ["TOOL_NAMES", "Tool", "add_to_spec", "get_tool", "mjspec_meshes"]
+__all__ = [
+    "MESH_SUFFIXES",
+    "TOOL_NAMES",
+    "Tool",
+    "add_to_spec",
+    "check_tool_spec",
+    "config_tool",
+    "config_tool_record",
+    "get_tool",
+    "is_mesh_spec",
+    "mjspec_meshes",
+    "resolve_tool",
+    "spec_record",
+    "tool_difference",
+    "tool_from_record",
+    "tool_record",
+    "tool_spec_of",
+]

@@ -18,7 +18,10 @@ class EpisodeConfig:
     """One simulated episode.
 
     Attributes:
-        tool: tool name from `kinefuse.objects.TOOL_NAMES`.
+        tool: a built-in tool name (`kinefuse.objects.TOOL_NAMES`) or a mesh file (.obj, .stl, .ply;
+            `kinefuse.objects.resolve_tool`).
+        tool_scale: a mesh file's units in metres (0.001 for millimetres); 1 for a built-in tool.
+        tool_symmetry: a mesh file's symmetry, "none" or "axis"; None = "none" (a built-in has its own).
         frames: number of camera frames T (>= 1).
         occluders: "none" (clean) or "physical" (static primitives between camera and tool).
         motion: motion source name in `kinefuse.sim.motions.MOTIONS`.
@@ -46,12 +49,21 @@ class EpisodeConfig:
     hand_sensing: str | None = None
     hand_palm: str | None = None
     package_path: tuple[str, ...] = ()
+    tool_scale: float = 1.0
+    tool_symmetry: str | None = None
 
     def __post_init__(self) -> None:
         from kinefuse.sim.motions import MOTIONS
 
         if not isinstance(self.tool, str) or not self.tool:
-            raise InputError(f"EpisodeConfig.tool: must be a non-empty tool name, got {self.tool!r}")
+            raise InputError(f"EpisodeConfig.tool: must be a tool name or mesh file, got {self.tool!r}")
+        from kinefuse.objects.record import check_scale
+
+        object.__setattr__(self, "tool_scale", check_scale(self.tool_scale, "EpisodeConfig.tool_scale"))
+        if self.tool_symmetry not in (None, "none", "axis"):
+            raise InputError(
+                f"EpisodeConfig.tool_symmetry: must be None, 'none' or 'axis', got {self.tool_symmetry!r}"
+            )
         for name in ("frames", "width", "height"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:

@@ -48,6 +48,13 @@ def hand_of(config: EpisodeConfig):
     return _load_hand(config.hand_urdf, config.hand_sensing, config.hand_palm, tuple(config.package_path))
 
 
+def tool_of(config: EpisodeConfig):
+    """The Tool an EpisodeConfig simulates: a built-in, or its mesh file (loaded once per process)."""
+    from kinefuse.objects import resolve_tool
+
+    return resolve_tool(config.tool, config.tool_scale, config.tool_symmetry)
+
+
 @cache
 def _sha256(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
@@ -137,10 +144,8 @@ def simulate_episode(
         np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(4)
     )
 
-    from kinefuse.objects import get_tool
-
     hand = hand_of(config)
-    tool = get_tool(config.tool)
+    tool = tool_of(config)
     width, height = config.image_size
     dt = config.timestep_s
     scene = build_scene(
