@@ -62,7 +62,7 @@ def test_objects_used_in_turn():
         (dict(frames=-1), "--frames"),
         (dict(workers=0), "--workers"),
         (dict(occluders="some"), "--occluders"),
-        (dict(objects=("banana",)), "unknown tool 'banana'"),
+        (dict(objects=("banana",)), "'banana': not a built-in tool"),
         (dict(shard=(2, 2)), "--shard"),
         (dict(seed=-1), "--seed"),
     ],

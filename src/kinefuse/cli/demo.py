@@ -1,8 +1,10 @@
 """`kinefuse demo [--out DIR] [--occlusion R] [--seed S]`: the main job.
 
-Simulates a new occluded in-hand reorientation episode of the pencil, tracks it with the shipped V-only and
-KineFuse checkpoints, prints a table (position and angular error per model, Hz) and writes a side-by-side
-video, an error-versus-step plot and a Rerun recording (`rerun DIR/tracking.rrd`).
+Simulates a new occluded in-hand reorientation episode of the checkpoints' tool (from their config.json: the
+pencil for the shipped ones, a user's mesh for runs trained on one), tracks it with the V-only and KineFuse
+checkpoints (shipped by default), prints a table (position and angular error per model, Hz) and writes a
+side-by-side video, an error-versus-step plot and a Rerun recording (`rerun DIR/tracking.rrd`). Two
+checkpoints trained on different tools are refused.
 """
 
 from __future__ import annotations

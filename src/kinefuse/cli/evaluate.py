@@ -7,6 +7,10 @@ model). Sequential tracking is by default the paper's protocol, open loop from t
 "lost" update. Its table adds the loss-of-track figures: status "lost" against true divergence (position > 5
 cm or long-axis angle > 45 deg) per frame, and with `--init register` the share of episodes registered within
 10 % of the tool's diameter (ADD-S) and the time per registration (docs/tracking.md).
+
+The tool is the dataset's (its manifest's record); a dataset of another tool than the run was trained on is
+refused, unless `--new-tool` says to evaluate the model on a tool it never saw (the refiner renders the
+dataset's mesh, as FoundationPose does with a new mesh).
 """
 
 from __future__ import annotations
@@ -64,8 +68,35 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         action="store_true",
         help="sequential mode: re-register after a 'lost' update (default off: open loop, as the paper)",
     )
+    p.add_argument(
+        "--new-tool",
+        action="store_true",
+        help="evaluate on the dataset's tool even though the run was trained on another (default: refused)",
+    )
     p.add_argument("--json", action="store_true", help="machine-readable results on stdout")
     return p
+
+
+def data_tool(run_config: dict, data, split: str, new_tool: bool, flag: str = "--data"):
+    """(tool, note): the tool of a dataset split, checked against the run's; with `new_tool` another tool is
+    accepted and the note says so (None when it is the run's tool).
+
+    Raises:
+        InputError: the split holds several tools, or another tool than the run's without `new_tool`.
+    """
+    from kinefuse.data.dataset import FrameDataset
+    from kinefuse.data.io import dataset_tool_record
+    from kinefuse.errors import InputError
+    from kinefuse.objects import config_tool_record, tool_difference, tool_from_record
+
+    names = sorted({e["object"] for e in FrameDataset(data, split=split, verify=False).episodes})
+    if len(names) != 1:
+        raise InputError(f"{flag} {data}: its {split} split holds {len(names)} tools ({', '.join(names)})")
+    record = dataset_tool_record(data, names[0])
+    diff = tool_difference(config_tool_record(run_config), record)
+    if diff is not None and not new_tool:
+        raise InputError(f"{flag} {data}: {diff}; pass --new-tool to evaluate on it anyway")
+    return tool_from_record(record, f"{data}/manifest.json"), diff
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,7 +104,6 @@ def run(args: argparse.Namespace) -> int:
     from kinefuse.errors import InputError
     from kinefuse.eval.evaluate import perframe, perframe_components, sequential
     from kinefuse.models.checkpoint import load_run
-    from kinefuse.objects import get_tool
 
     ratios = _ratios(args.occlusion)
     if args.mode != "sequential" and (args.init != "truth" or args.recovery):
@@ -84,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
 
     run_dir = pretrained(args.run)
     model, config = load_run(run_dir)
-    tool = get_tool(config["tool"])
+    tool, new_tool = data_tool(config, args.data, args.split, args.new_tool)
     frames = FrameDataset(args.data, split=args.split)
     if args.mode == "perframe":
         res = perframe(model, frames, tool, ratios, args.frames, zero, progress=True)
@@ -108,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
         "mode": args.mode,
         "split": args.split,
         "zero_haptics": list(zero),
+        "tool": tool.name,
+        "trained_tool": config["tool"],
         **({"init": args.init, "recovery": args.recovery} if args.mode == "sequential" else {}),
         "results": res,
     }
@@ -123,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
         f"{args.mode} evaluation of {args.run} ({out['encoder']}) on {args.data} [{args.split}]{how}",
         file=sys.stderr,
     )
+    if new_tool:
+        print(f"new tool (--new-tool): {new_tool}", file=sys.stderr)
     reg = seq and args.init == "register"
     print(
         f"{'occl.':>6} {'pos cm':>8} {'ang deg':>8} {'axis deg':>8} {'roll deg':>8} {'ADD cm':>8} "

@@ -2,7 +2,8 @@
 
 The episode is an HDF5 file in the documented schema (docs/dataset.md) or a ROS 2 recording (an MCAP file or
 a rosbag2 folder; topics per `--topics MAP`, see docs/ros.md). Tracking starts from the first ground-truth
-pose (or a recording's initial-pose topic). Writes the same outputs as `kinefuse demo`: table, video, error
+pose (or a recording's initial-pose topic). The tool is the checkpoint's (from its config.json); an episode of
+another tool is refused unless --new-tool. Writes the same outputs as `kinefuse demo`: table, video, error
 plot, Rerun recording, and summary.json with the proxy metrics (temporal jitter in mm, tracking failures).
 """
 
@@ -26,6 +27,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--checkpoint", required=True, help="shipped checkpoint name (e.g. kinefuse-cpu) or run folder"
     )
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument(
+        "--new-tool",
+        action="store_true",
+        help="track an episode of another tool than the checkpoint's, with the episode's tool "
+        "(default: refused)",
+    )
     return p
 
 
@@ -35,7 +42,13 @@ def run(args: argparse.Namespace) -> int:
 
     check_output_dir(args.out)
     s = run_track(
-        args.episode, args.checkpoint, args.out, topics=args.topics, jump_mm=args.jump_mm, tag=args.tag
+        args.episode,
+        args.checkpoint,
+        args.out,
+        topics=args.topics,
+        jump_mm=args.jump_mm,
+        tag=args.tag,
+        new_tool=args.new_tool,
     )
     print(s["table"])
     return 0

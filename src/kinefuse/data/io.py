@@ -327,16 +327,39 @@ def dataset_tool(root: str | os.PathLike, name: str | None = None):
     return tool_from_record(dataset_tool_record(root, name), str(Path(root) / MANIFEST_NAME))
 
 
+def episode_tool_record(path: str | os.PathLike, attrs: dict):
+    """The tool record of an episode file: its dataset manifest's (the folder it is in), else one made from
+    its sim config's tool spec (`kinefuse.objects.spec_record`), else the bare built-in name."""
+    from kinefuse.objects import is_mesh_spec, spec_record
+
+    name = str(attrs[S.ATTR_OBJECT_NAME])
+    root = Path(path).parent
+    if (root / MANIFEST_NAME).is_file():
+        with contextlib.suppress(InputError):
+            tools = read_manifest(root).get("tools")
+            if isinstance(tools, dict) and name in tools:
+                return tools[name]
+    sim = _sim_config(attrs)
+    if is_mesh_spec(str(sim.get("tool", ""))):
+        return spec_record(str(sim["tool"]), float(sim.get("tool_scale", 1.0)), sim.get("tool_symmetry"))
+    return name
+
+
+def _sim_config(attrs: dict) -> dict:
+    try:
+        sim = json.loads(attrs.get(S.ATTR_SIM_CONFIG) or "{}")
+    except (TypeError, json.JSONDecodeError):
+        sim = {}
+    return sim if isinstance(sim, dict) else {}
+
+
 def episode_tool(attrs: dict):
     """The Tool an episode file was simulated with, from its attributes: the tool spec of its sim config
     (a built-in name, or a mesh file with its scale and symmetry), else the built-in named by object_name."""
     from kinefuse.objects import resolve_tool
 
-    try:
-        sim = json.loads(attrs.get(S.ATTR_SIM_CONFIG) or "{}")
-    except (TypeError, json.JSONDecodeError):
-        sim = {}
-    spec = sim.get("tool") if isinstance(sim, dict) else None
+    sim = _sim_config(attrs)
+    spec = sim.get("tool")
     if not spec:
         return resolve_tool(str(attrs[S.ATTR_OBJECT_NAME]))
     return resolve_tool(str(spec), float(sim.get("tool_scale", 1.0)), sim.get("tool_symmetry"))

@@ -33,7 +33,7 @@ def qualitative_strips(
     from kinefuse.eval.evaluate import _step_fn
     from kinefuse.eval.sequential import track_sequence
     from kinefuse.models.checkpoint import load_run
-    from kinefuse.objects import get_tool
+    from kinefuse.objects import config_tool
 
     test = FrameDataset(data, split="test")
     clean = [e for e in test.episodes if not e.get("occluded", False)] or test.episodes
@@ -48,7 +48,7 @@ def qualitative_strips(
     results, errors = {}, {}
     for name, run in runs.items():
         model, config = load_run(run)
-        tool = get_tool(config["tool"])
+        tool = config_tool(config, f"{run}/config.json")
         res = track_sequence(_step_fn(model, tool), frames, tool.model_points, tool.symmetry, tool.axis)
         results[name] = res
         errors[name] = {

@@ -171,10 +171,10 @@ class Experiment:
     def _load(self, name: str):
         from kinefuse.data.dataset import FrameDataset
         from kinefuse.models.checkpoint import load_run
-        from kinefuse.objects import get_tool
+        from kinefuse.objects import config_tool
 
         model, config = load_run(self.run_dir(name))
-        return model, get_tool(config["tool"]), FrameDataset(self.data_dir(), split="test")
+        return model, config_tool(config), FrameDataset(self.data_dir(), split="test")
 
     def _evaluate(self, enc: str, seed: int) -> None:
         from kinefuse.eval.evaluate import perframe, sequential

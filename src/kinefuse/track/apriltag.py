@@ -197,14 +197,13 @@ def export_episode_with_plate(
     output (FILE.tag.json, or tag.json in a rosbag2 folder), ready for `kinefuse track --tag`.
     """
     from kinefuse import schema as S
-    from kinefuse.data.io import read_episode
+    from kinefuse.data.io import episode_tool, read_episode
     from kinefuse.data.ros import write_recording
     from kinefuse.data.show import resolve_episode
-    from kinefuse.objects import get_tool
 
     arrays, attrs = read_episode(resolve_episode(root, episode))
     if str(tag_plate) == "auto":
-        tool = get_tool(attrs[S.ATTR_OBJECT_NAME])
+        tool = episode_tool(attrs)
         plate = plate_behind_tool(tool, arrays[S.T_CAM_OBJ][0])
     else:
         plate = load_plate(tag_plate, "--tag-plate")

@@ -100,14 +100,13 @@ def palm_axis_prior(episodes: list[dict], agree: float = 0.95) -> tuple[list[flo
     episodes (unit), and the share of frames whose axis agrees with it in sign; the prior is None when that
     share is below `agree` (no consistent grasp)."""
     from kinefuse import schema as S
-    from kinefuse.data.io import EpisodeReader
-    from kinefuse.objects import get_tool
+    from kinefuse.data.io import EpisodeReader, episode_tool
 
     axes = []
     for ep in episodes:
         with EpisodeReader(ep["path"]) as r:
             T = np.linalg.inv(r.T_cam_palm) @ r.lowdim()[S.T_CAM_OBJ]
-            tool = get_tool(r.attrs["object_name"]) if "object_name" in r.attrs else None
+            tool = episode_tool(r.attrs) if "object_name" in r.attrs else None
         a = np.asarray(tool.axis if tool is not None else (0.0, 0.0, 1.0), np.float64)
         axes.append(T[:, :3, :3] @ a)
     A = np.concatenate(axes)

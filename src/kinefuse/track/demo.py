@@ -56,8 +56,11 @@ def track_and_report(
     T_init: np.ndarray | None = None,
     jump_mm: float | None = None,
     tag_plate=None,
+    tool=None,
 ) -> dict:
     """Track `frames` with each checkpoint and write every output; returns the summary.
+
+    `tool`: the Tool to track (default: each checkpoint's own, from its config.json).
 
     With `tag_plate` (a `kinefuse.track.apriltag.TagPlate`), the summary also has "apriltag": each model's
     error against the tag's reference pose where the tag is seen (and the tag's error against the truth),
@@ -77,7 +80,8 @@ def track_and_report(
     K = frames[0]["K"]
     hw = frames[0]["rgb"].shape[:2]
     trackers = {
-        name: Tracker.from_run(pretrained(ckpt), K=K, image_hw=hw) for name, ckpt in checkpoints.items()
+        name: Tracker.from_run(pretrained(ckpt), K=K, image_hw=hw, tool=tool)
+        for name, ckpt in checkpoints.items()
     }
     t0 = time.perf_counter()
     results = track_frames(trackers, frames, T_init=T_init)
@@ -119,6 +123,28 @@ def track_and_report(
     return summary
 
 
+def checkpoints_tool(checkpoints: dict[str, str]):
+    """The tool record the checkpoints were trained on (a bare built-in name for older config.json files).
+
+    Raises:
+        InputError: two checkpoints were trained on different tools (one line naming both).
+    """
+    from kinefuse.errors import InputError
+    from kinefuse.models.checkpoint import load_config
+    from kinefuse.objects import config_tool_record, tool_difference
+
+    first, record = None, None
+    for name, ckpt in checkpoints.items():
+        rec = config_tool_record(load_config(ckpt))
+        if record is None:
+            first, record = name, rec
+            continue
+        diff = tool_difference(record, rec, f"--{first} was trained on")
+        if diff is not None:
+            raise InputError(f"--{name} {ckpt}: {diff}; the demo simulates one tool")
+    return record
+
+
 def run_demo(
     out: str | Path = "out/demo-track",
     occlusion: float = 0.3,
@@ -132,14 +158,25 @@ def run_demo(
     """Simulate a new occluded episode, track it with V-only and KineFuse, write the outputs into `out`."""
     from kinefuse.data.augment import occluded_frames
     from kinefuse.errors import InputError
+    from kinefuse.objects import tool_spec_of
     from kinefuse.sim import EpisodeConfig, simulate_episode
 
     if not 0.0 <= occlusion < 1.0:
         raise InputError(f"--occlusion {occlusion}: must be in [0, 1)")
     checkpoints = {k: str(pretrained(v)) for k, v in (checkpoints or DEMO_CHECKPOINTS).items()}  # fail early
+    spec, scale, symmetry = tool_spec_of(checkpoints_tool(checkpoints))
     t0 = time.perf_counter()
     arrays, attrs = simulate_episode(
-        EpisodeConfig(frames=frames, occluders="physical", width=width, height=height), seed
+        EpisodeConfig(
+            tool=spec,
+            frames=frames,
+            occluders="physical",
+            width=width,
+            height=height,
+            tool_scale=scale,
+            tool_symmetry=symmetry,
+        ),
+        seed,
     )
     t_sim = time.perf_counter() - t0
     log(
@@ -173,11 +210,16 @@ def run_track(
     topics: str | Path | None = None,
     jump_mm: float | None = None,
     tag: str | Path | None = None,
+    new_tool: bool = False,
 ) -> dict:
     """Track a recorded episode with one checkpoint: an HDF5 file in the documented schema, or a ROS 2
     recording (an .mcap file or a rosbag2 folder, topics per `topics`; `kinefuse.data.ros`), read as a
     `kinefuse.track.source` file source. `tag`: an AprilTag plate file (`kinefuse.track.apriltag`) for
-    tag-based errors."""
+    tag-based errors.
+
+    The tool is the checkpoint's (its config.json). An HDF5 episode of another tool (`episode_tool_record`:
+    its dataset manifest's record) is refused unless `new_tool`, which tracks it with the episode's own tool
+    (a model on a tool it was not trained on); a recording carries no tool and is tracked with the run's."""
     from kinefuse.track.apriltag import load_plate
     from kinefuse.track.source import RecordingSource, frames_of_source, open_source
 
@@ -185,6 +227,7 @@ def run_track(
     name = Path(str(checkpoint)).name
     source = open_source(episode, topics)
     recording = isinstance(source, RecordingSource)
+    tool = None if recording else episode_tool_for(episode, source.attrs, checkpoint, new_tool)
     if recording:
         info = source.info
         log(
@@ -201,8 +244,26 @@ def run_track(
         T_init=source.T_init,
         jump_mm=jump_mm,
         tag_plate=plate,
+        tool=tool,
     )
     if recording:
         summary["recording"] = source.info
         atomic_write_json(Path(out) / "summary.json", summary)
     return summary
+
+
+def episode_tool_for(episode, attrs: dict, checkpoint, new_tool: bool):
+    """The tool to track an HDF5 episode with: None (the checkpoint's own) when the episode shows it, the
+    episode's tool with `new_tool`, else an InputError naming the difference."""
+    from kinefuse.data.io import episode_tool_record
+    from kinefuse.errors import InputError
+    from kinefuse.models.checkpoint import load_config
+    from kinefuse.objects import config_tool_record, tool_difference, tool_from_record
+
+    record = episode_tool_record(episode, attrs)
+    diff = tool_difference(config_tool_record(load_config(pretrained(str(checkpoint)))), record)
+    if diff is None:
+        return None
+    if not new_tool:
+        raise InputError(f"--episode {episode}: {diff}; pass --new-tool to track it with the episode's tool")
+    return tool_from_record(record, str(episode))

@@ -72,6 +72,7 @@ def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5)
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.data.io import EpisodeReader
     from kinefuse.models.checkpoint import load_run
+    from kinefuse.objects import config_tool
     from kinefuse.track.confidence import LOST_AXIS_DEG, LOST_POS_CM, auroc, load_calibration
     from kinefuse.track.offline import record_of
     from kinefuse.track.pretrained import pretrained
@@ -79,6 +80,7 @@ def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5)
 
     run = pretrained(str(run))
     model, config = load_run(run)
+    tool = config_tool(config, f"{run}/config.json")
     cal = load_calibration(run)
     eps = FrameDataset(data, split=split).episodes[:episodes]
     out = {"run": str(run), "calibration": cal.source, "data": str(data), "split": split, "by_occlusion": {}}
@@ -88,7 +90,7 @@ def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5)
             K, Tcp = r.K, r.T_cam_palm
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return Tracker(model, config["tool"], K=K, T_cam_palm=Tcp, recovery=recovery, calibration=cal)
+            return Tracker(model, tool, K=K, T_cam_palm=Tcp, recovery=recovery, calibration=cal)
 
     for ratio in occlusion:
         res: dict = {}

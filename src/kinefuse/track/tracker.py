@@ -168,13 +168,16 @@ class Tracker:
     def from_run(cls, run: str | Path, K, tool=None, hand=None, **kw) -> Tracker:
         """Build from a run folder of `kinefuse train` or a shipped checkpoint's name ("kinefuse-cpu").
 
-        The tool defaults to the one the model was trained on, the hand to the one recorded in its
+        The tool defaults to the one the model was trained on (config.json's "tool_record": a mesh file is
+        loaded from its recorded path and refused if its sha256 changed; a `tool` given here is used as it
+        is, e.g. a new mesh for a model trained on another), the hand to the one recorded in its
         config.json (our hand for checkpoints without a hand signature). A model that reads haptics refuses a
         `hand` whose signature (`kinefuse.hand.signature`: joints, sensing layout, finger-pair features, URDF)
         differs from the one it was trained on, with a one-line TrackerInputError naming the difference.
         """
         from kinefuse.hand import hand_from_record, hand_signature, record_signature, signature_difference
         from kinefuse.models.checkpoint import load_run
+        from kinefuse.objects import config_tool
         from kinefuse.track.pretrained import pretrained
 
         run_dir = pretrained(str(run))
@@ -187,7 +190,9 @@ class Tracker:
             diff = signature_difference(record_signature(record), hand_signature(hand))
             if diff is not None:
                 raise TrackerInputError(f"hand: {diff}")
-        return cls(model, tool if tool is not None else config["tool"], hand, K, **kw)
+        if tool is None:  # the run's tool: its record (a mesh file, checked against its digest) or a built-in
+            tool = config_tool(config, f"{run_dir}/config.json")
+        return cls(model, tool, hand, K, **kw)
 
     def reset(self, T_cam_obj: np.ndarray | None) -> None:
         """Start a new track at a known pose (4x4, the tool in the camera frame, m; in front of it), or with

@@ -294,8 +294,8 @@ def train(
     from tqdm import tqdm
 
     from kinefuse.data.dataset import FrameDataset
-    from kinefuse.data.io import dataset_hand
-    from kinefuse.objects import get_tool
+    from kinefuse.data.io import dataset_hand, dataset_tool_record
+    from kinefuse.objects import tool_from_record
 
     rank, local_rank, world, device, bf16 = _runtime(cfg)
     stage = cfg.resolved_stage
@@ -307,7 +307,8 @@ def train(
     hand = dataset_hand(cfg.data)  # the hand the data was simulated with (our hand for older manifests)
     frames = FrameDataset(cfg.data, split="train")
     val_frames = FrameDataset(cfg.data, split="val")
-    tool = get_tool(_single_tool(frames))
+    tool_rec = dataset_tool_record(cfg.data, _single_tool(frames))  # the manifest's record (a name: older)
+    tool = tool_from_record(tool_rec, f"{cfg.data}/manifest.json")
     model, module, loaded, (spe, total, frozen_until) = _build_model(cfg, stage, hand, frames, world, state)
     module.to(device)
     opt = torch.optim.AdamW(param_groups(module, cfg.lr, cfg.haptic_lr_mult, cfg.weight_decay))
@@ -320,7 +321,9 @@ def train(
         step = int(state["step"])
         best.update(state.get("best", {}))
         _trim_metrics(run_dir, step)
-    config = _run_config(cfg, stage, model, hand, tool, bf16, world, loaded, run_dir, resumed=bool(state))
+    config = _run_config(
+        cfg, stage, model, hand, tool, bf16, world, loaded, run_dir, resumed=bool(state), tool_rec=tool_rec
+    )
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
         ck.atomic_write_json(run_dir / mck.CONFIG_FILE, config)
@@ -513,15 +516,20 @@ def _run_config(
     loaded: dict,
     run_dir: Path,
     resumed: bool,
+    tool_rec=None,
 ) -> dict:
-    """The run's config.json: the training and model configs, data checksum, code revision; a resumed run
-    keeps what its first call loaded."""
+    """The run's config.json: the training and model configs, the hand and the tool (its name under "tool",
+    its record, `kinefuse.objects.tool_record`, under "tool_record"), data checksum, code revision; a resumed
+    run keeps what its first call loaded."""
+    from kinefuse.objects import tool_record
+
     return {
         "train": cfg.to_dict(),
         "stage": stage,
         "model": model.cfg.to_dict(),
         "hand": _hand_entry(cfg.data, hand),
         "tool": tool.name,
+        "tool_record": tool_rec if isinstance(tool_rec, dict) else tool_record(tool),
         "git_revision": ck.git_revision(),
         "data_manifest_sha256": ck.file_sha256(Path(cfg.data) / "manifest.json"),
         "bf16": bool(bf16),
