@@ -185,3 +185,27 @@ def test_records_and_differences(tmp_path):
     assert "mesh sha256" in tool_difference(rec, spec_record(str(other), 0.01, "axis"))
     assert resolve_tool("pencil") is get_tool("pencil")
     assert tool_from_record(rec).name == "capsule"
+
+
+def test_a_mesh_named_like_a_built_in_is_refused(tmp_path, capsys):
+    stl = write_capsule(tmp_path / "pencil.stl")
+    argv = ["generate", "--objects", str(stl), "--tool-scale", "0.001", "--out", str(tmp_path / "d")]
+    assert main([*argv, "--episodes", "1", "--frames", "2"]) == 2
+    assert "its tool name 'pencil' (the file's stem) is a built-in tool's" in _one_line_error(capsys)
+
+
+def test_a_manifest_without_tool_records_finds_the_mesh_in_the_episodes(capsule_data, tmp_path):
+    """`kinefuse data index` (or a manifest from before records) keeps no "tools": the episodes' sim config
+    still names the mesh, its scale and symmetry."""
+    import shutil
+
+    from kinefuse.data.io import dataset_tool
+
+    stl, data = capsule_data
+    copy = tmp_path / "data"
+    shutil.copytree(data, copy)
+    (copy / "manifest.json").unlink()
+    assert main(["data", "index", str(copy)]) == 0
+    assert "tools" not in json.loads((copy / "manifest.json").read_text())
+    tool = dataset_tool(copy)
+    assert tool.name == "capsule" and tool.symmetry == "axis" and np.isclose(tool.length, 0.136, atol=1e-6)

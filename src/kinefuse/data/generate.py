@@ -137,7 +137,7 @@ class GenerateConfig:
             raise InputError(f"--occluded-fraction: must be in (0, 1], got {self.occluded_fraction}")
         if not self.objects:
             raise InputError("--objects: no tool name given")
-        from kinefuse.objects import check_tool_spec, is_mesh_spec, resolve_tool
+        from kinefuse.objects import TOOL_NAMES, check_tool_spec, is_mesh_spec, resolve_tool
         from kinefuse.objects.record import check_scale
 
         object.__setattr__(self, "objects", tuple(check_tool_spec(o) for o in self.objects))
@@ -148,6 +148,11 @@ class GenerateConfig:
         names: dict[str, str] = {}
         for spec in dict.fromkeys(self.objects):
             tool = resolve_tool(spec, *self.tool_options(spec))
+            if is_mesh_spec(spec) and tool.name in TOOL_NAMES:
+                raise InputError(
+                    f"--objects {spec}: its tool name {tool.name!r} (the file's stem) is a built-in tool's; "
+                    "rename the mesh file"
+                )
             if tool.name in names:
                 raise InputError(
                     f"--objects {spec}: its tool name {tool.name!r} is also that of {names[tool.name]}; "

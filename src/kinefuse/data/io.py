@@ -302,6 +302,8 @@ def dataset_tool_record(root: str | os.PathLike, name: str | None = None):
     Raises:
         InputError: no manifest, several tools and no name, or a name the dataset does not hold.
     """
+    from kinefuse.objects import is_mesh_spec, spec_record
+
     root = Path(root)
     manifest = read_manifest(root)
     names = sorted({e["object"] for e in manifest.get("episodes", [])})
@@ -316,6 +318,17 @@ def dataset_tool_record(root: str | os.PathLike, name: str | None = None):
         if name not in tools:
             raise InputError(f"{root / MANIFEST_NAME}: no tool {name!r} (it has {', '.join(sorted(tools))})")
         return tools[name]
+    # no records (a manifest from before them, or rebuilt by `kinefuse data index`): an episode's sim config
+    for e in manifest.get("episodes", []):
+        if e["object"] == name and (root / e["file"]).is_file():
+            with EpisodeReader(root / e["file"]) as r:
+                attrs = dict(r.attrs)
+            sim = _sim_config(attrs)
+            if is_mesh_spec(str(sim.get("tool", ""))):
+                return spec_record(
+                    str(sim["tool"]), float(sim.get("tool_scale", 1.0)), sim.get("tool_symmetry")
+                )
+            break
     return name
 
 
