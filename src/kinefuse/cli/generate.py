@@ -77,13 +77,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--palm", help="its palm link, when that is not the URDF root (links above it are left out)"
     )
-    p.add_argument(
-        "--package-path",
-        action="append",
-        default=[],
-        metavar="FOLDER",
-        help="folder holding the ROS packages of package:// meshes (repeatable; before ROS_PACKAGE_PATH)",
-    )
+    from kinefuse.cli.hand import add_package_path_argument
+
+    add_package_path_argument(p)
     p.add_argument(
         "--drop-retries",
         type=int,

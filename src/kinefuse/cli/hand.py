@@ -11,13 +11,8 @@ import json
 import sys
 
 
-def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = sub.add_parser(
-        "hand", help="describe a hand (fingers, joints, sensing, pair features)", description=__doc__
-    )
-    p.add_argument("--urdf", default=None, help="hand URDF (default: the KineFuse hand)")
-    p.add_argument("--sensing", default=None, help="sensing layout JSON (default: <urdf stem>.sensing.json)")
-    p.add_argument("--palm", default=None, help="palm link when it is not the URDF root (default: the root)")
+def add_package_path_argument(p: argparse.ArgumentParser) -> None:
+    """`--package-path FOLDER` (repeatable), for the package:// meshes of a maker's URDF."""
     p.add_argument(
         "--package-path",
         action="append",
@@ -25,6 +20,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         metavar="FOLDER",
         help="folder holding the ROS packages of package:// meshes (repeatable; before ROS_PACKAGE_PATH)",
     )
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "hand", help="describe a hand (fingers, joints, sensing, pair features)", description=__doc__
+    )
+    p.add_argument("--urdf", default=None, help="hand URDF (default: the KineFuse hand)")
+    p.add_argument("--sensing", default=None, help="sensing layout JSON (default: <urdf stem>.sensing.json)")
+    p.add_argument("--palm", default=None, help="palm link when it is not the URDF root (default: the root)")
+    add_package_path_argument(p)
     p.add_argument("--json", action="store_true", help="machine-readable description on stdout")
     return p
 
