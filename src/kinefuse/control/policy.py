@@ -180,7 +180,7 @@ def load_policy(path: str | Path):
     return policy, meta
 
 
-def _plot_curve(curve: list[dict], out: Path) -> None:
+def _plot_curve(curve: list[dict], out: Path, title: str = "PPO, ground truth") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -191,7 +191,7 @@ def _plot_curve(curve: list[dict], out: Path) -> None:
     steps = np.array([c["steps"] for c in curve]) / 1e6
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
     ax[0].plot(steps, [c["successes_mean"] for c in curve])
-    ax[0].set(xlabel="environment steps (millions)", ylabel="successes / episode", title="PPO, ground truth")
+    ax[0].set(xlabel="environment steps (millions)", ylabel="successes / episode", title=title)
     ax[1].plot(steps, [c["return_mean"] for c in curve])
     ax[1].set(xlabel="environment steps (millions)", ylabel="episode return")
     for a in ax:
@@ -286,7 +286,8 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
         with atomic_output(out / "curve.jsonl") as tmp:
             Path(tmp).write_text("".join(json.dumps(c) + "\n" for c in curve))
         atomic_write_json(state_dir / "state.json", {"steps": int(steps), "wall_s": meta(steps)["wall_s"]})
-        _plot_curve(curve, out / "curve.png")
+        title = "PPO, ground truth" if cfg.pose_source == "gt" else f"PPO, actor sees {cfg.pose_source}"
+        _plot_curve(curve, out / "curve.png", title + (" (asymmetric critic)" if cfg.asymmetric else ""))
 
     from tqdm import tqdm
 
