@@ -113,3 +113,10 @@ def test_noise_range_draws_one_size_per_episode_within_the_range():
     assert len(sizes) == 4
     assert make_pose_source("noise-range:2,20").spec == "noise-range:2,20"
     env.close()
+
+
+def test_a_tracker_of_another_tool_is_refused(tiny_run):
+    env = ToolTipReorientEnv(TrackerSource(str(tiny_run)), tool="marker", max_steps=2, image_size=(96, 72))
+    with pytest.raises(InputError, match="tool 'marker' is not the tool"):
+        env.reset(seed=0)
+    env.close()

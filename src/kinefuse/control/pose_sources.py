@@ -141,6 +141,13 @@ class TrackerSource(PoseSource):
 
         K = np.asarray(env.scene.K, dtype=np.float64)
         w, h = env.image_size
+        if self._tracker is None:
+            from kinefuse.models.checkpoint import load_config
+            from kinefuse.objects.record import config_tool_record, tool_difference, tool_record
+
+            diff = tool_difference(config_tool_record(load_config(self.checkpoint)), tool_record(env.tool))
+            if diff:  # a tracker of another tool would silently track the environment's tool
+                raise InputError(f"pose source {self.spec}: {diff}")
         if self._tracker is None or not np.allclose(K, self._K):
             self._tracker = Tracker.from_run(
                 self.checkpoint, K=K, tool=env.tool, hand=env.hand, image_hw=(h, w)
