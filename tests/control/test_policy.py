@@ -185,3 +185,18 @@ def test_warm_start_from_a_policy_that_does_not_fit_is_refused(tiny_policy, tmp_
     )
     with pytest.raises(InputError, match="--init"):
         train_policy(tmp_path / "p", cfg, log=lambda *a: None)
+
+
+def test_shipped_policies_load_and_the_robust_one_reads_no_true_pose():
+    from kinefuse.control.env import N_POSE_OBS, ToolTipReorientEnv
+
+    gt, meta_gt = load_policy("reorient-cpu")
+    robust, meta = load_policy("robust-cpu")
+    assert not gt.kinefuse_privileged and robust.kinefuse_privileged
+    assert meta["n_actor_obs"] == meta_gt["obs_dim"] and meta["obs_dim"] == meta_gt["obs_dim"] + N_POSE_OBS
+    env = ToolTipReorientEnv("noise:1,10", max_steps=3, privileged=True)
+    o, _ = env.reset(seed=0)
+    o2 = o.copy()
+    o2[meta["n_actor_obs"] :] = 0.0
+    assert np.array_equal(robust.predict(o, deterministic=True)[0], robust.predict(o2, deterministic=True)[0])
+    env.close()
