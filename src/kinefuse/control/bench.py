@@ -65,7 +65,7 @@ def _bench_training(quick: bool) -> dict:
 
     from kinefuse.control.policy import PPOConfig, train_policy
 
-    n_envs, n_steps, rollouts = (2, 32, 2) if quick else (4, 512, 4)
+    n_envs, n_steps, rollouts = (2, 32, 2) if quick else (4, 1024, 4)  # training's own rollout size
     cfg = PPOConfig(
         timesteps=n_envs * n_steps * rollouts,
         n_envs=n_envs,

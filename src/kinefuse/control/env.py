@@ -184,6 +184,13 @@ class ToolTipReorientEnv(gym.Env):
         self._fromto = np.zeros(6)
         self._tip_centres = [np.asarray(f.tip_centre_m, dtype=np.float64) for f in self.hand.fingers]
         self._kin = mujoco.MjData(sc.model)  # scratch data for the target draw's kinematics
+        self._jacp = np.zeros((3, sc.model.nv))
+        self._ik_damping = TARGET_IK_DAMPING**2 * np.eye(3)
+        self._ik_fingers = [
+            (int(sc.tip_bodies[i]), sc.joint_dof[idx], sc.joint_qpos[idx], self._lower[idx], self._upper[idx])
+            for i, idx in enumerate(self._finger_joints)
+        ]
+        self._holding = (None, -1.0, 0)  # (data, time, count) of the last _fingers_holding
         self._tip_mask = np.zeros(ng, bool)
         self._tip_mask[np.concatenate(sc.tip_geoms)] = True
         self._tool_qpos = int(sc.model.jnt_qposadr[sc.model.body_jntadr[sc.tool_body]])
@@ -219,7 +226,15 @@ class ToolTipReorientEnv(gym.Env):
         )
 
     def _fingers_holding(self, data) -> int:
-        """How many fingertips are within GRASP_REACH_M of the tool's surface."""
+        """How many fingertips are within GRASP_REACH_M of the tool's surface (kept for the state it was
+        counted in: the reward and the next step's grasp model ask for the same state)."""
+        if self._holding[0] is data and self._holding[1] == data.time:
+            return self._holding[2]
+        n = self._count_holding(data)
+        self._holding = (data, data.time, n)
+        return n
+
+    def _count_holding(self, data) -> int:
         sc, n = self.scene, 0
         for geoms in sc.tip_geoms:
             for g1 in geoms:
@@ -332,24 +347,22 @@ class ToolTipReorientEnv(gym.Env):
         resid = float(np.sqrt(np.mean(np.sum(((A - ca) @ dR.T + cb - B) ** 2, axis=1))))
         return dR, cb - dR @ ca, resid
 
-    def _finger_ik(self, kin, tips_goal: np.ndarray) -> float:
+    def _finger_ik(self, kin, tips_goal: np.ndarray) -> None:
         """Damped least-squares IK of every finger on the scratch data `kin` toward the fingertip centres
-        `tips_goal` (F, 3), within the joint limits; returns the largest remaining tip error (m)."""
-        m, sc = self.model, self.scene
-        jacp = np.zeros((3, m.nv))
+        `tips_goal` (F, 3), within the joint limits; leaves `kin`'s kinematics at the posture reached."""
+        m = self.model
+        jacp = self._jacp
         for _ in range(TARGET_IK_ITERS):
             mujoco.mj_kinematics(m, kin)
             mujoco.mj_comPos(m, kin)
             tips = self._tips_world(kin)
-            for i, idx in enumerate(self._finger_joints):
+            for i, (body, dofs, qa, lo, hi) in enumerate(self._ik_fingers):
                 e = tips_goal[i] - tips[i]
-                mujoco.mj_jac(m, kin, jacp, None, tips[i], int(sc.tip_bodies[i]))
-                Jf = jacp[:, sc.joint_dof[idx]]
-                dq = Jf.T @ np.linalg.solve(Jf @ Jf.T + TARGET_IK_DAMPING**2 * np.eye(3), e)
-                qa = sc.joint_qpos[idx]
-                kin.qpos[qa] = np.clip(kin.qpos[qa] + dq, self._lower[idx], self._upper[idx])
+                mujoco.mj_jac(m, kin, jacp, None, tips[i], body)
+                Jf = jacp[:, dofs]
+                dq = Jf.T @ np.linalg.solve(Jf @ Jf.T + self._ik_damping, e)
+                kin.qpos[qa] = np.clip(kin.qpos[qa] + dq, lo, hi)
         mujoco.mj_kinematics(m, kin)
-        return float(np.max(np.linalg.norm(self._tips_world(kin) - tips_goal, axis=1)))
 
     def _blocked(self, kin, T_world_tool: np.ndarray) -> bool:
         """Whether, with the tool at T_world_tool, any hand geometry other than a fingertip penetrates it by
