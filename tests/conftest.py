@@ -15,6 +15,22 @@ import pytest  # noqa: E402
 
 
 @pytest.fixture(scope="session")
+def doc_commands():
+    """`commands(page, heading)`: the lines of the ```bash blocks in one `## heading` section of docs/page, so
+    a test can run a docs page's steps exactly as written."""
+    import re
+    from pathlib import Path
+
+    def commands(page: str, heading: str) -> list[str]:
+        text = (Path(__file__).resolve().parents[1] / "docs" / page).read_text()
+        section = text.split(f"## {heading}", 1)[1].split("\n## ", 1)[0]
+        blocks = re.findall(r"```bash\n(.*?)```", section, flags=re.S)
+        return [line.strip() for block in blocks for line in block.splitlines() if line.strip()]
+
+    return commands
+
+
+@pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory):
     """A tiny simulated dataset (2 train, 1 val, 1 test episode; 8 frames, 96x72), made once per session."""
     from kinefuse.data.generate import generate

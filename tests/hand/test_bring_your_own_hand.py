@@ -7,30 +7,20 @@ import json
 import os
 import re
 import shlex
-from pathlib import Path
 
 from kinefuse.cli.main import main
 
 from .conftest import write_allegro_package
 
-DOC = Path(__file__).resolve().parents[2] / "docs" / "hand.md"
 
-
-def _section_commands() -> list[str]:
-    text = DOC.read_text()
-    section = text.split("## Bring your own hand", 1)[1].split("\n## ", 1)[0]
-    blocks = re.findall(r"```bash\n(.*?)```", section, flags=re.S)
-    return [line.strip() for block in blocks for line in block.splitlines() if line.strip()]
-
-
-def test_the_documented_steps(tmp_path, monkeypatch, capsys):
+def test_the_documented_steps(tmp_path, monkeypatch, capsys, doc_commands):
     ws = tmp_path / "ros_ws"
     write_allegro_package(ws / "src")
     monkeypatch.setenv("ROS_WS", str(ws))
     monkeypatch.setenv("DATA", str(tmp_path / "data"))
     monkeypatch.setenv("KINEFUSE_MESH_CACHE", str(tmp_path / "cache"))
     monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
-    commands = _section_commands()
+    commands = doc_commands("hand.md", "Bring your own hand")
     assert [c.split()[0] for c in commands] == ["export", "kinefuse", "kinefuse"]
     for line in commands:
         words = shlex.split(os.path.expandvars(line))

@@ -7,28 +7,18 @@ import json
 import os
 import re
 import shlex
-from pathlib import Path
 
 from kinefuse.cli.main import main
 
 from .test_tool_by_path import write_capsule
 
-DOC = Path(__file__).resolve().parents[2] / "docs" / "dataset.md"
 
-
-def _section_commands() -> list[str]:
-    text = DOC.read_text()
-    section = text.split("## Bring your own tool", 1)[1].split("\n## ", 1)[0]
-    blocks = re.findall(r"```bash\n(.*?)```", section, flags=re.S)
-    return [line.strip() for block in blocks for line in block.splitlines() if line.strip()]
-
-
-def test_the_documented_steps(tmp_path, monkeypatch, capsys):
+def test_the_documented_steps(tmp_path, monkeypatch, capsys, doc_commands):
     mesh = write_capsule(tmp_path / "capsule.stl")
     for name, value in (("MESH", mesh), ("DATA", tmp_path / "data"), ("RUN", tmp_path / "run")):
         monkeypatch.setenv(name, str(value))
     monkeypatch.setenv("OUT", str(tmp_path / "track"))
-    commands = _section_commands()
+    commands = doc_commands("dataset.md", "Bring your own tool")
     assert [shlex.split(c)[1] for c in commands] == ["generate", "train", "evaluate", "track"]
     for line in commands:
         words = shlex.split(os.path.expandvars(line))
