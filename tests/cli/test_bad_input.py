@@ -1,11 +1,11 @@
 """Issue 16: every bad input a one-line error naming it with exit code 2, never a traceback; corrupt files
 (flipped bytes, garbage weights, a broken training state) refused before any work is done on them."""
 
-import os
 import shutil
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from kinefuse import fileio
@@ -118,7 +118,11 @@ def test_garbage_or_truncated_weights_for_evaluate_and_track(damage, tiny_run, t
     run = _copy_run(tiny_run, tmp_path / "run")
     w = run / "model.safetensors"
     data = w.read_bytes()
-    w.write_bytes({"garbage": os.urandom(4096), "truncated": data[: len(data) // 2], "empty": b""}[damage])
+    w.write_bytes(
+        {"garbage": np.random.default_rng(0).bytes(4096), "truncated": data[: len(data) // 2], "empty": b""}[
+            damage
+        ]
+    )
     argv = ["evaluate", "--run", str(run), "--data", str(tiny_data), "--mode", "perframe", "--frames", "1"]
     assert main(argv) == 2
     assert f"{w}: not a readable safetensors file" in _err_line(capsys)
@@ -132,7 +136,11 @@ def test_corrupt_train_state_on_resume(damage, tiny_run, tiny_data, tmp_path, ca
     run = _copy_run(tiny_run, tmp_path / "run")
     st = run / "train_state.pt"
     data = st.read_bytes()
-    st.write_bytes({"garbage": os.urandom(4096), "truncated": data[: len(data) // 2], "empty": b""}[damage])
+    st.write_bytes(
+        {"garbage": np.random.default_rng(0).bytes(4096), "truncated": data[: len(data) // 2], "empty": b""}[
+            damage
+        ]
+    )
     (run / "config.json").unlink()  # so that --resume does not first refuse the differing arguments
     assert main(_train_argv(tiny_data, run, "--resume")) == 2
     assert f"{st}: corrupt or truncated training state" in _err_line(capsys)

@@ -46,3 +46,18 @@ def test_missing_run_folder_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="not a run folder"):
         mck.load_config(tmp_path)
     assert ck.load_train_state(tmp_path) is None
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_any_garbage_train_state_is_an_input_error(tmp_path, seed):
+    """A damaged pickle can fail in any way inside torch.load (IndexError, ValueError, ...): each is the one
+    clear error naming the file, never a traceback."""
+    import numpy as np
+
+    ck.save_train_state(tmp_path, 1, {"step": 1})
+    data = (tmp_path / ck.STATE_FILE).read_bytes()
+    rng = np.random.default_rng(seed)
+    damaged = rng.bytes(4096) if seed % 2 else data[: int(rng.integers(1, len(data)))] + rng.bytes(64)
+    (tmp_path / ck.STATE_FILE).write_bytes(damaged)
+    with pytest.raises(InputError, match="corrupt or truncated training state"):
+        ck.load_train_state(tmp_path)

@@ -13,9 +13,7 @@ A run folder holds (docs/architecture.md, "Files"):
 from __future__ import annotations
 
 import json
-import pickle
 import subprocess
-import zipfile
 from pathlib import Path
 
 import torch
@@ -92,7 +90,7 @@ def load_train_state(run_dir: Path) -> dict | None:
     path = run_dir / STATE_FILE
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, EOFError, OSError, RuntimeError, KeyError, zipfile.BadZipFile) as exc:
+    except Exception as exc:  # a damaged pickle can fail in any way (IndexError, ValueError, ...)
         why = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
         raise InputError(
             f"{path}: corrupt or truncated training state ({why}); delete it to start over"
