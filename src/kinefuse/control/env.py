@@ -66,7 +66,6 @@ ACTION_SCALE_RAD = 0.05  # (rad) largest change of a joint target per control st
 RELEASE_S = 1.0  # (s) hold still after the guide lets go, before the episode starts
 SUCCESS_TIP_M = 0.02
 SUCCESS_ANGLE_DEG = 15.0
-TARGET_JOINT_OFFSET_RAD = 0.35
 TARGET_MIN_TIP_M = 0.025
 TARGET_MIN_ANGLE_DEG = 18.0
 TARGET_TRIES = 128
@@ -77,9 +76,7 @@ TARGET_MAX_RESIDUAL_M = 0.005  # (m) fingertip IK error allowed for a target (ha
 TARGET_IK_ITERS = 6
 TARGET_MAX_PENETRATION_M = 0.001  # (m) deepest a non-fingertip hand part may reach into the tool at a target
 TARGET_IK_DAMPING = 0.01  # (m) damped least squares lambda
-TARGET_MAX_SHIFT_M = (
-    0.04  # (m) farthest a target's centre may be from where the tool settled (half the drop rule)
-)
+TARGET_MAX_SHIFT_M = 0.04  # (m) farthest a target's centre may be from where the tool settled
 DROP_DISTANCE_M = 0.08  # (m) tool centre this far from where it settled: lost
 DROP_NO_CONTACT_STEPS = 15
 SUCCESS_BONUS = 10.0
@@ -334,10 +331,10 @@ class ToolTipReorientEnv(gym.Env):
         return bool(held and np.all(np.isfinite(d.qpos)))
 
     # ------------------------------------------------------------------------------------------ target
-    def _kabsch(self, B: np.ndarray, data=None) -> tuple[np.ndarray, np.ndarray, float]:
+    def _kabsch(self, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """The grasp model's fit: the rigid motion (dR, t) that takes the anchored fingertips (where they
         are on the tool now) to the fingertip centres B, and its RMS residual (m)."""
-        d, b = self.data if data is None else data, self.scene.tool_body
+        d, b = self.data, self.scene.tool_body
         R, p = d.xmat[b].reshape(3, 3), d.xpos[b]
         A = self._anchors @ R.T + p
         ca, cb = A.mean(axis=0), B.mean(axis=0)
@@ -384,7 +381,7 @@ class ToolTipReorientEnv(gym.Env):
 
     def _target_score(self, T_world_tool: np.ndarray, tip0: np.ndarray, axis0: np.ndarray) -> float:
         """How far a tool pose is from (tip0, axis0) in units of the target's minimum distance (>= 1: far
-        enough), and inf when its centre leaves TARGET_MAX_SHIFT_M around where the tool settled."""
+        enough), and -inf when its centre leaves TARGET_MAX_SHIFT_M around where the tool settled."""
         T = self._T_palm_world @ T_world_tool
         if np.linalg.norm(T[:3, 3] - self._p_settled_palm) > TARGET_MAX_SHIFT_M:
             return -np.inf
@@ -432,9 +429,7 @@ class ToolTipReorientEnv(gym.Env):
         if best is None:  # nothing reachable drawn: back to where the episode started (it was reached) ...
             self.target_fallbacks += 1
             tip, axis = self.tip_and_axis(self._T_settled)
-            start_far = float(np.linalg.norm(tip - tip0)) >= TARGET_MIN_TIP_M or _angle_deg(axis, axis0) >= (
-                TARGET_MIN_ANGLE_DEG
-            )
+            start_far = self._target_score(sc.T_world_palm @ self._T_settled, tip0, axis0) >= 1.0
             best = (tip, axis, self._q_settled.copy()) if start_far or far_enough is None else far_enough
             # ... unless that is already near: then the first far-enough draw, reachable or not
         self.target_tip, self.target_axis, self.target_q = best
@@ -489,10 +484,8 @@ class ToolTipReorientEnv(gym.Env):
         reward -= ACTION_COST * float(np.mean(a * a))
         if self._fingers_holding(d) <= GRASP_MIN_FINGERS:
             reward -= GRASP_WARN_PENALTY  # one more finger off and the tool falls
-        if self._no_contact:
-            reward -= (
-                NO_CONTACT_PENALTY  # hovering fingertips hold nothing: DROP_NO_CONTACT_STEPS of it is lost
-            )
+        if self._no_contact:  # hovering fingertips hold nothing: DROP_NO_CONTACT_STEPS of it is lost
+            reward -= NO_CONTACT_PENALTY
         self._prev_err = (dtip, dang)
         success = is_success(dtip, dang)
         far = float(np.linalg.norm(d.xpos[sc.tool_body] - self._p_settled))

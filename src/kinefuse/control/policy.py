@@ -133,7 +133,7 @@ def _warm_start(policy, init: str, n_actor_obs: int | None) -> None:
             )
         grown = torch.zeros_like(new[k])
         pose = slice(n_actor_obs - N_POSE_OBS, n_actor_obs)
-        if "value" in k or k.startswith("mlp_extractor.value_net"):
+        if k.startswith("mlp_extractor.value_net"):
             grown[:, : n_actor_obs - N_POSE_OBS] = w[:, : n_actor_obs - N_POSE_OBS]
             grown[:, n_actor_obs:] = w[:, pose]
         else:

@@ -67,8 +67,12 @@ class Noisy(PoseSource):
         self._dp = 0.01 * self.cm * d / np.linalg.norm(d)
         self._R = rotvec_to_matrix(a / np.linalg.norm(a) * math.radians(self.deg))
 
+    def _sizes(self) -> None:
+        """Set the episode's error sizes (fixed here; drawn in NoisyRange)."""
+
     def reset(self, env, seed: int) -> None:
         self._rng = np.random.default_rng(seed)
+        self._sizes()
         self._n = 0
         self._draw()
 
@@ -92,12 +96,9 @@ class NoisyRange(Noisy):
         self.cm_max, self.deg_max = self.cm, self.deg
         self.spec = f"noise-range:{self.cm_max:g},{self.deg_max:g}"
 
-    def reset(self, env, seed: int) -> None:
-        self._rng = np.random.default_rng(seed)
+    def _sizes(self) -> None:
         self.cm = float(self._rng.uniform(0.0, self.cm_max))
         self.deg = float(self._rng.uniform(0.0, self.deg_max))
-        self._n = 0
-        self._draw()
 
 
 class TrackerSource(PoseSource):
