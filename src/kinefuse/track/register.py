@@ -166,4 +166,9 @@ def hand_distance_cm(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray, T_cam_
     """Distance (cm) of an estimate's centre from the fingertips' centroid in the camera frame (the centre
     prior of the registration, `fingertip_prior`)."""
     centre, _ = fingertip_prior(hand, joint_pos, T_cam_palm)
+    return centre_distance_cm(centre, T_cam_obj)
+
+
+def centre_distance_cm(centre: np.ndarray, T_cam_obj: np.ndarray) -> float:
+    """Distance (cm) of an estimate's centre from a fingertip centroid (both in the camera frame)."""
     return float(np.linalg.norm(np.asarray(T_cam_obj)[:3, 3] - centre) * 100.0)

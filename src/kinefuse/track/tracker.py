@@ -293,7 +293,8 @@ class Tracker:
             t_score = time.perf_counter() - t_s
             self.T = step.T
         t_h = time.perf_counter()
-        hand_cm = self._hand_cm(self.T, haptics)
+        tips_centre = self._tips_centre(haptics)  # once per update: it depends on the joints, not the pose
+        hand_cm = self._hand_cm(self.T, tips_centre)
         t_score += time.perf_counter() - t_h
         t2 = time.perf_counter()
         status = self.calibration.status(score, hand_cm)
@@ -302,7 +303,7 @@ class Tracker:
                 t_r = time.perf_counter()
                 T_r, s_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
                 t_register += time.perf_counter() - t_r
-                h_r = self._hand_cm(T_r, haptics)
+                h_r = self._hand_cm(T_r, tips_centre)
                 # better: a higher score, or back in the hand when the hand rule said the estimate left it
                 if not self._off_hand(h_r) and (s_r > score or self._off_hand(hand_cm)):
                     self.T, score, note, hand_cm = T_r, s_r, "recovered", h_r
@@ -338,14 +339,23 @@ class Tracker:
             note,
         )
 
-    def _hand_cm(self, T: np.ndarray, haptics: HapticRecord | None) -> float | None:
-        """The estimate's distance from the fingertips' centroid (cm), where the hand rule applies: the
-        calibration has `hand_max_cm` and the tracker knows T_cam_palm and this frame's joints; else None."""
+    def _tips_centre(self, haptics: HapticRecord | None) -> np.ndarray | None:
+        """The fingertips' centroid in the camera frame where the hand rule applies: the calibration has
+        `hand_max_cm` and the tracker knows T_cam_palm and this frame's joints; else None."""
         if self.calibration.hand_max_cm is None or self.T_cam_palm is None or haptics is None:
             return None
-        from kinefuse.track.register import hand_distance_cm
+        from kinefuse.track.register import fingertip_prior
 
-        return hand_distance_cm(self.hand, haptics.joint_pos, self.T_cam_palm, T)
+        return fingertip_prior(self.hand, haptics.joint_pos, self.T_cam_palm)[0]
+
+    @staticmethod
+    def _hand_cm(T: np.ndarray, tips_centre: np.ndarray | None) -> float | None:
+        """The estimate's distance from the fingertips' centroid (cm); None where the rule does not apply."""
+        if tips_centre is None:
+            return None
+        from kinefuse.track.register import centre_distance_cm
+
+        return centre_distance_cm(tips_centre, T)
 
     def _off_hand(self, hand_cm: float | None) -> bool:
         return hand_cm is not None and hand_cm > self.calibration.hand_max_cm
