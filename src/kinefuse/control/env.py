@@ -54,6 +54,7 @@ import numpy as np
 from gymnasium import spaces
 
 from kinefuse.errors import InputError
+from kinefuse.geometry import small
 from kinefuse.geometry.rot3 import angle_between_deg as _angle_deg
 from kinefuse.geometry.rot3 import rotvec_to_matrix
 from kinefuse.geometry.rot3 import unit as _unit
@@ -179,7 +180,10 @@ class ToolTipReorientEnv(gym.Env):
         self._grasp_centre = sc.axes.grasp_centre_m.copy()
         self._cam_id = sc.model.camera(C.CAMERA).id
         self._fromto = np.zeros(6)
-        self._tip_centres = [np.asarray(f.tip_centre_m, dtype=np.float64) for f in self.hand.fingers]
+        self._tip_centres_col = np.stack([np.asarray(f.tip_centre_m, np.float64) for f in self.hand.fingers])[
+            ..., None
+        ]  # (F, 3, 1), for one stacked matmul
+        self._tip_body_ids = np.asarray(sc.tip_bodies, dtype=np.intp)
         self._kin = mujoco.MjData(sc.model)  # scratch data for the target draw's kinematics
         self._jacp = np.zeros((3, sc.model.nv))
         self._ik_damping = TARGET_IK_DAMPING**2 * np.eye(3)
@@ -214,13 +218,8 @@ class ToolTipReorientEnv(gym.Env):
 
     # ----------------------------------------------------------------------------------------- physics
     def _tips_world(self, data) -> np.ndarray:
-        sc = self.scene
-        return np.stack(
-            [
-                data.xpos[b] + data.xmat[b].reshape(3, 3) @ c
-                for b, c in zip(sc.tip_bodies, self._tip_centres, strict=True)
-            ]
-        )
+        b = self._tip_body_ids
+        return data.xpos[b] + np.matmul(data.xmat[b].reshape(-1, 3, 3), self._tip_centres_col)[..., 0]
 
     def _fingers_holding(self, data) -> int:
         """How many fingertips are within GRASP_REACH_M of the tool's surface (kept for the state it was
@@ -338,8 +337,8 @@ class ToolTipReorientEnv(gym.Env):
         R, p = d.xmat[b].reshape(3, 3), d.xpos[b]
         A = self._anchors @ R.T + p
         ca, cb = A.mean(axis=0), B.mean(axis=0)
-        U, _, Vt = np.linalg.svd((A - ca).T @ (B - cb))
-        D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+        U, _, Vt = small.svd((A - ca).T @ (B - cb))
+        D = np.diag([1.0, 1.0, np.sign(small.det(Vt.T @ U.T))])
         dR = Vt.T @ D @ U.T  # A -> B
         resid = float(np.sqrt(np.mean(np.sum(((A - ca) @ dR.T + cb - B) ** 2, axis=1))))
         return dR, cb - dR @ ca, resid
@@ -357,8 +356,8 @@ class ToolTipReorientEnv(gym.Env):
                 e = tips_goal[i] - tips[i]
                 mujoco.mj_jac(m, kin, jacp, None, tips[i], body)
                 Jf = jacp[:, dofs]
-                dq = Jf.T @ np.linalg.solve(Jf @ Jf.T + self._ik_damping, e)
-                kin.qpos[qa] = np.clip(kin.qpos[qa] + dq, lo, hi)
+                dq = Jf.T @ small.solve(Jf @ Jf.T + self._ik_damping, e)
+                kin.qpos[qa] = small.clip(kin.qpos[qa] + dq, lo, hi)
         mujoco.mj_kinematics(m, kin)
 
     def _blocked(self, kin, T_world_tool: np.ndarray) -> bool:

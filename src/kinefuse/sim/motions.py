@@ -38,6 +38,7 @@ import numpy as np
 
 from kinefuse.errors import InputError
 from kinefuse.geometry.rot3 import matrix_to_rotvec, norm3, rotvec_to_matrix
+from kinefuse.geometry.small import inv as _inv
 
 N_WAYPOINTS = 3  # waypoints per group; one of each group is a peak
 SEGMENT_S = 5.0 / 3.0  # (s) time between waypoints, whatever the episode length (realistic speed)
@@ -65,17 +66,6 @@ def _min_jerk(tau: float) -> tuple[float, float]:
     return s, ds
 
 
-try:  # the LAPACK inverse behind np.linalg.inv, without its per-call checks and errstate (~15 us)
-    from numpy.linalg import _umath_linalg
-
-    def _inv(a: np.ndarray) -> np.ndarray:
-        """np.linalg.inv of a non-singular float64 matrix (here always positive definite)."""
-        return _umath_linalg.inv(a, signature="d->d")
-
-except ImportError:  # pragma: no cover - numpy's private module moved
-    _inv = np.linalg.inv
-
-
 def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
     n = norm3(v)
     return v * (vmax / n) if n > vmax else v
@@ -97,7 +87,7 @@ def apply_guide(model, data, scene, p_des, R_des, v_des=None, w_des=None):
     e_rot = matrix_to_rotvec(R_des @ R.T)
     a_ang = om * om * e_rot + 2.0 * om * (w_des - w)
     Ri = data.ximat[b].reshape(3, 3)
-    I_world = Ri @ np.diag(model.body_inertia[b]) @ Ri.T
+    I_world = (Ri * model.body_inertia[b]) @ Ri.T  # Ri @ diag(I) @ Ri.T
     force = _clip_norm(float(model.body_subtreemass[b]) * a_lin, GUIDE_FORCE_MAX_N)
     torque = _clip_norm(I_world @ a_ang, GUIDE_TORQUE_MAX_NM)
     data.xfrc_applied[b, :3] = force
