@@ -88,9 +88,10 @@ def test_fingers_that_open_lose_the_tool():
     e = ToolTipReorientEnv("gt", max_steps=300)
     e.reset(seed=2)
     open_dir = -np.ones(16)  # every joint toward its lower limit: the hand opens
-    terminated = False
+    terminated, info = False, {}
     for _ in range(200):
-        _, reward, terminated, truncated, _ = e.step(open_dir)
+        _, reward, terminated, truncated, info = e.step(open_dir)
+        assert info["lost"] == terminated  # what the training curve's lost_share counts
         if terminated:
             break
     assert terminated and reward < -E.DROP_PENALTY / 2

@@ -505,6 +505,7 @@ class ToolTipReorientEnv(gym.Env):
         truncated = self._steps >= self.max_steps and not lost
         info = self._info()
         info["is_success"] = bool(success)
+        info["lost"] = bool(lost)
         return self._obs(), float(reward), bool(lost), bool(truncated), info
 
     def render(self):

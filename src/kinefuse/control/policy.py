@@ -64,7 +64,9 @@ def _make_env(rank: int, seed: int, pose_source: str = "gt", privileged: bool = 
 
         from kinefuse.control.env import ToolTipReorientEnv
 
-        env = Monitor(ToolTipReorientEnv(pose_source, privileged=privileged), info_keywords=("successes",))
+        env = Monitor(
+            ToolTipReorientEnv(pose_source, privileged=privileged), info_keywords=("successes", "lost")
+        )
         env.reset(seed=seed + rank)
         return env
 
@@ -312,10 +314,12 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
                     "successes_mean": float(np.mean([e["successes"] for e in eps])),
                     "return_mean": float(np.mean([e["r"] for e in eps])),
                     "length_mean": float(np.mean([e["l"] for e in eps])),
+                    "lost_share": float(np.mean([e["lost"] for e in eps])),
                     "episodes": len(eps),
                 }
                 curve.append(c)
                 self.logger.record("kinefuse/successes_per_episode", c["successes_mean"])
+                self.logger.record("kinefuse/lost_share", c["lost_share"])
                 bar.set_postfix(succ=f"{c['successes_mean']:.2f}", ret=f"{c['return_mean']:.0f}")
                 bar.refresh()
             if self.num_timesteps - self._last_ckpt >= cfg.checkpoint_every:
