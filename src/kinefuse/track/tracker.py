@@ -84,7 +84,7 @@ class Tracker:
 
     Args:
         model: a trained `kinefuse.models.Refiner`.
-        tool: the `kinefuse.objects.Tool` being tracked (or a built-in tool name).
+        tool: the `kinefuse.objects.Tool` being tracked (or a built-in name or a mesh file: `resolve_tool`).
         hand: the `kinefuse.hand.HandSpec` whose joints the haptic records list (None: our hand).
         K: 3x3 camera intrinsics (px) of the colour image (depth aligned to it); the principal point must lie
             inside the image.
@@ -122,7 +122,7 @@ class Tracker:
         fold_batchnorm: bool = True,
     ):
         from kinefuse.hand import load_hand
-        from kinefuse.objects import get_tool
+        from kinefuse.objects import resolve_tool
 
         if K is None:
             raise TrackerInputError("K: camera intrinsics are required")
@@ -133,7 +133,7 @@ class Tracker:
 
             self.model = copy.deepcopy(model).eval()
         self.zero_modalities = tuple(zero_modalities)
-        self.tool = get_tool(tool) if isinstance(tool, str) else tool
+        self.tool = resolve_tool(tool) if isinstance(tool, str) else tool  # a built-in name or a mesh file
         self.hand = hand if hand is not None else load_hand()
         self.image_hw = None if image_hw is None else check_image_hw(image_hw)
         self.K = check_K(K, self.image_hw)
