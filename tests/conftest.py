@@ -70,3 +70,26 @@ def tiny_run(tiny_data, tmp_path_factory):
     )
     train(cfg, progress=False)
     return out
+
+
+@pytest.fixture(scope="session")
+def tri_data(tmp_path_factory):
+    """A tiny dataset of another hand than ours: the 3-finger test hand (`tri_hand.urdf`, 9 joints) with the
+    pencil; 1 train, 1 val and 1 test episode of 4 frames, 64x48, made once per session."""
+    from kinefuse.data.generate import generate
+    from kinefuse.hand.constants import TRI_HAND_URDF
+
+    out = tmp_path_factory.mktemp("tri_data") / "ds"
+    generate(
+        out,
+        episodes=1,
+        frames=4,
+        val_episodes=1,
+        test_episodes=1,
+        width=64,
+        height=48,
+        seed=5,
+        progress=False,
+        hand_urdf=str(TRI_HAND_URDF),
+    )
+    return out

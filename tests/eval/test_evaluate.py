@@ -7,6 +7,7 @@ from kinefuse.cli.main import main
 from kinefuse.data.dataset import FrameDataset
 from kinefuse.errors import InputError
 from kinefuse.eval import evaluate as ev
+from kinefuse.hand import load_hand
 from kinefuse.models.checkpoint import load_run
 from kinefuse.objects import get_tool
 
@@ -55,7 +56,7 @@ def test_the_tracker_and_the_evaluation_take_identical_steps(tiny_data, tiny_run
     tool = get_tool(config["tool"])
     ep = FrameDataset(tiny_data, split="test").episodes[0]
     frames = list(occluded_frames(ev.episode_frames(ep["path"]), 0.5, ev.EVAL_SEED, 0))
-    seq, results = ev.track_episode(model, frames, tool, calibration=DEFAULT_CALIBRATION)
+    seq, results = ev.track_episode(model, frames, tool, calibration=DEFAULT_CALIBRATION, hand=load_hand())
     trk = Tracker(
         model, tool, K=frames[0]["K"], recovery=False, calibration=DEFAULT_CALIBRATION, fold_batchnorm=False
     )

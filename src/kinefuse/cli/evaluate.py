@@ -10,7 +10,9 @@ cm or long-axis angle > 45 deg) per frame, and with `--init register` the share 
 
 The tool is the dataset's (its manifest's record); a dataset of another tool than the run was trained on is
 refused, unless `--new-tool` says to evaluate the model on a tool it never saw (the refiner renders the
-dataset's mesh, as FoundationPose does with a new mesh).
+dataset's mesh, as FoundationPose does with a new mesh). The hand is the dataset's (its manifest's record: the
+Tracker's fingertip priors and hand bound); a model that reads haptics and was trained on another hand (its
+config.json's signature) is refused.
 """
 
 from __future__ import annotations
@@ -102,7 +104,7 @@ def data_tool(run_config: dict, data, split: str, new_tool: bool, flag: str = "-
 def run(args: argparse.Namespace) -> int:
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.errors import InputError
-    from kinefuse.eval.evaluate import perframe, perframe_components, sequential
+    from kinefuse.eval.evaluate import perframe, perframe_components, run_hand, sequential
     from kinefuse.models.checkpoint import load_run
 
     ratios = _ratios(args.occlusion)
@@ -115,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
     run_dir = pretrained(args.run)
     model, config = load_run(run_dir)
     tool, new_tool = data_tool(config, args.data, args.split, args.new_tool)
+    hand = run_hand(model, config, args.data, args.run)
     frames = FrameDataset(args.data, split=args.split)
     if args.mode == "perframe":
         res = perframe(model, frames, tool, ratios, args.frames, zero, progress=True)
@@ -131,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
             init=args.init,
             recovery=args.recovery,
             calibration=run_dir,
+            hand=hand,
         )
     out = {
         "run": args.run,
@@ -140,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
         "zero_haptics": list(zero),
         "tool": tool.name,
         "trained_tool": config["tool"],
+        "hand": hand.name,
         **({"init": args.init, "recovery": args.recovery} if args.mode == "sequential" else {}),
         "results": res,
     }

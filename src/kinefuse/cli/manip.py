@@ -3,7 +3,10 @@
 kinefuse manip train --out DIR [--timesteps N] [--envs 4] [--seed 0] [--resume]
                      [--pose-source noise-range:CM,DEG --asymmetric --init POLICY]   (pose-robust)
 kinefuse manip evaluate [--policy reorient-cpu] --pose-source gt|noise:CM,DEG|tracker:CHECKPOINT
-                        [--occlusion R] [--episodes 5] [--seeds 3] [--json]
+                        [--tool NAME|MESH] [--occlusion R] [--episodes 5] [--seeds 3] [--json]
+    The environment's tool and hand are a tracker checkpoint's (its config.json), else the pencil and our
+    hand; --tool sets the tool (a tracker of another tool is refused). A policy trained for another hand is
+    refused.
 kinefuse manip tolerance [--policy reorient-cpu] --out PNG [--episodes 4] [--mark NAME=CM,DEG ...]
 """
 
@@ -45,6 +48,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--policy", default=DEFAULT_POLICY, help=f"policy folder or shipped name ({DEFAULT_POLICY})"
     )
     e.add_argument("--pose-source", required=True, help="gt | noise:CM,DEG | tracker:CHECKPOINT")
+    e.add_argument(
+        "--tool",
+        default=None,
+        help="the environment's tool: a built-in name or a mesh file (.obj/.stl/.ply, metres); default: a "
+        "tracker checkpoint's, else the pencil",
+    )
     e.add_argument("--occlusion", type=float, default=0.0, help="synthetic occlusion ratio (tracker sources)")
     e.add_argument("--episodes", type=int, default=5, help="episodes per seed")
     e.add_argument("--seeds", type=int, default=3)
@@ -95,8 +104,13 @@ def run(args: argparse.Namespace) -> int:
     if args.manip_command == "evaluate":
         from kinefuse.control.evaluate import evaluate_source
 
+        tool = None
+        if args.tool is not None:
+            from kinefuse.objects import check_tool_spec
+
+            tool = check_tool_spec(args.tool, "--tool")
         r = evaluate_source(
-            policy, args.pose_source, args.occlusion, args.episodes, args.seeds, args.max_steps
+            policy, args.pose_source, args.occlusion, args.episodes, args.seeds, args.max_steps, tool=tool
         )
         if args.json:
             print(json.dumps(r))

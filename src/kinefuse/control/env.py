@@ -47,6 +47,7 @@ Episode (docs/manipulation.md):
 from __future__ import annotations
 
 import math
+import os
 
 import gymnasium as gym
 import mujoco
@@ -99,6 +100,29 @@ def is_success(tip_error_m: float, axis_error_deg: float) -> bool:
     return bool(tip_error_m < SUCCESS_TIP_M and axis_error_deg < SUCCESS_ANGLE_DEG)
 
 
+def env_tool(tool) -> tuple:
+    """(Tool, its record or None) of the environment's `tool` argument (ToolTipReorientEnv's docstring).
+
+    Raises:
+        InputError: not a built-in name, a mesh file, a tool record nor a Tool (one line naming it).
+    """
+    from kinefuse.objects import TOOL_NAMES, Tool, get_tool, spec_record, tool_from_record, tool_record
+
+    if isinstance(tool, Tool):
+        builtin = tool.name in TOOL_NAMES and tool is get_tool(tool.name)
+        return tool, (tool_record(tool) if builtin else None)
+    if isinstance(tool, dict):
+        return tool_from_record(tool, "tool"), tool
+    if isinstance(tool, str | os.PathLike):
+        from kinefuse.objects import check_tool_spec, resolve_tool
+
+        spec = check_tool_spec(str(tool), "tool")
+        return resolve_tool(spec), spec_record(spec)
+    raise InputError(
+        f"tool: expected a built-in name, a mesh file, a tool record or a Tool, got {type(tool).__name__}"
+    )
+
+
 class ToolTipReorientEnv(gym.Env):
     """The tool-tip reorientation task (module docstring).
 
@@ -106,7 +130,13 @@ class ToolTipReorientEnv(gym.Env):
         pose_source: where the observed tool pose comes from: a spec string ("gt", "noise:CM,DEG",
             "tracker:CHECKPOINT") or a `kinefuse.control.pose_sources.PoseSource`.
         occlusion: synthetic occlusion ratio of the tool's image region, for a tracker pose source.
-        tool: built-in tool name. hand_urdf: the hand (None: ours).
+        tool: what `generate --objects` takes: a built-in tool name or a mesh file (.obj/.stl/.ply, metres;
+            `kinefuse.objects.resolve_tool`), a tool record (a run's config.json "tool_record" or a
+            manifest's, `kinefuse.objects.tool_from_record`), or a `Tool`. `tool_record` keeps its record
+            (None for a Tool object that is not a built-in), which a tracker pose source checks.
+        hand_urdf: the hand's URDF (None: ours), or use `hand`.
+        hand: a `HandSpec` (e.g. a run's, `kinefuse.hand.hand_from_record`); the action has one entry per
+            joint. Not together with hand_urdf.
         max_steps: control steps per episode.
         render_mode: None or "rgb_array" (the wrist camera's colour image).
         image_size: (width, height) of rendered images (tracker input and render()).
@@ -120,24 +150,30 @@ class ToolTipReorientEnv(gym.Env):
         self,
         pose_source="gt",
         occlusion: float = 0.0,
-        tool: str = "pencil",
+        tool="pencil",
         hand_urdf: str | None = None,
         max_steps: int = MAX_STEPS,
         render_mode: str | None = None,
         image_size: tuple[int, int] = (640, 480),
         privileged: bool = False,
+        hand=None,
     ):
         from kinefuse.control.pose_sources import make_pose_source
         from kinefuse.hand import load_hand
-        from kinefuse.objects import get_tool
 
         if render_mode not in (None, "rgb_array"):
             raise InputError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
         if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
             raise InputError(f"max_steps: must be a positive int, got {max_steps!r}")
         self.render_mode = render_mode
-        self.hand = load_hand(hand_urdf)
-        self.tool = get_tool(tool)
+        if hand is not None and hand_urdf is not None:
+            raise InputError("hand / hand_urdf: give one of them, not both")
+        if hand is not None and not hasattr(hand, "joint_names"):
+            raise InputError(
+                f"hand: expected a HandSpec (kinefuse.hand.load_hand), got {type(hand).__name__}"
+            )
+        self.hand = hand if hand is not None else load_hand(hand_urdf)
+        self.tool, self.tool_record = env_tool(tool)
         self.max_steps = max_steps
         self.image_size = tuple(int(v) for v in image_size)
         self.pose_source = make_pose_source(pose_source, occlusion)

@@ -46,6 +46,8 @@ def evaluate_source(
     max_steps: int = MAX_STEPS,
     image_size: tuple[int, int] = (640, 480),
     progress: bool = True,
+    tool=None,
+    hand=None,
 ) -> dict:
     """Mean successes per episode of `policy` with `pose_source`, mean +- std over seeds.
 
@@ -56,11 +58,15 @@ def evaluate_source(
         occlusion: synthetic occlusion ratio (tracker sources).
         episodes: episodes per seed. seeds: how many seeds (0..n-1) or the list of seeds.
         max_steps: control steps per episode (300).
+        tool: the environment's tool (`ToolTipReorientEnv`'s `tool`: a name, a mesh file, a record or a
+            Tool); None = the tracker checkpoint's (its config.json) for a "tracker:" source, else the pencil.
+        hand: the environment's HandSpec; None = the tracker checkpoint's for a "tracker:" source, else ours.
+            The policy must have been trained for it (`kinefuse.control.policy.check_policy_env`).
     """
     from tqdm import tqdm
 
     from kinefuse.control.env import ToolTipReorientEnv
-    from kinefuse.control.policy import rollout
+    from kinefuse.control.policy import check_policy_env, rollout
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise InputError(f"--episodes {episodes!r}: need at least 1")
@@ -70,10 +76,11 @@ def evaluate_source(
     specs = [pose_source] * len(seed_list) if isinstance(pose_source, str) else list(pose_source)
     if len(specs) != len(seed_list):
         raise InputError(f"pose_source: {len(specs)} specs for {len(seed_list)} seeds")
-    from kinefuse.control.pose_sources import make_pose_source
+    from kinefuse.control.pose_sources import make_pose_source, tracker_records
 
     # built once per spec (a tracker is loaded once), so a bad spec fails before any progress output
     sources = {spec: make_pose_source(spec, occlusion) for spec in dict.fromkeys(specs)}
+    scenes = {spec: _env_scene(sources[spec], tool, hand, tracker_records) for spec in sources}
     per_seed = []
     bar = tqdm(
         total=len(seed_list) * episodes,
@@ -82,13 +89,17 @@ def evaluate_source(
         leave=False,
     )
     for seed, spec in zip(seed_list, specs, strict=True):
+        env_tool, env_hand = scenes[spec]
         env = ToolTipReorientEnv(
             sources[spec],
+            tool=env_tool,
             max_steps=max_steps,
             image_size=image_size,
             privileged=getattr(policy, "kinefuse_privileged", False),
+            hand=env_hand,
         )
         try:
+            check_policy_env(policy, env)
             eps = []
             for e in range(episodes):
                 eps.append(rollout(policy, env, episode_seed(seed, e)))
@@ -100,6 +111,18 @@ def evaluate_source(
     out = _summary(per_seed)
     out.update(pose_source=specs, occlusion=float(occlusion), seeds=seed_list, max_steps=max_steps)
     return out
+
+
+def _env_scene(source, tool, hand, tracker_records) -> tuple:
+    """(tool, hand) of the environment for one pose source: the ones given, else a tracker checkpoint's."""
+    rec = tracker_records(source)
+    if rec is not None:
+        from kinefuse.hand import hand_from_record
+
+        tool = rec[0] if tool is None else tool
+        if hand is None:
+            hand = hand_from_record(rec[1], f"{source.checkpoint}/config.json")
+    return ("pencil" if tool is None else tool), hand
 
 
 def tolerance_grid(

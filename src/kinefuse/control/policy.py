@@ -179,7 +179,36 @@ def load_policy(path: str | Path):
     policy.load_state_dict(load_file(str(p / "policy.safetensors")))
     policy.set_training_mode(False)
     policy.kinefuse_privileged = meta.get("n_actor_obs") is not None  # its env appends the true pose
+    policy.kinefuse_hand = meta.get("hand")  # the hand it was trained for (None: ours, older policies)
+    policy.kinefuse_source = str(path)
     return policy, meta
+
+
+def check_policy_env(policy, env) -> None:
+    """Refuse an environment the policy was not trained for: another hand (the policy.json "hand" record;
+    ours for policies without one: `kinefuse.hand.signature_difference`), or other action or observation
+    sizes.
+
+    Raises:
+        InputError: one line naming the policy and the difference.
+    """
+    from kinefuse.hand import hand_signature, record_signature, signature_difference
+
+    name = getattr(policy, "kinefuse_source", "policy")
+    diff = signature_difference(
+        record_signature(getattr(policy, "kinefuse_hand", None)), hand_signature(env.hand)
+    )
+    if diff is not None:
+        diff = diff.replace("the model was trained on", "the policy was trained for")
+        raise InputError(f"--policy {name}: {diff}")
+    for what, mine, theirs in (
+        ("actions", policy.action_space.shape, env.action_space.shape),
+        ("observations", policy.observation_space.shape, env.observation_space.shape),
+    ):
+        if tuple(mine) != tuple(theirs):
+            raise InputError(
+                f"--policy {name}: {what} of shape {tuple(mine)}, the environment's are {tuple(theirs)}"
+            )
 
 
 def _plot_curve(curve: list[dict], out: Path, title: str = "PPO, ground truth") -> None:
@@ -261,6 +290,9 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
             curve = [json.loads(s) for s in (out / "curve.jsonl").read_text().splitlines() if s.strip()]
         log(f"resuming at step {done_steps:,}")
     t0 = time.perf_counter()
+    from kinefuse.hand import hand_record, load_hand
+
+    hand_entry = hand_record(load_hand())  # the training environments' hand (ours)
 
     def meta(steps: int) -> dict:
         return {
@@ -276,6 +308,7 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
             "config": asdict(cfg),
             "command": command,
             "cpu_count": os.cpu_count(),
+            "hand": hand_entry,
         }
 
     def checkpoint(steps: int) -> None:

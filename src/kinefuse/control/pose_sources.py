@@ -143,10 +143,7 @@ class TrackerSource(PoseSource):
         K = np.asarray(env.scene.K, dtype=np.float64)
         w, h = env.image_size
         if self._tracker is None:
-            from kinefuse.models.checkpoint import load_config
-            from kinefuse.objects.record import config_tool_record, tool_difference, tool_record
-
-            diff = tool_difference(config_tool_record(load_config(self.checkpoint)), tool_record(env.tool))
+            diff = tracker_tool_difference(self.checkpoint, env)
             if diff:  # a tracker of another tool would silently track the environment's tool
                 raise InputError(f"pose source {self.spec}: {diff}")
         if self._tracker is None or not np.allclose(K, self._K):
@@ -168,6 +165,49 @@ class TrackerSource(PoseSource):
         out = self._tracker.update(*self._frame(env), self._haptics(env), self._t / env.control_hz)
         self._t += 1
         return self._T_palm_cam @ out.T_cam_obj
+
+
+def tracker_tool_difference(checkpoint, env) -> str | None:
+    """How the environment's tool differs from a tracker checkpoint's (one line); None when the same.
+    By record (`kinefuse.objects.tool_difference`) where the environment has one, else (a Tool object made
+    by the caller) by the mesh in the object frame and the symmetry."""
+    from kinefuse.models.checkpoint import load_config
+    from kinefuse.objects.record import (
+        config_tool_record,
+        mesh_digest,
+        record_signature,
+        tool_difference,
+        tool_from_record,
+    )
+
+    trained = config_tool_record(load_config(checkpoint))
+    if env.tool_record is not None:
+        return tool_difference(trained, env.tool_record)
+    tool = tool_from_record(trained, f"{checkpoint}/config.json")
+    if mesh_digest(tool) == mesh_digest(env.tool) and tool.symmetry == env.tool.symmetry:
+        return None
+    return (
+        f"tool {env.tool.name!r} is not the tool the model was trained on "
+        f"({record_signature(trained)['name']!r}): another mesh or symmetry"
+    )
+
+
+def tracker_records(spec) -> tuple[dict | str, dict | str | None] | None:
+    """(tool record, hand record) of the checkpoint of a "tracker:CHECKPOINT" spec (its config.json; a bare
+    name for older ones), or None for any other spec."""
+    if isinstance(spec, TrackerSource):
+        checkpoint = spec.checkpoint
+    elif isinstance(spec, str) and spec.startswith("tracker:") and spec.partition(":")[2]:
+        from kinefuse.track.pretrained import pretrained
+
+        checkpoint = pretrained(spec.partition(":")[2])
+    else:
+        return None
+    from kinefuse.models.checkpoint import load_config
+    from kinefuse.objects.record import config_tool_record
+
+    config = load_config(checkpoint)
+    return config_tool_record(config), config.get("hand")
 
 
 def make_pose_source(spec, occlusion: float = 0.0) -> PoseSource:

@@ -392,6 +392,69 @@ def dataset_hand(root: str | os.PathLike):
     return hand_from_record(manifest.get("hand"), str(root / MANIFEST_NAME))
 
 
+def episode_hand(path: str | os.PathLike, attrs: dict | None = None, check_urdf: bool = True):
+    """The HandSpec an episode file was simulated with: its dataset manifest's hand (the folder it is in,
+    `dataset_hand`), else the hand of its sim config (hand_urdf, hand_sensing, hand_palm, package_path), else
+    ours; with `check_urdf`, checked against the file's `hand_urdf_sha256` (False where only the joint names
+    are needed, e.g. an export).
+
+    Raises:
+        InputError: the hand's URDF is gone or is no longer the one the episode was simulated with.
+    """
+    from kinefuse.hand import hand_signature, load_hand
+
+    path = Path(path)
+    if attrs is None:
+        with EpisodeReader(path) as r:
+            attrs = r.attrs
+    root = path.parent
+    hand = None
+    if (root / MANIFEST_NAME).is_file():
+        with contextlib.suppress(InputError):
+            if isinstance(read_manifest(root).get("hand"), dict):
+                hand = dataset_hand(root)
+    if hand is None:
+        sim = _sim_config(attrs)
+        urdf = sim.get("hand_urdf")
+        if urdf is None:
+            hand = load_hand()
+        else:
+            if not Path(urdf).is_file():
+                raise InputError(f"{path}: the hand's URDF {urdf} (its sim config) no longer exists")
+            pkg = list(sim.get("package_path") or ()) or None
+            hand = load_hand(urdf, sim.get("hand_sensing"), palm=sim.get("hand_palm"), package_path=pkg)
+    want = attrs.get(S.ATTR_HAND_URDF_SHA256)
+    if check_urdf and want and hand_signature(hand)["urdf_sha256"] != want:
+        raise InputError(
+            f"{path}: simulated with a hand URDF of sha256 {str(want)[:12]}..., not {hand.urdf_path} "
+            f"(the hand its dataset or sim config names)"
+        )
+    return hand
+
+
+def episodes_hand(episodes: Iterable[dict]):
+    """The one HandSpec of manifest records (dicts with `path`): `episode_hand` of each dataset folder.
+
+    Raises:
+        InputError: no episodes, or folders of different hands (one line naming both).
+    """
+    from kinefuse.hand import hand_signature, signature_difference
+
+    hands: dict[Path, Any] = {}
+    for e in episodes:
+        root = Path(e["path"]).parent
+        if root not in hands:
+            hands[root] = episode_hand(e["path"])
+    if not hands:
+        raise InputError("episodes: none given, so no hand")
+    (r0, h0), *rest = hands.items()
+    for root, h in rest:
+        diff = signature_difference(hand_signature(h0), hand_signature(h))
+        if diff is not None:
+            raise InputError(f"episodes of {r0} and {root} are of different hands: {diff}")
+    return h0
+
+
 def list_episode_files(root: str | os.PathLike) -> list[Path]:
     """The episode files of a dataset folder, sorted by name (temporary files excluded)."""
     root = Path(root)

@@ -761,8 +761,10 @@ def export_episode(
 
     With an AprilTag plate drawn in (`--tag-plate`): `kinefuse.track.apriltag.export_episode_with_plate`.
     """
-    from kinefuse.data.io import read_episode
+    from kinefuse.data.io import episode_hand, read_episode
     from kinefuse.data.show import resolve_episode
 
-    arrays, _ = read_episode(resolve_episode(root, episode))
-    return write_recording(arrays, out, fmt=fmt, depth_encoding=depth_encoding)
+    path = resolve_episode(root, episode)
+    arrays, attrs = read_episode(path)
+    hand = episode_hand(path, attrs, check_urdf=False)  # the joint names of its haptics
+    return write_recording(arrays, out, fmt=fmt, depth_encoding=depth_encoding, hand=hand)

@@ -223,6 +223,7 @@ def track_episode(
     calibration=None,
     zero_modalities=(),
     bf16: bool = False,
+    hand=None,
 ) -> tuple[SequenceResult, list]:
     """Track one episode's frames with a `kinefuse.Tracker` (the exact, unfolded network): (errors, the
     TrackResult of every frame).
@@ -232,8 +233,15 @@ def track_episode(
             `reset(None)` (needs T_cam_palm).
         recovery: re-register after a "lost" update (False: open loop, the paper's protocol).
         calibration: the `Calibration` (or run folder) of the score and status.
+        hand: the HandSpec of the episode (its fingertips give the registration's priors and the status's
+            hand bound); the caller takes it from where it is recorded (`sequential`: the dataset's).
     """
     from kinefuse.track.tracker import Tracker
+
+    if hand is None:
+        raise InputError(
+            "track_episode: hand is required (the episode's HandSpec, e.g. data.io.episode_hand)"
+        )
 
     if init not in INITS:
         raise InputError(f"--init {init!r}: expected one of {', '.join(INITS)}")
@@ -242,6 +250,7 @@ def track_episode(
     tracker = Tracker(
         model,
         tool,
+        hand,
         K=frames[0]["K"],
         T_cam_palm=T_cam_palm,
         bf16=bf16,
@@ -300,6 +309,7 @@ def sequential(
     init: str = "truth",
     recovery: bool = False,
     calibration=None,
+    hand=None,
 ) -> dict:
     """Tracking of every episode per occlusion ratio with `kinefuse.Tracker` (`track_episode`); errors
     averaged over frames and episodes. The defaults are the paper's protocol: open loop from the true first
@@ -313,6 +323,8 @@ def sequential(
         calibration: the score's `Calibration` or the run folder holding its tracking.json; None = the
             default calibration (the status figures are then uncalibrated; the poses of the default protocol
             do not depend on it).
+        hand: the HandSpec of the episodes (e.g. `run_hand`'s); None = the one their dataset records
+            (`kinefuse.data.io.episodes_hand`).
 
     Returns:
         {ratio: {pos_cm, ang_deg, axis_deg, roll_deg, add_cm, adds_cm, adds_auc, n, diverged_share (episodes
@@ -331,11 +343,13 @@ def sequential(
 
     from tqdm import tqdm
 
-    from kinefuse.data.io import EpisodeReader
+    from kinefuse.data.io import EpisodeReader, episodes_hand
     from kinefuse.track.confidence import Calibration, CalibrationWarning, load_calibration
 
     if init not in INITS:
         raise InputError(f"--init {init!r}: expected one of {', '.join(INITS)}")
+    if hand is None:
+        hand = episodes_hand(episodes)
     if not isinstance(calibration, Calibration):
         with warnings.catch_warnings():  # the source is reported in the results' "calibration"
             warnings.simplefilter("ignore", CalibrationWarning)
@@ -348,7 +362,18 @@ def sequential(
         for ratio in ratios:
             occluded = list(occluded_frames(frames, ratio, EVAL_SEED, k))
             per_ratio[ratio].append(
-                _track(model, occluded, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16)
+                _track(
+                    model,
+                    occluded,
+                    tool,
+                    T_cam_palm,
+                    init,
+                    recovery,
+                    calibration,
+                    zero_modalities,
+                    bf16,
+                    hand,
+                )
             )
     out = {}
     for ratio, pairs in per_ratio.items():
@@ -373,6 +398,27 @@ def sequential(
     return out
 
 
-def _track(model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16):
+def _track(model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16, hand):
     """`track_episode` (a seam for tests)."""
-    return track_episode(model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16)
+    return track_episode(
+        model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16, hand
+    )
+
+
+def run_hand(model, config: dict, data, run: str = "run", flag: str = "--data"):
+    """The hand to evaluate a run on a dataset with: the dataset's (`kinefuse.data.io.dataset_hand`, the hand
+    its haptics belong to), refused when the run's model reads haptics and was trained on another hand (its
+    config.json's "hand"; our hand for checkpoints without a signature).
+
+    Raises:
+        InputError: one line naming the run, the dataset and the difference.
+    """
+    from kinefuse.data.io import dataset_hand
+    from kinefuse.hand import hand_signature, record_signature, signature_difference
+
+    hand = dataset_hand(data)
+    if model.uses_haptics:
+        diff = signature_difference(record_signature(config.get("hand")), hand_signature(hand))
+        if diff is not None:
+            raise InputError(f"{flag} {data}: its episodes are of another hand than run {run}'s: {diff}")
+    return hand

@@ -197,18 +197,20 @@ def export_episode_with_plate(
     output (FILE.tag.json, or tag.json in a rosbag2 folder), ready for `kinefuse track --tag`.
     """
     from kinefuse import schema as S
-    from kinefuse.data.io import episode_tool, read_episode
+    from kinefuse.data.io import episode_hand, episode_tool, read_episode
     from kinefuse.data.ros import write_recording
     from kinefuse.data.show import resolve_episode
 
-    arrays, attrs = read_episode(resolve_episode(root, episode))
+    path = resolve_episode(root, episode)
+    arrays, attrs = read_episode(path)
     if str(tag_plate) == "auto":
         tool = episode_tool(attrs)
         plate = plate_behind_tool(tool, arrays[S.T_CAM_OBJ][0])
     else:
         plate = load_plate(tag_plate, "--tag-plate")
     arrays = render_episode_plate(arrays, plate)
-    out = write_recording(arrays, out, fmt=fmt, depth_encoding=depth_encoding)
+    hand = episode_hand(path, attrs, check_urdf=False)  # the joint names of its haptics
+    out = write_recording(arrays, out, fmt=fmt, depth_encoding=depth_encoding, hand=hand)
     save_plate(plate, out / "tag.json" if fmt == "rosbag2" else out.with_suffix(".tag.json"))
     return out
 

@@ -119,14 +119,14 @@ def palm_axis_prior(episodes: list[dict], agree: float = 0.95) -> tuple[list[flo
 def hand_bound(episodes: list[dict], hand=None) -> tuple[float, float]:
     """(hand_max_cm, the largest true distance): the tool's true centre's largest distance (cm) from the
     fingertips' centroid over every frame of the episodes, plus the lost tolerance `LOST_POS_CM`; an estimate
-    farther than that from the fingertips has left the hand (`Calibration.hand_max_cm`)."""
+    farther than that from the fingertips has left the hand (`Calibration.hand_max_cm`). `hand`: the episodes'
+    HandSpec; None = the one their dataset records (`kinefuse.data.io.episodes_hand`)."""
     from kinefuse import schema as S
     from kinefuse.data.haptics import haptic_tensors
-    from kinefuse.data.io import EpisodeReader
-    from kinefuse.hand import load_hand
+    from kinefuse.data.io import EpisodeReader, episodes_hand
     from kinefuse.track.register import hand_distance_cm
 
-    hand = hand if hand is not None else load_hand()
+    hand = hand if hand is not None else episodes_hand(episodes)
     worst = 0.0
     for ep in episodes:
         with EpisodeReader(ep["path"]) as r:
@@ -187,7 +187,11 @@ def calibrate(
 
     with EpisodeReader(eps[0]["path"]) as r:
         K = r.K
-    trk = Tracker.from_run(run, K=K, calibration=DEFAULT_CALIBRATION)
+    from kinefuse.data.io import episodes_hand
+
+    # the episodes' hand (their dataset's record); from_run refuses it for a haptic model of another hand
+    hand = episodes_hand(eps)
+    trk = Tracker.from_run(run, K=K, hand=hand, calibration=DEFAULT_CALIBRATION)
     t0 = time.perf_counter()
     X, good, kind = collect(trk, eps, every, max_frames)
     w, b = fit_logistic(X, good)
@@ -211,7 +215,7 @@ def calibrate(
         }
     )
     cal.palm_axis, info["palm_axis_agreement"] = palm_axis_prior(eps)
-    cal.hand_max_cm, info["hand_true_max_cm"] = hand_bound(eps)
+    cal.hand_max_cm, info["hand_true_max_cm"] = hand_bound(eps, trk.hand)
     cal.info = info
     path = save_calibration(run, cal)
     log(f"{path}: ok >= {t_ok:.3f}, lost < {t_lost:.3f}; " + ", ".join(f"{k} {v}" for k, v in info.items()))

@@ -57,10 +57,13 @@ def track_and_report(
     jump_mm: float | None = None,
     tag_plate=None,
     tool=None,
+    hand=None,
 ) -> dict:
     """Track `frames` with each checkpoint and write every output; returns the summary.
 
-    `tool`: the Tool to track (default: each checkpoint's own, from its config.json).
+    `tool`: the Tool to track (default: each checkpoint's own, from its config.json). `hand`: the HandSpec of
+    the frames' haptics (default: each checkpoint's own, from its config.json; a checkpoint that reads
+    haptics refuses another hand, `Tracker.from_run`); the Rerun recording draws the first tracker's.
 
     With `tag_plate` (a `kinefuse.track.apriltag.TagPlate`), the summary also has "apriltag": each model's
     error against the tag's reference pose where the tag is seen (and the tag's error against the truth),
@@ -73,25 +76,24 @@ def track_and_report(
     from kinefuse.track.proxy import FAILURE_JUMP_MM, proxy_metrics
 
     jump_mm = FAILURE_JUMP_MM if jump_mm is None else float(jump_mm)
-    from kinefuse.hand import load_hand
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     K = frames[0]["K"]
     hw = frames[0]["rgb"].shape[:2]
     trackers = {
-        name: Tracker.from_run(pretrained(ckpt), K=K, image_hw=hw, tool=tool)
+        name: Tracker.from_run(pretrained(ckpt), K=K, image_hw=hw, tool=tool, hand=hand)
         for name, ckpt in checkpoints.items()
     }
     t0 = time.perf_counter()
     results = track_frames(trackers, frames, T_init=T_init)
     t_track = time.perf_counter() - t0
     table = summary_table(results, jump_mm)
-    tool = next(iter(trackers.values())).tool
+    first = next(iter(trackers.values()))
+    tool = first.tool
     files = {
         "video": write_video(results, frames, tool, out / "tracking.mp4"),
         "errors_plot": write_error_plot(results, out / "errors.png", title),
-        "rerun": write_rerun(results, frames, load_hand(), T_cam_palm, out / "tracking.rrd"),
+        "rerun": write_rerun(results, frames, first.hand, T_cam_palm, out / "tracking.rrd"),
     }
     summary = {
         "title": title,
@@ -145,6 +147,39 @@ def checkpoints_tool(checkpoints: dict[str, str]):
     return record
 
 
+def checkpoints_hand(checkpoints: dict[str, str]) -> dict:
+    """The EpisodeConfig keywords (hand_urdf, hand_sensing, hand_palm, package_path) of the hand the
+    checkpoints were trained on (their config.json's "hand", checked by `kinefuse.hand.hand_from_record`);
+    empty for our hand.
+
+    Raises:
+        InputError: two checkpoints were trained on different hands, or a recorded hand changed.
+    """
+    from kinefuse.errors import InputError
+    from kinefuse.hand import hand_from_record, record_signature, signature_difference
+    from kinefuse.models.checkpoint import load_config
+
+    first, sig, kw = None, None, {}
+    for name, ckpt in checkpoints.items():
+        rec = load_config(ckpt).get("hand")
+        if sig is None:
+            hand_from_record(rec, f"{ckpt}/config.json")  # the URDF is still there and still the same
+            src = rec.get("source") if isinstance(rec, dict) else None
+            if isinstance(src, dict) and not src.get("default"):
+                kw = {
+                    "hand_urdf": src["urdf"],
+                    "hand_sensing": src.get("sensing"),
+                    "hand_palm": src.get("palm"),
+                    "package_path": tuple(src.get("package_path") or ()),
+                }
+            first, sig = name, record_signature(rec)
+            continue
+        diff = signature_difference(sig, record_signature(rec))
+        if diff is not None:
+            raise InputError(f"--{name} {ckpt}: {diff} (--{first}'s); the demo simulates one hand")
+    return kw
+
+
 def run_demo(
     out: str | Path = "out/demo-track",
     occlusion: float = 0.3,
@@ -165,6 +200,7 @@ def run_demo(
         raise InputError(f"--occlusion {occlusion}: must be in [0, 1)")
     checkpoints = {k: str(pretrained(v)) for k, v in (checkpoints or DEMO_CHECKPOINTS).items()}  # fail early
     spec, scale, symmetry = tool_spec_of(checkpoints_tool(checkpoints))
+    hand_kw = checkpoints_hand(checkpoints)
     t0 = time.perf_counter()
     arrays, attrs = simulate_episode(
         EpisodeConfig(
@@ -175,6 +211,7 @@ def run_demo(
             height=height,
             tool_scale=scale,
             tool_symmetry=symmetry,
+            **hand_kw,
         ),
         seed,
     )
@@ -219,13 +256,28 @@ def run_track(
 
     The tool is the checkpoint's (its config.json). An HDF5 episode of another tool (`episode_tool_record`:
     its dataset manifest's record) is refused unless `new_tool`, which tracks it with the episode's own tool
-    (a model on a tool it was not trained on); a recording carries no tool and is tracked with the run's."""
+    (a model on a tool it was not trained on); a recording carries no tool and is tracked with the run's.
+    The hand is the episode's (`kinefuse.data.io.episode_hand`: its dataset's record or its sim config),
+    refused by a checkpoint that reads haptics and was trained on another; a recording's joints are read
+    as the checkpoint's hand names them."""
     from kinefuse.track.apriltag import load_plate
     from kinefuse.track.source import RecordingSource, frames_of_source, open_source
 
     plate = None if tag is None else load_plate(tag)
     name = Path(str(checkpoint)).name
-    source = open_source(episode, topics)
+    from kinefuse.data import ros
+    from kinefuse.data.io import episode_hand
+
+    if ros.is_recording(episode):
+        from kinefuse.hand import hand_from_record
+        from kinefuse.models.checkpoint import load_config
+
+        run_dir = pretrained(str(checkpoint))
+        hand = hand_from_record(load_config(run_dir).get("hand"), f"{run_dir}/config.json")
+        source = open_source(episode, topics, hand=hand)
+    else:
+        source = open_source(episode, topics)
+        hand = episode_hand(episode, source.attrs)
     recording = isinstance(source, RecordingSource)
     tool = None if recording else episode_tool_for(episode, source.attrs, checkpoint, new_tool)
     if recording:
@@ -245,6 +297,7 @@ def run_track(
         jump_mm=jump_mm,
         tag_plate=plate,
         tool=tool,
+        hand=hand,
     )
     if recording:
         summary["recording"] = source.info

@@ -238,7 +238,9 @@ def write_rerun(
             pts_cam = pts @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3]
             rec.log("world/hand/links", rr.Points3D(pts_cam, radii=0.004))
             tip_cam = np.stack([links[n][:3, 3] for n in tips]) @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3]
-            contact = fr["haptics"][hand.contact_mask, -1, 2]
+            # one reading per finger with a contact sensor (contact_mask is finger-major, as the fingers)
+            sensed = iter(fr["haptics"][hand.contact_mask, -1, 2])
+            contact = [next(sensed) if f.contact else 0.0 for f in hand.fingers]
             rec.log(
                 "world/hand/tips",
                 rr.Points3D(
@@ -253,7 +255,8 @@ def write_rerun(
                     rr.Scalars(float(np.linalg.norm(fr["haptics"][j, -1, CH_FORCE]))),
                 )
             for f, c in zip(hand.fingers, contact, strict=True):
-                rec.log(f"haptics/contact/{f.name}", rr.Scalars(float(c)))
+                if f.contact:
+                    rec.log(f"haptics/contact/{f.name}", rr.Scalars(float(c)))
         rec.flush()
         rec.disconnect()
     return Path(path)

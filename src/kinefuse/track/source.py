@@ -143,9 +143,10 @@ class RecordingSource(ArraySource):
         super().__init__(arrays, name=Path(path).name)
 
 
-def open_source(path: str | os.PathLike, topics: str | os.PathLike | None = None) -> ArraySource:
+def open_source(path: str | os.PathLike, topics: str | os.PathLike | None = None, hand=None) -> ArraySource:
     """The file source of `path`: a `RecordingSource` for an .mcap file or rosbag2 folder, else an
-    `EpisodeSource` (HDF5). `topics` (a topic map file) is only for recordings.
+    `EpisodeSource` (HDF5). `topics` (a topic map file) and `hand` (the HandSpec whose joints the recording's
+    haptics list; None: our hand) are only for recordings.
 
     Raises:
         InputError: a bad file (as the readers raise it), or `topics` given for an HDF5 episode.
@@ -153,7 +154,7 @@ def open_source(path: str | os.PathLike, topics: str | os.PathLike | None = None
     from kinefuse.data import ros
 
     if ros.is_recording(path):
-        return RecordingSource(path, topics)
+        return RecordingSource(path, topics, hand)
     if topics is not None:
         raise InputError(f"--topics: only for ROS 2 recordings (.mcap or a rosbag2 folder), not {path}")
     return EpisodeSource(path)
