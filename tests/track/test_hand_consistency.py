@@ -40,7 +40,12 @@ def sim():
 def test_status_with_the_hand_bound():
     cal = dataclasses.replace(DEFAULT_CALIBRATION, hand_max_cm=5.0)
     assert cal.status(0.95, 7.0) == "lost"  # left the hand: lost whatever the score
-    assert cal.status(0.95, 2.0) == "ok" and cal.status(0.0, 2.0) == "lost"  # in the hand: the score decides
+    assert cal.status(0.95, 2.0) == "ok" and cal.status(0.2, 2.0) == "lost"  # in the hand: the score decides
+    # ... except a score of 0, no visual evidence either way: the hand still holds it there
+    assert cal.status(0.0, 2.0) == "uncertain" and cal.status(0.0, 7.0) == "lost"
+    # recovery still re-registers every low score, and what left the hand
+    assert cal.suspect(0.0, 2.0) and cal.suspect(0.2, 2.0) and cal.suspect(0.95, 7.0)
+    assert not cal.suspect(0.95, 2.0) and not cal.suspect(0.45, 2.0) and cal.suspect(0.0, None)
     assert (
         cal.status(0.45, None) == "uncertain" and cal.status(0.0, None) == "lost"
     )  # no hand known: the score

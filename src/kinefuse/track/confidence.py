@@ -25,7 +25,10 @@ as `tracking.json` (`save_calibration`); a checkpoint without one falls back to 
 Haptic consistency (`hand_max_cm`): the tool is held, so an estimate whose centre lies farther from the
 fingertips' centroid (camera frame, through the hand-eye transform) than the tool's centre ever was on the
 calibration episodes, plus the lost tolerance, has left the hand: "lost" whatever its score (the tracker
-checks it where it knows the hand: T_cam_palm and a haptic record). Otherwise the score's thresholds decide.
+checks it where it knows the hand: T_cam_palm and a haptic record). Where it knows the hand, a score of 0
+(no depth agreement anywhere on the silhouette: no visual evidence for or against the estimate) is
+"uncertain", not "lost": the hand is then the only witness, and it says the tool is still held there (the
+tracker still re-registers such updates, `Calibration.suspect`). Otherwise the score's thresholds decide.
 """
 
 from __future__ import annotations
@@ -111,12 +114,25 @@ class Calibration:
 
     def status(self, score: float, hand_cm: float | None = None) -> str:
         """ "ok", "uncertain" or "lost" for a score, and the estimate's distance from the fingertips' centroid
-        (cm; None = unknown: the score alone decides)."""
-        if hand_cm is not None and self.hand_max_cm is not None and hand_cm > self.hand_max_cm:
-            return "lost"
+        (cm; None = unknown: the score alone decides). "Lost" needs evidence against the estimate: it left
+        the hand, or the image partly disagrees with it (0 < score < lost). A score of 0 is no visual
+        evidence either way (the tool hidden, the depth missing); where the hand rule applies, the hand
+        still holds the tool where it is estimated, so that is "uncertain" (module docstring)."""
+        if hand_cm is not None and self.hand_max_cm is not None:
+            if hand_cm > self.hand_max_cm:
+                return "lost"
+            if score <= 0.0:
+                return "uncertain"
         if score >= self.ok:
             return "ok"
         return "lost" if score < self.lost else "uncertain"
+
+    def suspect(self, score: float, hand_cm: float | None = None) -> bool:
+        """Whether an update is worth re-registering (the tracker's recovery): its score is below `lost` or
+        it left the hand. Includes the score-0 updates that `status` calls "uncertain": a registration is
+        the only way to find a tool that the estimate no longer covers."""
+        off_hand = hand_cm is not None and self.hand_max_cm is not None and hand_cm > self.hand_max_cm
+        return off_hand or score < self.lost
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -9,8 +9,8 @@ Every update is scored (`kinefuse.track.confidence`): `score` in [0, 1] estimate
 estimate is within 2 cm and 20 deg (long axis) of the truth, and `status` is "ok", "uncertain" or "lost" by
 the thresholds calibrated for the checkpoint (its tracking.json). `reset(None)` registers the first pose from
 the next frame (`kinefuse.track.register`: hypotheses around the fingertips, refined and scored); with
-`recovery=True` (the default) a "lost" update re-registers from the same frame, seeded with the last "ok"
-pose.
+`recovery=True` (the default) a suspect update (score below the "lost" threshold, or off the hand:
+`Calibration.suspect`) re-registers from the same frame, seeded with the last "ok" pose.
 Every step goes through `kinefuse.track.step.refine_step`, as the evaluation's (`kinefuse evaluate --mode
 sequential` tracks with this class, open loop by default: the paper's protocol).
 
@@ -18,7 +18,8 @@ Every input is validated (`kinefuse.track.inputs`); a bad one raises `TrackerInp
 state changes (a refused frame does not consume its timestamp, so the corrected frame can be sent). A haptic
 stream that stops degrades to zeros with ft_available = 0 and a warning. The tracker never returns a NaN pose:
 if a refinement produces a non-finite or implausible pose it keeps the previous estimate, reports the update
-as "lost" (score 0) and says why in `TrackResult.note`.
+with score 0 ("lost", or "uncertain" where the hand rule applies and the hand still holds the estimate)
+and says why in `TrackResult.note`.
 """
 
 from __future__ import annotations
@@ -95,7 +96,8 @@ class Tracker:
             docs/benchmarks.md).
         T_cam_palm: the palm in the camera frame (4x4, m; a wrist camera's hand-eye calibration); needed by
             `reset(None)` (the fingertip prior of the registration), used by recovery where given.
-        recovery: re-register when an update is "lost" (default); False = open loop, as the paper's protocol.
+        recovery: re-register a suspect update (default; `Calibration.suspect`); False = open loop, as the
+            paper's protocol.
         calibration: a `kinefuse.track.confidence.Calibration`, or a run folder to read its tracking.json
             from; None = the documented default (with a CalibrationWarning). `from_run` reads the run's.
         zero_modalities: haptic modalities zeroed at inference (the ablations of `kinefuse evaluate
@@ -298,7 +300,7 @@ class Tracker:
         t_score += time.perf_counter() - t_h
         t2 = time.perf_counter()
         status = self.calibration.status(score, hand_cm)
-        if status == "lost" and self.recovery and note != "registered":
+        if self.calibration.suspect(score, hand_cm) and self.recovery and note != "registered":
             if self._lost_since_try % RECOVERY_EVERY == 0:
                 t_r = time.perf_counter()
                 T_r, s_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
@@ -310,7 +312,7 @@ class Tracker:
                     status = self.calibration.status(score, hand_cm)
                 else:
                     note = (note + "; " if note else "") + "recovery failed"
-            self._lost_since_try = 0 if status != "lost" else self._lost_since_try + 1
+            self._lost_since_try = self._lost_since_try + 1 if self.calibration.suspect(score, hand_cm) else 0
         else:
             self._lost_since_try = 0
         if status == "ok":
