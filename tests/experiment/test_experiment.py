@@ -36,6 +36,9 @@ def test_report_schema(smoke_report):
     md = (out / "report.md").read_text()
     assert "Table I" in md and "KineFuse" in md and "Best-to-worst" in md and "wall (s)" in md
     assert "(unrefined hypotheses)" in md
+    # roll is unobservable for a thin tool: the long axis and its divergence stand beside the geodesic angle
+    assert "Long axis (deg)" in md and "diverged, long axis (share)" in md
+    assert set(res["ablation"]["full"]["0.5"]) == {"pos_cm", "ang_deg", "axis_deg", "add_cm"}
     assert all(s["wall_s"] >= 0 for s in saved["stages"].values())
 
 

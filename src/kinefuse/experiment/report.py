@@ -29,6 +29,7 @@ METRICS = {
     "adds_cm": "ADD-S (cm)",
     "adds_auc": "ADD-S AUC (%)",
     "diverged_share": "diverged (share)",
+    "diverged_share_axis": "diverged, long axis (share)",
 }
 
 
@@ -86,7 +87,11 @@ def collect(exp) -> dict:
         abl = [exp.result(f"ablation-kinefuse-s{s}") for s in exp.seeds]
         out["ablation"] = {
             name: {
-                r: {m: _ms(a[name][r][m] for a in abl) for m in ("pos_cm", "ang_deg", "add_cm")}
+                r: {
+                    m: _ms(a[name][r][m] for a in abl)
+                    for m in ("pos_cm", "ang_deg", "axis_deg", "add_cm")
+                    if m in abl[0][name][r]
+                }
                 for r in abl[0][name]
             }
             for name in abl[0]
@@ -228,7 +233,7 @@ def render_markdown(report: dict) -> str:
     ]
     rows = []
     for enc, per in seq.items():
-        for m in ("pos_cm", "ang_deg", "axis_deg", "roll_deg", "diverged_share"):
+        for m in ("pos_cm", "ang_deg", "axis_deg", "roll_deg", "diverged_share", "diverged_share_axis"):
             if m in per[ratios[0]]:
                 rows.append(
                     [display_name(enc), METRICS[m]]
@@ -242,7 +247,9 @@ def render_markdown(report: dict) -> str:
             rows.append([display_name(enc), METRICS[m]] + [_fmt(per[r][m], 2) for r in ratios])
     md += [_table(["Model", "Metric", *rh], rows), ""]
     md += [
-        "Divergence: an episode diverges once its position error passes 5 cm or its angular error 45°.",
+        "Divergence: an episode diverges once its position error passes 5 cm or its geodesic angle 45° "
+        '("diverged"), or once its position passes 5 cm or its long-axis angle 45° ("diverged, long '
+        'axis": roll left out, as above).',
         "",
     ]
     pf = agg["perframe"]
@@ -280,20 +287,18 @@ def render_markdown(report: dict) -> str:
         md += [_table(["Model", *(METRICS[m] for m in cols)], rows), ""]
     if agg["ablation"]:
         ar = list(next(iter(agg["ablation"].values())).keys())
-        md += ["## Haptic ablations at inference (KineFuse, sequential; pos cm / ang deg)", ""]
-        rows = [
-            [name] + [f"{_fmt(per[r]['pos_cm'])} / {_fmt(per[r]['ang_deg'], 1)}" for r in ar]
-            for name, per in agg["ablation"].items()
+        md += [
+            "## Haptic ablations at inference (KineFuse, sequential; pos cm / geodesic deg / long axis deg)",
+            "",
         ]
+
+        def cell(c: dict) -> str:
+            axis = f" / {_fmt(c['axis_deg'], 1)}" if "axis_deg" in c else ""
+            return f"{_fmt(c['pos_cm'])} / {_fmt(c['ang_deg'], 1)}{axis}"
+
+        rows = [[name] + [cell(per[r]) for r in ar] for name, per in agg["ablation"].items()]
         if "vonly" in seq:
-            rows.append(
-                ["V-only (reference)"]
-                + [
-                    f"{_fmt(seq['vonly'][r]['pos_cm'])} / {_fmt(seq['vonly'][r]['ang_deg'], 1)}"
-                    for r in ar
-                    if r in seq["vonly"]
-                ]
-            )
+            rows.append(["V-only (reference)"] + [cell(seq["vonly"][r]) for r in ar if r in seq["vonly"]])
         md += [_table(["condition", *[f"{float(r):.0%}" for r in ar]], rows), ""]
     if agg["attention"]:
         md += ["## Attention on visual tokens per head (share of attention mass; the rest is haptic)", ""]
