@@ -79,3 +79,28 @@ def test_an_estimate_that_left_the_hand_is_lost_and_recovered(sim):
     assert out[True].note == "recovered" and out[True].status != "lost"
     err = np.linalg.norm(out[True].T_cam_obj[:3, 3] - fr["T_cam_obj"][:3, 3])
     assert err < 0.02, err
+
+
+def test_a_recovery_may_not_jump_farther_than_the_tool_can_move(sim, monkeypatch):
+    """The recovery gate: a registered pose farther from the last ok pose than the lost tolerance plus the
+    tool's in-hand motion since is refused, however well it scores; given time, the same pose is taken."""
+    from kinefuse.track import tracker as tracker_module
+
+    frames, T_cam_palm, run, cal = sim
+    fr = frames[1]
+    got = {}
+    for later_s in (1 / 30, 1.0):
+        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, calibration=cal)
+        trk.reset(frames[0]["T_cam_obj"])
+        trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
+        far = fr["T_cam_obj"].copy()
+        far[:3, 3] += np.array([0.04, 0.0, 0.0])  # 4 cm from the last ok pose, still in the hand
+        monkeypatch.setattr(trk, "_register", lambda *a, far=far, **k: (far.copy(), 0.99, "registered"))
+        off = fr["T_cam_obj"].copy()
+        off[:3, 3] += trk.T_cam_palm[:3, :3] @ np.array([0.0, 0.0, 0.12])  # left the hand: suspect
+        trk.T = off
+        got[later_s] = trk.update(fr["rgb"], fr["depth"], record_of(fr), later_s)
+    reach = tracker_module.RECOVERY_GATE_CM + tracker_module.RECOVERY_GATE_CM_S / 30
+    assert reach < 4.0 < tracker_module.RECOVERY_GATE_CM + tracker_module.RECOVERY_GATE_CM_S * 1.0
+    assert "recovery failed" in got[1 / 30].note  # 4 cm in one frame: refused
+    assert got[1.0].note == "recovered"  # 4 cm in a second: within reach

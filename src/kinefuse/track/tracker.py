@@ -50,6 +50,11 @@ from kinefuse.track.step import refine_step
 # After a recovery that did not find the tool, re-register only every this many lost frames (a registration
 # costs ~25-70 updates' time; a tool out of view would otherwise make every frame a registration).
 RECOVERY_EVERY = 5
+# A recovery may not move the estimate farther from the last "ok" pose than the lost tolerance plus what the
+# tool can have moved in the hand since (wrist camera: the camera frame is the palm's): the score, the best of
+# a registration's many hypotheses, is fooled by poses that cover the visible part of an occluded tool.
+RECOVERY_GATE_CM = 2.0  # (cm) = confidence.LOST_POS_CM
+RECOVERY_GATE_CM_S = 7.0  # (cm/s) the fastest in-hand tool motion in the validation episodes: 6.6 cm/s
 BF16_MIN_DIM = (
     256  # bf16 autocast pays off on CPU from this token width on (bench track: paper 2.2x, cpu none)
 )
@@ -164,6 +169,7 @@ class Tracker:
         self.recovery = bool(recovery)
         self._register_next = False
         self._last_ok: np.ndarray | None = None
+        self._last_ok_t: float | None = None
         self._lost_since_try = 0
 
     @classmethod
@@ -209,6 +215,7 @@ class Tracker:
             self.T = check_pose_in_front("T_cam_obj", T_cam_obj).copy()
         self._register_next = T_cam_obj is None
         self._last_ok = None if self.T is None else self.T.copy()
+        self._last_ok_t = None  # None: the reset pose, as of the next update
         self._lost_since_try = 0
         self.history.reset()
         self.clock.reset()
@@ -307,7 +314,8 @@ class Tracker:
                 t_register += time.perf_counter() - t_r
                 h_r = self._hand_cm(T_r, tips_centre)
                 # better: a higher score, or back in the hand when the hand rule said the estimate left it
-                if not self._off_hand(h_r) and (s_r > score or self._off_hand(hand_cm)):
+                better = s_r > score or self._off_hand(hand_cm)
+                if not self._off_hand(h_r) and better and self._near_last_ok(T_r, t):
                     self.T, score, note, hand_cm = T_r, s_r, "recovered", h_r
                     status = self.calibration.status(score, hand_cm)
                 else:
@@ -316,7 +324,7 @@ class Tracker:
         else:
             self._lost_since_try = 0
         if status == "ok":
-            self._last_ok = self.T.copy()
+            self._last_ok, self._last_ok_t = self.T.copy(), t
         if self._off_hand(hand_cm):
             note = (note + "; " if note else "") + f"{hand_cm:.1f} cm from the fingertips"
         attention = None
@@ -358,6 +366,16 @@ class Tracker:
         from kinefuse.track.register import centre_distance_cm
 
         return centre_distance_cm(tips_centre, T)
+
+    def _near_last_ok(self, T: np.ndarray, t: float) -> bool:
+        """Whether a recovered pose T is within the recovery gate of the last "ok" pose (always, without a
+        wrist camera's T_cam_palm or an ok pose)."""
+        if self.T_cam_palm is None or self._last_ok is None:
+            return True
+        if self._last_ok_t is None:
+            self._last_ok_t = t
+        reach = RECOVERY_GATE_CM + RECOVERY_GATE_CM_S * max(t - self._last_ok_t, 0.0)
+        return float(np.linalg.norm(T[:3, 3] - self._last_ok[:3, 3])) * 100.0 <= reach
 
     def _off_hand(self, hand_cm: float | None) -> bool:
         return hand_cm is not None and hand_cm > self.calibration.hand_max_cm
