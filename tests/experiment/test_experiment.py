@@ -39,6 +39,12 @@ def test_report_schema(smoke_report):
     # roll is unobservable for a thin tool: the long axis and its divergence stand beside the geodesic angle
     assert "Long axis (deg)" in md and "diverged, long axis (share)" in md
     assert set(res["ablation"]["full"]["0.5"]) == {"pos_cm", "ang_deg", "axis_deg", "add_cm"}
+    # the paper's findings, each with a verdict by its fixed rule (Table II's only with manipulation)
+    verdicts = {f["finding"]: f["verdict"] for f in res["findings"]}
+    assert len(verdicts) == 6 and set(verdicts.values()) <= {"supported", "partly", "not", "untested"}
+    assert verdicts["Better tracking gives more task success (Table II)"] == "untested"
+    assert sum(v != "untested" for v in verdicts.values()) >= 3  # per-frame, sequential, ablation, attention
+    assert "The paper's findings, tested" in md
     assert all(s["wall_s"] >= 0 for s in saved["stages"].values())
 
 
@@ -75,3 +81,41 @@ def test_with_manipulation_adds_table_ii(smoke_report, tmp_path_factory):
     assert (out / "plots" / "manipulation_tolerance.png").stat().st_size > 1000
     md = (out / "report.md").read_text()
     assert "Table II" in md and "| GT |" in md
+
+
+def test_findings_rules_decide_as_declared():
+    """The findings' rules on hand-made results: a clear KineFuse win, then a clear loss."""
+    from kinefuse.experiment.findings import paper_findings
+
+    def cells(pos, add=None, std=0.1):
+        c = {"pos_cm": {"mean": pos, "std": std}}
+        if add is not None:
+            c["add_cm"] = {"mean": add, "std": 0.01}
+        return {r: c for r in ("0.0", "0.5", "0.9")}
+
+    def results(k, v):
+        return {
+            "sequential": {
+                "kinefuse": cells(k),
+                "vonly": cells(v),
+                "finger_mlp": cells(k),
+                "naive": cells(v),
+                "joint16": cells(v),
+            },
+            "perframe": {"kinefuse": cells(0, 0.50), "vonly": cells(0, 0.55)},
+            "ablation": {"full": cells(k), "zero_all": cells(k * 1.1)},
+            "attention": {"kinefuse": {"0.5": {"trans": [[1.0, 0.0]], "rot": [[0.99, 0.01], [0.75, 0.25]]}}},
+            "manipulation": {
+                "successes": {
+                    "gt": {"0.0": {"mean": 30.0}},
+                    "kinefuse": {"0.0": {"mean": 20.0}},
+                    "vonly": {"0.0": {"mean": 5.0}},
+                }
+            },
+        }
+
+    good = {f["finding"]: f["verdict"] for f in paper_findings(results(2.0, 4.0))}
+    assert set(good.values()) == {"supported"}, good
+    bad = {f["finding"]: f["verdict"] for f in paper_findings(results(4.0, 2.0))}
+    assert bad["Sequential tracking amplifies the differences"] == "not"
+    assert bad["Finger-level tokens beat flat and joint-level ones"] == "not"

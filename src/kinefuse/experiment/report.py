@@ -189,7 +189,10 @@ def _plots(exp, agg: dict) -> list[str]:
 
 def write_report(exp) -> dict:
     """Write report.md, report.json and the plots; returns the report dictionary."""
+    from kinefuse.experiment.findings import paper_findings
+
     agg = collect(exp)
+    agg["findings"] = paper_findings(agg)
     plots = _plots(exp, agg)
     stages = {
         k: {"wall_s": v["wall_s"], "finished": v["finished"], "machine": v["machine"]["cpu"]}
@@ -310,6 +313,10 @@ def render_markdown(report: dict) -> str:
         md += [_table(["Model", "head", *rh], rows), ""]
     if "manipulation" in agg:
         md += render_manipulation(agg["manipulation"], ratios)
+    if agg.get("findings"):
+        from kinefuse.experiment.findings import render_findings
+
+        md += render_findings(agg["findings"])
     md += ["## Plots", ""] + [f"![{p}]({p})" for p in report["plots"]] + [""]
     md += ["## Stages", ""]
     rows = [[k, f"{v['wall_s']:.1f}", v["finished"], v["machine"]] for k, v in report["stages"].items()]
