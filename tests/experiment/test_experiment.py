@@ -110,6 +110,8 @@ def test_findings_rules_decide_as_declared():
                     "gt": {"0.0": {"mean": 30.0}},
                     "kinefuse": {"0.0": {"mean": 20.0}},
                     "vonly": {"0.0": {"mean": 5.0}},
+                    "finger_mlp": {"0.0": {"mean": 19.0}},
+                    "naive": {"0.0": {"mean": 4.0}},
                 }
             },
         }

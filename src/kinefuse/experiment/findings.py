@@ -19,6 +19,7 @@ ZEROED_CLOSE = 0.2  # zeroed haptics within this share of the full model: "close
 TRANS_VISION = 0.9  # every translation head's visual share at least this: "translation is vision"
 ROT_MIX = (0.6, 0.9)  # a rotation head whose visual share lies here mixes in haptics (paper: 0.75)
 RANK_STRONG = -0.7  # Spearman rank correlation of tracking error with task success: "strong"
+MIN_TRACKERS = 4  # a rank correlation over fewer trackers says little
 
 
 def _mean_over(per: dict, metric: str, ratios=None) -> tuple[float, float] | None:
@@ -120,10 +121,11 @@ def paper_findings(results: dict) -> list[dict]:
             f"visual share per head, mean over occlusion levels: translation "
             f"{' '.join(f'{x:.2f}' for x in trans)}; rotation {' '.join(f'{x:.2f}' for x in rot)}"
         )
-        f["verdict"] = "supported" if t_ok and r_ok else "partly" if t_ok or r_ok else "not"
+        f["verdict"] = "supported" if t_ok and r_ok else "partly" if r_ok else "not"
     f["rule"] = (
         f"every translation head >= {TRANS_VISION:.0%} vision and a rotation head between "
-        f"{ROT_MIX[0]:.0%} and {ROT_MIX[1]:.0%}; one of the two: partly"
+        f"{ROT_MIX[0]:.0%} and {ROT_MIX[1]:.0%}; only the rotation head: partly (no head mixing in haptics "
+        "is no gating)"
     )
     out.append(f)
 
@@ -165,10 +167,11 @@ def paper_findings(results: dict) -> list[dict]:
             f"{spread:.1f}x"
         )
         top = gt >= best
-        f["verdict"] = "supported" if rho <= RANK_STRONG and top else "partly" if rho < 0 or top else "not"
+        strong = rho <= RANK_STRONG and len(encs) >= MIN_TRACKERS
+        f["verdict"] = "supported" if strong and top else "partly" if rho < 0 or top else "not"
     f["rule"] = (
-        f"Spearman rho of sequential position error with successes <= {RANK_STRONG} and GT highest: "
-        "supported; one of the two: partly"
+        f"Spearman rho of sequential position error with successes <= {RANK_STRONG} over at least "
+        f"{MIN_TRACKERS} trackers and GT highest: supported; rho < 0 or GT highest: partly"
     )
     out.append(f)
     for f in out:
