@@ -8,9 +8,11 @@ model). Sequential tracking is by default the paper's protocol, open loop from t
 cm or long-axis angle > 45 deg) per frame, and with `--init register` the share of episodes registered within
 10 % of the tool's diameter (ADD-S) and the time per registration (docs/tracking.md).
 
-The tool is the dataset's (its manifest's record); a dataset of another tool than the run was trained on is
-refused, unless `--new-tool` says to evaluate the model on a tool it never saw (the refiner renders the
-dataset's mesh, as FoundationPose does with a new mesh). The hand is the dataset's (its manifest's record: the
+The tool is the dataset's (its manifest's record), and the output says which it is and whether the model saw
+it in training. A run trained on a family of tools (a dataset of several, docs/training.md) evaluates on any
+tool: the refiner renders the dataset's mesh, as FoundationPose does with a new mesh. A run of one tool
+refuses a dataset of another, unless `--any-tool` (or its older name `--new-tool`) says to evaluate the model
+on a tool it never saw. The hand is the dataset's (its manifest's record: the
 Tracker's fingertip priors and hand bound); a model that reads haptics and was trained on another hand (its
 config.json's signature) is refused.
 """
@@ -71,33 +73,37 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="sequential mode: re-register after a 'lost' update (default off: open loop, as the paper)",
     )
     p.add_argument(
+        "--any-tool",
         "--new-tool",
+        dest="new_tool",
         action="store_true",
-        help="evaluate on the dataset's tool even though the run was trained on another (default: refused)",
+        help="a run of one tool: evaluate on the dataset's tool even though the run was trained on another "
+        "(default: refused; a run trained on several tools takes any tool without it)",
     )
     p.add_argument("--json", action="store_true", help="machine-readable results on stdout")
     return p
 
 
 def data_tool(run_config: dict, data, split: str, new_tool: bool, flag: str = "--data"):
-    """(tool, note): the tool of a dataset split, checked against the run's; with `new_tool` another tool is
-    accepted and the note says so (None when it is the run's tool).
+    """(tool, note): the tool of a dataset split, checked against the run's training tools; note is None when
+    the model was trained on it, else the one line saying it was not (an unseen tool). A run trained on
+    several tools accepts any tool; a run of one tool accepts another only with `new_tool` (--any-tool).
 
     Raises:
-        InputError: the split holds several tools, or another tool than the run's without `new_tool`.
+        InputError: the split holds several tools, or another tool than a one-tool run's without `new_tool`.
     """
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.data.io import dataset_tool_record
     from kinefuse.errors import InputError
-    from kinefuse.objects import config_tool_record, tool_difference, tool_from_record
+    from kinefuse.objects import is_tool_family, tool_from_record, unseen_tool
 
     names = sorted({e["object"] for e in FrameDataset(data, split=split, verify=False).episodes})
     if len(names) != 1:
         raise InputError(f"{flag} {data}: its {split} split holds {len(names)} tools ({', '.join(names)})")
     record = dataset_tool_record(data, names[0])
-    diff = tool_difference(config_tool_record(run_config), record)
-    if diff is not None and not new_tool:
-        raise InputError(f"{flag} {data}: {diff}; pass --new-tool to evaluate on it anyway")
+    diff = unseen_tool(run_config, record)
+    if diff is not None and not new_tool and not is_tool_family(run_config):
+        raise InputError(f"{flag} {data}: {diff}; pass --any-tool (--new-tool) to evaluate on it anyway")
     return tool_from_record(record, f"{data}/manifest.json"), diff
 
 
@@ -106,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
     from kinefuse.errors import InputError
     from kinefuse.eval.evaluate import perframe, perframe_components, run_hand, sequential
     from kinefuse.models.checkpoint import load_run
+    from kinefuse.objects import config_tool_names, is_tool_family
 
     ratios = _ratios(args.occlusion)
     if args.mode != "sequential" and (args.init != "truth" or args.recovery):
@@ -143,7 +150,9 @@ def run(args: argparse.Namespace) -> int:
         "split": args.split,
         "zero_haptics": list(zero),
         "tool": tool.name,
+        "tool_seen": new_tool is None,
         "trained_tool": config["tool"],
+        "trained_tools": config_tool_names(config),
         "hand": hand.name,
         **({"init": args.init, "recovery": args.recovery} if args.mode == "sequential" else {}),
         "results": res,
@@ -160,7 +169,10 @@ def run(args: argparse.Namespace) -> int:
         f"{args.mode} evaluation of {args.run} ({out['encoder']}) on {args.data} [{args.split}]{how}",
         file=sys.stderr,
     )
-    if new_tool:
+    trained = ", ".join(config_tool_names(config))
+    seen = "seen in training" if new_tool is None else "unseen: not among the training tools"
+    print(f"tool evaluated: {tool.name} ({seen}; trained on {trained})", file=sys.stderr)
+    if new_tool and not is_tool_family(config):
         print(f"new tool (--new-tool): {new_tool}", file=sys.stderr)
     reg = seq and args.init == "register"
     print(

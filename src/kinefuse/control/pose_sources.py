@@ -168,21 +168,26 @@ class TrackerSource(PoseSource):
 
 
 def tracker_tool_difference(checkpoint, env) -> str | None:
-    """How the environment's tool differs from a tracker checkpoint's (one line); None when the same.
+    """How the environment's tool differs from a tracker checkpoint's (one line); None when the same, or
+    when the checkpoint was trained on several tools (meant for any tool).
     By record (`kinefuse.objects.tool_difference`) where the environment has one, else (a Tool object made
     by the caller) by the mesh in the object frame and the symmetry."""
     from kinefuse.models.checkpoint import load_config
     from kinefuse.objects.record import (
         config_tool_record,
+        is_tool_family,
         mesh_digest,
         record_signature,
-        tool_difference,
         tool_from_record,
+        unseen_tool,
     )
 
-    trained = config_tool_record(load_config(checkpoint))
+    config = load_config(checkpoint)
+    if is_tool_family(config):  # trained on several tools: meant for any tool, seen or not
+        return None
+    trained = config_tool_record(config)
     if env.tool_record is not None:
-        return tool_difference(trained, env.tool_record)
+        return unseen_tool(config, env.tool_record)
     tool = tool_from_record(trained, f"{checkpoint}/config.json")
     if mesh_digest(tool) == mesh_digest(env.tool) and tool.symmetry == env.tool.symmetry:
         return None

@@ -79,10 +79,11 @@ class GenerateConfig:
         frames: frames per episode T (>= 1).
         occluders: "none" (clean), "physical" (occluder primitives) or "mixed" (`occluded_fraction` of each
             split's episodes physical, spread evenly).
-        objects: tools, used in turn (episode i of a split gets objects[i % len(objects)]): built-in names or
-            mesh files (.obj, .stl, .ply; stored as absolute paths). tool_scale: the mesh files' units in
-            metres; tool_symmetry: their symmetry ("none" or "axis"; None = "none"). Every tool is loaded
-            and units-checked here (`kinefuse.objects.resolve_tool`); names (a mesh's file stem) must differ.
+        objects: tools, used in turn (episode i of a split gets objects[i % len(objects)]): built-in names,
+            procedural variants "variant:N" (`kinefuse.objects.variants`) or mesh files (.obj, .stl, .ply;
+            stored as absolute paths). tool_scale: the mesh files' units in metres; tool_symmetry: their
+            symmetry ("none" or "axis"; None = "none"). Every tool is loaded and units-checked here
+            (`kinefuse.objects.resolve_tool`); names (a mesh's file stem) must differ.
         seed: dataset seed (>= 0); see `episode_seed`.
         workers: processes (>= 1).
         resume: continue an interrupted or partial run in `out`.
@@ -137,7 +138,7 @@ class GenerateConfig:
             raise InputError(f"--occluded-fraction: must be in (0, 1], got {self.occluded_fraction}")
         if not self.objects:
             raise InputError("--objects: no tool name given")
-        from kinefuse.objects import TOOL_NAMES, check_tool_spec, is_mesh_spec, resolve_tool
+        from kinefuse.objects import check_tool_spec, is_builtin_name, is_mesh_spec, resolve_tool
         from kinefuse.objects.record import check_scale
 
         object.__setattr__(self, "objects", tuple(check_tool_spec(o) for o in self.objects))
@@ -148,7 +149,7 @@ class GenerateConfig:
         names: dict[str, str] = {}
         for spec in dict.fromkeys(self.objects):
             tool = resolve_tool(spec, *self.tool_options(spec))
-            if is_mesh_spec(spec) and tool.name in TOOL_NAMES:
+            if is_mesh_spec(spec) and is_builtin_name(tool.name):
                 raise InputError(
                     f"--objects {spec}: its tool name {tool.name!r} (the file's stem) is a built-in tool's; "
                     "rename the mesh file"

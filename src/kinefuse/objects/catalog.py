@@ -51,7 +51,8 @@ MARKER_NIB = (0.120, 0.0025)  # felt nib: cone from this radius to the tip
 MODEL_POINTS_SEED = 0
 
 
-def _finish(name: str, builder: LoftBuilder, symmetry: str, n_points: int, seed: int) -> Tool:
+def finish_tool(name: str, builder: LoftBuilder, symmetry: str, n_points: int, seed: int) -> Tool:
+    """Build the loft, centre its bounding box on the origin and make the Tool (tip on the axis at +z)."""
     mesh, parts = builder.build()
     center = mesh.bounds.mean(axis=0)
     mesh.apply_translation(-center)
@@ -121,7 +122,7 @@ def make_pencil(n_points: int = 1000, seed: int = MODEL_POINTS_SEED, m: int = 72
     b.part("body", h0, h1)
     b.part("shoulder", h1, s)
     b.part("cone", s, tip)
-    return _finish("pencil", b, "none", n_points, seed)
+    return finish_tool("pencil", b, "none", n_points, seed)
 
 
 def make_screwdriver(n_points: int = 1000, seed: int = MODEL_POINTS_SEED, m: int = 72) -> Tool:
@@ -167,7 +168,7 @@ def make_screwdriver(n_points: int = 1000, seed: int = MODEL_POINTS_SEED, m: int
     b.part("handle_nose", t0, t1)
     b.part("shaft", s0, s1)
     b.part("blade", s1, tip)
-    return _finish("screwdriver", b, "none", n_points, seed)
+    return finish_tool("screwdriver", b, "none", n_points, seed)
 
 
 def make_marker(n_points: int = 1000, seed: int = MODEL_POINTS_SEED, m: int = 48) -> Tool:
@@ -197,7 +198,7 @@ def make_marker(n_points: int = 1000, seed: int = MODEL_POINTS_SEED, m: int = 48
     b.part("body", b0, b1)
     b.part("shoulder", b1, n0)
     b.part("nib", n1, tip)
-    return _finish("marker", b, "axis", n_points, seed)
+    return finish_tool("marker", b, "axis", n_points, seed)
 
 
 BUILDERS = {"pencil": make_pencil, "screwdriver": make_screwdriver, "marker": make_marker}

@@ -40,20 +40,29 @@ def is_mesh_spec(spec: str) -> bool:
 
 
 def check_tool_spec(spec: str, flag: str = "--objects") -> str:
-    """A tool spec checked and normalised: a built-in name as it is, a mesh file as its absolute path.
+    """A tool spec checked and normalised: a built-in name (or a variant "variant:N") as it is, a mesh file
+    as its absolute path.
 
     Raises:
-        InputError: neither a built-in name nor an existing .obj/.stl/.ply file (one line naming `flag`).
+        InputError: neither a built-in name, a variant nor an existing .obj/.stl/.ply file (one line naming
+            `flag`).
     """
-    from kinefuse.objects import TOOL_NAMES
+    from kinefuse.objects import TOOL_NAMES, is_builtin_name
+    from kinefuse.objects.variants import MAX_VARIANT_SEED, VARIANT_PREFIX, is_variant_name
 
     spec = str(spec).strip()
-    if spec in TOOL_NAMES:
+    if spec.startswith(VARIANT_PREFIX) and not (
+        is_variant_name(spec) and int(spec[len(VARIANT_PREFIX) :]) <= MAX_VARIANT_SEED
+    ):
+        raise InputError(
+            f"{flag} {spec!r}: a variant is named variant:N with N an integer in [0, {MAX_VARIANT_SEED}]"
+        )
+    if is_builtin_name(spec):
         return spec
     if not is_mesh_spec(spec):
         raise InputError(
             f"{flag} {spec!r}: not a built-in tool ({', '.join(TOOL_NAMES)}) nor a mesh file "
-            f"({', '.join(MESH_SUFFIXES)})"
+            f"({', '.join(MESH_SUFFIXES)}); a procedural variant is variant:N"
         )
     path = Path(spec).expanduser()
     if not path.is_file():
@@ -110,12 +119,12 @@ def resolve_tool(spec: str, scale: float = 1.0, symmetry: str | None = None) -> 
     """The Tool a spec names: a built-in (`get_tool`; `scale` must be 1 and `symmetry` None) or a mesh file,
     loaded with `Tool.from_mesh(path, symmetry=symmetry or "none", scale=scale)` once per process and
     checked for units (`units_check`). Treat it as read-only."""
-    from kinefuse.objects import TOOL_NAMES, get_tool
+    from kinefuse.objects import get_tool, is_builtin_name
 
     scale = check_scale(scale)
     if symmetry is not None and symmetry not in SYMMETRIES:
         raise InputError(f"--tool-symmetry: must be one of {', '.join(SYMMETRIES)}, got {symmetry!r}")
-    if spec in TOOL_NAMES:
+    if is_builtin_name(spec):
         if scale != 1.0 or symmetry is not None:
             raise InputError(
                 f"--tool-scale / --tool-symmetry: apply to mesh files, not to the built-in tool {spec!r}"
@@ -201,8 +210,18 @@ def tool_from_record(record, where: str = "tool record") -> Tool:
     Raises:
         InputError: the mesh file is gone or no longer has the recorded digest (one line naming `where`).
     """
+    from kinefuse.objects.variants import is_variant_name
+
     spec, scale, symmetry = tool_spec_of(record)
     sig = record_signature(record)
+    if sig.get("builtin", True) and is_variant_name(spec) and sig.get("mesh_sha256"):
+        tool = resolve_tool(spec)
+        if mesh_digest(tool) != sig["mesh_sha256"]:  # the generator changed since the record was made
+            raise InputError(
+                f"{where}: tool {spec!r} as built by this version (mesh sha256 {mesh_digest(tool)[:12]}) is "
+                f"not the recorded one ({str(sig['mesh_sha256'])[:12]}); the variant generator changed"
+            )
+        return tool
     if not sig.get("builtin", True):
         if not Path(spec).is_file():
             raise InputError(f"{where}: the mesh of tool {sig['name']!r}, {spec}, no longer exists")
@@ -236,10 +255,58 @@ def tool_difference(trained, given, against: str = "the model was trained on") -
 
 
 def config_tool(config: dict, where: str = "config.json") -> Tool:
-    """The tool of a run's config.json: its "tool_record", else the built-in named by "tool"."""
+    """The tool of a run's config.json: its "tool_record", else the built-in named by "tool".
+
+    Raises:
+        InputError: the run was trained on a family of tools (`is_tool_family`): which one to use is the
+            caller's to say (the data's, or a Tool given explicitly).
+    """
+    if is_tool_family(config):
+        names = ", ".join(config_tool_names(config))
+        raise InputError(
+            f"{where}: the model was trained on {len(config['tools'])} tools ({names}); name the tool to "
+            "use (e.g. Tracker.from_run(..., tool=...)); any tool works, seen in training or not"
+        )
     return tool_from_record(config.get("tool_record") or config["tool"], where)
 
 
 def config_tool_record(config: dict) -> dict | str:
-    """A run's tool record, or the bare built-in name of a config.json from before tool records."""
+    """A run's tool record, or the bare built-in name of a config.json from before tool records; for a run
+    trained on a family of tools, the first of them (`config_tool_records` has them all)."""
     return config.get("tool_record") or config["tool"]
+
+
+def config_tool_records(config: dict) -> list:
+    """Every tool a run was trained on: config.json's "tools" (records, in name order), else its one tool
+    (a record, or a bare built-in name for a config.json from before records)."""
+    records = config.get("tools")
+    if isinstance(records, list) and records:
+        return list(records)
+    return [config_tool_record(config)]
+
+
+def config_tool_names(config: dict) -> list[str]:
+    """The names of the tools a run was trained on (`config_tool_records`)."""
+    return [record_signature(r)["name"] for r in config_tool_records(config)]
+
+
+def is_tool_family(config: dict) -> bool:
+    """Whether a run was trained on more than one tool: such a model is meant for any tool, seen or not."""
+    return len(config_tool_records(config)) > 1
+
+
+def unseen_tool(config: dict, record) -> str | None:
+    """None when the tool `record` (a record, signature or bare built-in name) is one the run was trained on;
+    else one line saying so: for a run of one tool, how it differs from that tool (`tool_difference`); for a
+    family, that it is not among them."""
+    records = config_tool_records(config)
+    if any(tool_difference(r, record) is None for r in records):
+        return None
+    if len(records) == 1:
+        return tool_difference(records[0], record)
+    sig = record if isinstance(record, dict) and "source" not in record else record_signature(record)
+    name = sig["name"]
+    return (
+        f"tool {name!r} is not among the {len(records)} tools the model was trained on "
+        f"({', '.join(config_tool_names(config))})"
+    )

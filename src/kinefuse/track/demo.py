@@ -307,14 +307,18 @@ def run_track(
 
 def episode_tool_for(episode, attrs: dict, checkpoint, new_tool: bool):
     """The tool to track an HDF5 episode with: None (the checkpoint's own) when the episode shows it, the
-    episode's tool with `new_tool`, else an InputError naming the difference."""
+    episode's tool with `new_tool` or for a checkpoint trained on several tools (any tool, seen or not),
+    else an InputError naming the difference."""
     from kinefuse.data.io import episode_tool_record
     from kinefuse.errors import InputError
     from kinefuse.models.checkpoint import load_config
-    from kinefuse.objects import config_tool_record, tool_difference, tool_from_record
+    from kinefuse.objects import is_tool_family, tool_from_record, unseen_tool
 
     record = episode_tool_record(episode, attrs)
-    diff = tool_difference(config_tool_record(load_config(pretrained(str(checkpoint)))), record)
+    config = load_config(pretrained(str(checkpoint)))
+    if is_tool_family(config):
+        return tool_from_record(record, str(episode))
+    diff = unseen_tool(config, record)
     if diff is None:
         return None
     if not new_tool:

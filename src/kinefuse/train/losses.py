@@ -84,6 +84,45 @@ class SurfaceSDF:
         return ((p_obj - nearest) * normal).sum(-1)
 
 
+class ToolSDFs:
+    """The surfaces of several tools, one `SurfaceSDF` each, for a batch of pairs of different tools.
+
+    `sdf(p_obj, tool_index)`: p_obj B,...,3 points (each row in its own tool's object frame), tool_index (B,)
+    the row's tool -> B,... signed distances, each row to its own tool's surface (differentiable in p_obj).
+    """
+
+    def __init__(self, sdfs: list[SurfaceSDF]) -> None:
+        self.sdfs = list(sdfs)
+
+    def __len__(self) -> int:
+        return len(self.sdfs)
+
+    def __call__(self, p_obj: torch.Tensor, tool_index: torch.Tensor) -> torch.Tensor:
+        out = p_obj.new_zeros(p_obj.shape[:-1])
+        idx = tool_index.to(p_obj.device)
+        for t in torch.unique(idx).tolist():
+            rows = torch.nonzero(idx == t).squeeze(1)
+            out = out.index_put((rows,), self.sdfs[int(t)](p_obj[rows]))
+        return out
+
+
+def batch_geometry(geom: dict, batch: dict) -> tuple[torch.Tensor, object]:
+    """(model points, signed distance) for a batch: the tool's own (N,3 points, a SurfaceSDF) for a run of one
+    tool; for several tools (geom "model_pts" T,N,3 and "sdf" a ToolSDFs) each pair's tool's, by its
+    batch "tool_index": B,N,3 points and an sdf(p_obj) of B,...,3 points."""
+    pts, sdf = geom["model_pts"], geom["sdf"]
+    if pts.dim() == 3:
+        index = batch["tool_index"].to(pts.device)
+        pts = pts[index]
+        if isinstance(sdf, ToolSDFs):
+            multi = sdf
+
+            def sdf(p_obj: torch.Tensor) -> torch.Tensor:
+                return multi(p_obj, index)
+
+    return pts, sdf
+
+
 def pose_loss(
     dt_pred: torch.Tensor,
     dr6d_pred: torch.Tensor,
@@ -167,16 +206,19 @@ def total_loss(
         pred: model output with `dt` (B,3), `dr6d` (B,6), `T_new` (B,4,4).
         batch: `T_hyp`, `T_gt` (B,4,4); optionally `tips_cam` (B,F,3), `tip_contact` (B,F),
             `hand_pts_cam` (B,P,3).
-        geom: `model_pts` (N,3), `sdf` (SurfaceSDF), `tip_radius` (F,), `hand_pt_radius` (P,).
+        geom: `model_pts` (N,3), `sdf` (SurfaceSDF), `tip_radius` (F,), `hand_pt_radius` (P,); for pairs of
+            several tools `model_pts` (T,N,3) and `sdf` a ToolSDFs, with batch `tool_index` (B,)
+            (`batch_geometry`).
 
     Returns:
         dict with `loss`, `pose`, `add`, `attr`, `pen` (scalar tensors), and `mask`, `mask_iou` for a model
         with an object focus (pred `mask_logits`, batch `mask`).
     """
     n = cfg.trans_norm_m
+    model_pts, sdf = batch_geometry(geom, batch)
     out = {
         "pose": pose_loss(pred["dt"], pred["dr6d"], batch["T_hyp"], batch["T_gt"], n),
-        "add": add_loss(pred["T_new"], batch["T_gt"], geom["model_pts"], n),
+        "add": add_loss(pred["T_new"], batch["T_gt"], model_pts, n),
     }
     zero = out["pose"].new_zeros(())
     out["attr"] = (
@@ -185,7 +227,7 @@ def total_loss(
             batch["tips_cam"],
             batch["tip_contact"],
             geom["tip_radius"],
-            geom["sdf"],
+            sdf,
             cfg,
         )
         if "tips_cam" in batch and cfg.lambda_attr > 0
@@ -196,7 +238,7 @@ def total_loss(
             pred["T_new"],
             batch["hand_pts_cam"],
             geom["hand_pt_radius"],
-            geom["sdf"],
+            sdf,
             cfg,
         )
         if "hand_pts_cam" in batch and cfg.lambda_pen > 0

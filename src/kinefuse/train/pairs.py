@@ -84,21 +84,36 @@ class PairDataset(torch.utils.data.Dataset):
     """Training pairs over a FrameDataset; items are indexed by (frame index, sample seed).
 
     Args:
-        frames: a `kinefuse.data.dataset.FrameDataset`.
-        tool: the `kinefuse.objects.Tool` of the episodes.
+        frames: a `kinefuse.data.dataset.FrameDataset` (or its `kinefuse.train.cache.CachedFrames`).
+        tool: the `kinefuse.objects.Tool` of the episodes, or a sequence of Tools for a dataset of several
+            tools, with `frame_tool`.
         hand: the `kinefuse.hand.HandSpec` (fingertips for the attraction loss).
         crop_px, crop_ratio: the model's crop size and ratio.
         cfg: PairConfig.
+        frame_tool: with a sequence of tools, (len(frames),) the index into it of each frame's tool (its
+            episode's): the hypothesis crop A is rendered with that tool's mesh, the crop window sized by its
+            diameter and the XYZ channels normalised by its radius.
 
     Items: A, B (6,S,S) float32 crops and mask (1,S,S) float32, the tool's visible pixels in B (absent when
     cfg.render is False); haptics (J,TAU,7) float32;
     T_hyp, T_gt (4,4) float64; T_palm_obj (4,4) float64 (haptic-only target); tips_cam (F,3) float64;
-    tip_contact (F,) float32; hand_pts_cam (P,3) float64 points on the hand's collision surfaces.
+    tip_contact (F,) float32; hand_pts_cam (P,3) float64 points on the hand's collision surfaces; with
+    several tools, tool_index () int64, the frame's tool (the losses take its model points and surface).
     """
 
-    def __init__(self, frames, tool, hand, crop_px: int, crop_ratio: float, cfg: PairConfig) -> None:
+    def __init__(
+        self, frames, tool, hand, crop_px: int, crop_ratio: float, cfg: PairConfig, frame_tool=None
+    ) -> None:
         self.frames, self.tool, self.hand = frames, tool, hand
         self.crop_px, self.crop_ratio, self.cfg = crop_px, crop_ratio, cfg
+        self.tools = None  # one tool: self.tool, exactly as before tool families
+        if isinstance(tool, list | tuple):
+            if frame_tool is None or len(frame_tool) != len(frames):
+                raise ValueError("PairDataset: several tools need frame_tool, one index per frame")
+            frame_tool = np.asarray(frame_tool, dtype=np.int64)
+            if frame_tool.min(initial=0) < 0 or frame_tool.max(initial=0) >= len(tool):
+                raise ValueError("PairDataset: frame_tool indexes outside the tools")
+            self.tools, self.frame_tool = list(tool), frame_tool
         self._tip_joint = np.array(
             [
                 int(np.nonzero((hand.joint_finger == f) & hand.contact_mask)[0][0])
@@ -113,6 +128,7 @@ class PairDataset(torch.utils.data.Dataset):
         index, seed = key
         rng = np.random.default_rng(seed)
         fr = self.frames[index]
+        tool = self.tool if self.tools is None else self.tools[int(self.frame_tool[index])]
         T_gt = fr["T_cam_obj"].to(torch.float64)
         rot_deg, trans_m = self.cfg.hypothesis_ranges(rng)
         T_hyp = perturb_pose(T_gt, rot_deg, trans_m, torch.Generator().manual_seed(int(rng.integers(2**62))))
@@ -139,11 +155,13 @@ class PairDataset(torch.utils.data.Dataset):
             "tip_contact": fr["haptics"][self._tip_joint, -1, 2].clone(),
             "hand_pts_cam": torch.from_numpy(hand_cam),
         }
+        if self.tools is not None:
+            item["tool_index"] = torch.tensor(int(self.frame_tool[index]), dtype=torch.int64)
         if self.cfg.render:
-            item.update(self._crops(fr, T_hyp, rng))
+            item.update(self._crops(fr, T_hyp, rng, tool))
         return item
 
-    def _crops(self, fr: dict, T_hyp: torch.Tensor, rng: np.random.Generator) -> dict:
+    def _crops(self, fr: dict, T_hyp: torch.Tensor, rng: np.random.Generator, tool) -> dict:
         import cv2
 
         from kinefuse.models.crops import crop_windows, make_crops, subimage_map
@@ -151,9 +169,7 @@ class PairDataset(torch.utils.data.Dataset):
         K = _np(fr["K"]).astype(np.float64)
         # Only the hypothesis window (plus a 2 px margin for interpolation) is copied out of the frame:
         # make_crops(offset_uv=...) then gives exactly the crops of the full image.
-        center, radius, S_map, _ = crop_windows(
-            K, T_hyp[None], self.tool.diameter, self.crop_px, self.crop_ratio
-        )
+        center, radius, S_map, _ = crop_windows(K, T_hyp[None], tool.diameter, self.crop_px, self.crop_ratio)
         H, W = fr["rgb"].shape[:2]
         (cu, cv), r = center[0], float(radius[0]) + 2.0
         u0, v0 = int(np.clip(np.floor(cu - r), 0, W)), int(np.clip(np.floor(cv - r), 0, H))
@@ -176,7 +192,7 @@ class PairDataset(torch.utils.data.Dataset):
             depth,
             K,
             T_hyp[None],
-            self.tool,
+            tool,
             self.crop_px,
             crop_ratio=self.crop_ratio,
             offset_uv=(u0, v0),
@@ -189,7 +205,7 @@ class PairDataset(torch.utils.data.Dataset):
         valid = (B[3:].abs().sum(0, keepdim=True) > 0).float()
         g = torch.Generator().manual_seed(int(rng.integers(2**62)))
         B[:3] = (B[:3] + self.cfg.rgb_noise * torch.randn(B[:3].shape, generator=g)).clamp(0, 1)
-        xyz_std = self.cfg.depth_noise_m / float(self.tool.radius)
+        xyz_std = self.cfg.depth_noise_m / float(tool.radius)
         B[3:] = B[3:] + valid * xyz_std * torch.randn(B[3:].shape, generator=g)
         return {"A": A, "B": B, "mask": torch.from_numpy(mask_crop[None].astype(np.float32))}
 

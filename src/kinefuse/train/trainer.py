@@ -34,7 +34,7 @@ from kinefuse.models import checkpoint as mck
 from kinefuse.models.precision import cpu_has_bf16
 from kinefuse.train import checkpoint as ck
 from kinefuse.train.haptic_stage import HapticOnly, haptic_stage_loss, mean_palm_translation
-from kinefuse.train.losses import LossConfig, SurfaceSDF, total_loss
+from kinefuse.train.losses import LossConfig, SurfaceSDF, ToolSDFs, batch_geometry, total_loss
 from kinefuse.train.pairs import HAND_POINTS, PairConfig, PairDataset, collate
 from kinefuse.train.schedule import ResumableBatchSampler, apply_schedule, param_groups
 
@@ -173,13 +173,28 @@ def _device(local_rank: int) -> torch.device:
     return torch.device(f"cuda:{local_rank}") if torch.cuda.is_available() else torch.device("cpu")
 
 
-def _single_tool(frames) -> str:
-    names = sorted({e["object"] for e in frames.episodes})
-    if len(names) != 1:
-        raise InputError(
-            f"--data: episodes hold several tools ({', '.join(names)}); train one tool per dataset"
-        )
-    return names[0]
+def _tool_names(frames) -> list[str]:
+    """The tools of a split's episodes, by name, sorted (the order of config.json's "tools")."""
+    return sorted({e["object"] for e in frames.episodes})
+
+
+def frame_tool_index(frames, names: list[str]) -> np.ndarray:
+    """(len(frames),) int64: the index into `names` of each frame's tool (its episode's), in frame order."""
+    pos = {n: i for i, n in enumerate(names)}
+    return np.repeat(
+        np.array([pos[e["object"]] for e in frames.episodes], dtype=np.int64),
+        [int(e["frames"]) for e in frames.episodes],
+    )
+
+
+def _load_tools(data: str, names: list[str]) -> tuple[list, list]:
+    """(records, Tools) of a dataset's tools `names`: the manifest's records (a bare name: older ones),
+    each loaded once and checked against its recorded digest."""
+    from kinefuse.data.io import dataset_tool_record
+    from kinefuse.objects import tool_from_record
+
+    records = [dataset_tool_record(data, n) for n in names]
+    return records, [tool_from_record(r, f"{data}/manifest.json") for r in records]
 
 
 def fit_normalizer(model: nn.Module, frames) -> None:
@@ -211,8 +226,11 @@ def _trim_metrics(run_dir: Path, step: int) -> None:
 @torch.no_grad()
 def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> dict:
     """Per-frame ADD (cm) and long-axis angle (deg) on `n_frames` held-out frames from fixed perturbed
-    hypotheses: unrefined, after one and after two iterations."""
+    hypotheses: unrefined, after one and after two iterations. `tool`: the Tool of every frame, or a mapping
+    from tool name to Tool (a split of several tools: each frame is refined and scored with its own)."""
     from kinefuse.geometry.metrics import add_cm, axis_error_deg
+
+    tools = None if hasattr(tool, "model_points") else tool
 
     idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
     g = torch.Generator().manual_seed(seed)
@@ -220,6 +238,8 @@ def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> d
     axis = {0: [], 1: [], 2: []}
     for i in idx:
         fr = frames[int(i)]
+        if tools is not None:
+            tool = tools[fr["object"]]
         T_gt = fr["T_cam_obj"].to(torch.float64)
         T0 = perturb_pose(T_gt, (1.0, 10.0), (0.002, 0.010), g)
         poses = model.refine(
@@ -294,8 +314,7 @@ def train(
     from tqdm import tqdm
 
     from kinefuse.data.dataset import FrameDataset
-    from kinefuse.data.io import dataset_hand, dataset_tool_record
-    from kinefuse.objects import tool_from_record
+    from kinefuse.data.io import dataset_hand
 
     rank, local_rank, world, device, bf16 = _runtime(cfg)
     stage = cfg.resolved_stage
@@ -307,8 +326,16 @@ def train(
     hand = dataset_hand(cfg.data)  # the hand the data was simulated with (our hand for older manifests)
     frames = FrameDataset(cfg.data, split="train")
     val_frames = FrameDataset(cfg.data, split="val")
-    tool_rec = dataset_tool_record(cfg.data, _single_tool(frames))  # the manifest's record (a name: older)
-    tool = tool_from_record(tool_rec, f"{cfg.data}/manifest.json")
+    # the training tools (the manifest's records; a name: older manifests): one, or a family, each pair
+    # rendered and scored with its own episode's tool
+    names = _tool_names(frames)
+    tool_recs, tools = _load_tools(cfg.data, names)
+    tool = tools[0] if len(tools) == 1 else tools
+    val_tool = tool
+    if len(tools) > 1 or _tool_names(val_frames) != names:
+        val_names = [n for n in _tool_names(val_frames) if n not in names]
+        val_tool = dict(zip(names, tools, strict=True))
+        val_tool.update(zip(val_names, _load_tools(cfg.data, val_names)[1], strict=True))
     model, module, loaded, (spe, total, frozen_until) = _build_model(cfg, stage, hand, frames, world, state)
     module.to(device)
     opt = torch.optim.AdamW(param_groups(module, cfg.lr, cfg.haptic_lr_mult, cfg.weight_decay))
@@ -322,7 +349,7 @@ def train(
         best.update(state.get("best", {}))
         _trim_metrics(run_dir, step)
     config = _run_config(
-        cfg, stage, model, hand, tool, bf16, world, loaded, run_dir, resumed=bool(state), tool_rec=tool_rec
+        cfg, stage, model, hand, tools, bf16, world, loaded, run_dir, resumed=bool(state), tool_recs=tool_recs
     )
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -334,7 +361,8 @@ def train(
             module, device_ids=[local_rank] if device.type == "cuda" else None
         )
     geom = _loss_geometry(tool, hand, device)
-    loader = _loader(cfg, stage, frames, tool, hand, model, step, rank, world, progress)
+    frame_tool = None if len(tools) == 1 else frame_tool_index(frames, names)
+    loader = _loader(cfg, stage, frames, tool, hand, model, step, rank, world, progress, frame_tool)
     writer = None
     if rank == 0:
         from torch.utils.tensorboard import SummaryWriter
@@ -374,7 +402,7 @@ def train(
                 if k != "step":
                     writer.add_scalar(f"train/{k}", v, step)
             if stage != "haptic" and (step % cfg.val_every == 0 or step == total):
-                row.update(validate(model, val_frames, tool, cfg.val_frames, bool(bf16)))
+                row.update(validate(model, val_frames, val_tool, cfg.val_frames, bool(bf16)))
                 module.train()
                 _select(row, step, best, model, run_dir, config, writer, bar)
                 early_stopped = bool(cfg.patience) and best["bad"] >= cfg.patience
@@ -510,26 +538,32 @@ def _run_config(
     stage: str,
     model,
     hand,
-    tool,
+    tools: list,
     bf16: bool,
     world: int,
     loaded: dict,
     run_dir: Path,
     resumed: bool,
-    tool_rec=None,
+    tool_recs: list | None = None,
 ) -> dict:
-    """The run's config.json: the training and model configs, the hand and the tool (its name under "tool",
-    its record, `kinefuse.objects.tool_record`, under "tool_record"), data checksum, code revision; a resumed
-    run keeps what its first call loaded."""
+    """The run's config.json: the training and model configs, the hand, the training tools (every one's
+    record, `kinefuse.objects.tool_record`, under "tools", in name order; the first one's name and record
+    also under "tool" and "tool_record", as a run of one tool has always had them), data checksum, code
+    revision; a resumed run keeps what its first call loaded."""
     from kinefuse.objects import tool_record
 
+    recs = [
+        rec if isinstance(rec, dict) else tool_record(t)
+        for rec, t in zip(tool_recs or [None] * len(tools), tools, strict=True)
+    ]
     return {
         "train": cfg.to_dict(),
         "stage": stage,
         "model": model.cfg.to_dict(),
         "hand": _hand_entry(cfg.data, hand),
-        "tool": tool.name,
-        "tool_record": tool_rec if isinstance(tool_rec, dict) else tool_record(tool),
+        "tool": tools[0].name,
+        "tool_record": recs[0],
+        "tools": recs,
         "git_revision": ck.git_revision(),
         "data_manifest_sha256": ck.file_sha256(Path(cfg.data) / "manifest.json"),
         "bf16": bool(bf16),
@@ -540,7 +574,17 @@ def _run_config(
 
 
 def _loss_geometry(tool, hand, device: torch.device) -> dict:
-    """What the losses need of the tool and the hand: model points, fingertip radii, the surface SDF."""
+    """What the losses need of the tool and the hand: model points, fingertip radii, the surface SDF. `tool`:
+    one Tool, or a list of them (pairs of several tools): model points T,N,3 (each tool's first N, the
+    fewest any has) and a `ToolSDFs`, built once per run (`kinefuse.train.losses.batch_geometry`)."""
+    if isinstance(tool, list):
+        geoms = [_loss_geometry(t, hand, device) for t in tool]
+        n = min(len(g["model_pts"]) for g in geoms)
+        return {
+            **geoms[0],
+            "model_pts": torch.stack([g["model_pts"][:n] for g in geoms]),
+            "sdf": ToolSDFs([g["sdf"] for g in geoms]),
+        }
     surf_pts, surf_n = surface_samples(tool)
     geom = {
         "model_pts": torch.as_tensor(np.array(tool.model_points)),
@@ -553,10 +597,21 @@ def _loss_geometry(tool, hand, device: torch.device) -> dict:
 
 
 def _loader(
-    cfg: TrainConfig, stage: str, frames, tool, hand, model, step: int, rank: int, world: int, progress: bool
+    cfg: TrainConfig,
+    stage: str,
+    frames,
+    tool,
+    hand,
+    model,
+    step: int,
+    rank: int,
+    world: int,
+    progress: bool,
+    frame_tool: np.ndarray | None = None,
 ) -> torch.utils.data.DataLoader:
     """The training pairs in the resumable sample order from `step` on (no rendering in the haptic stage;
-    frames from the small-array cache with `cfg.cache`)."""
+    frames from the small-array cache with `cfg.cache`). Several tools: `tool` a list, `frame_tool` each
+    frame's index into it (`frame_tool_index`)."""
     pair_cfg = replace(cfg.pairs, render=stage != "haptic")
     source = frames
     if cfg.cache:  # the haptic stage needs no images, but reading them from HDF5 would cost ~20 ms a pair
@@ -565,7 +620,9 @@ def _loader(
         source = CachedFrames(
             build_cache(frames, Path(cfg.data), "train", hand, progress=progress and rank == 0)
         )
-    pairs = PairDataset(source, tool, hand, model.cfg.crop_px, model.cfg.crop_ratio, pair_cfg)
+    pairs = PairDataset(
+        source, tool, hand, model.cfg.crop_px, model.cfg.crop_ratio, pair_cfg, frame_tool=frame_tool
+    )
     sampler = ResumableBatchSampler(
         len(frames), cfg.batch_size, cfg.seed, start_step=step, rank=rank, world_size=world
     )
@@ -604,7 +661,7 @@ def _train_step(
             losses = haptic_stage_loss(
                 train_module(batch["haptics"]),
                 batch,
-                geom["model_pts"],
+                batch_geometry(geom, batch)[0],
                 module.head.t_mean,
                 cfg.loss.trans_norm_m,
             )
