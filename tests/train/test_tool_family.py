@@ -167,3 +167,18 @@ def test_a_one_tool_run_refuses_another_tool_without_any_tool(tiny_run, unseen_d
     assert main([*argv, "--any-tool"]) == 0
     cap = capsys.readouterr()
     assert json.loads(cap.out)["tool_seen"] is False and f"tool evaluated: {UNSEEN} (unseen" in cap.err
+
+
+def test_the_documented_family_commands_parse(doc_commands):
+    """docs/training.md, "Training on a family of tools": generate, train, generate, evaluate, as written."""
+    import shlex
+
+    from kinefuse.cli.main import build_parser
+
+    text = " ".join(doc_commands("training.md", "Training on a family of tools")).replace("\\ ", "")
+    commands = [c.strip() for c in text.split("kinefuse ") if c.strip()]
+    assert [shlex.split(c)[0] for c in commands] == ["generate", "train", "generate", "evaluate"]
+    for c in commands:
+        build_parser().parse_args(shlex.split(c))
+    objects = shlex.split(commands[0])[shlex.split(commands[0]).index("--objects") + 1].split(",")
+    assert any(o.startswith("variant:") for o in objects) and "marker" not in objects  # the unseen tool
