@@ -277,10 +277,11 @@ def config_tool_record(config: dict) -> dict | str:
 
 
 def config_tool_records(config: dict) -> list:
-    """Every tool a run was trained on: config.json's "tools" (records, in name order), else its one tool
-    (a record, or a bare built-in name for a config.json from before records)."""
+    """Every tool a run was trained on: config.json's "tools" (records, in name order) for a run of several,
+    else its one tool, `config_tool_record` (a record, or a bare built-in name for a config.json from before
+    records: "tool_record" stays what a run of one tool is read by, as before tool families)."""
     records = config.get("tools")
-    if isinstance(records, list) and records:
+    if isinstance(records, list) and len(records) > 1:
         return list(records)
     return [config_tool_record(config)]
 
