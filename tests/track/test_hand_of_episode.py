@@ -110,3 +110,28 @@ def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
     shutil.copytree(pretrained("kinefuse-cpu"), kinefuse)
     with pytest.raises(InputError, match="9 joints, trained on 16"):
         calibrate(kinefuse, tri_data, episodes=1, every=2, max_frames=4, log=lambda *a: None)
+
+
+def test_calibration_refuses_data_of_another_tool(tmp_path):
+    """Thresholds fitted on a tool the model was not trained on would be wrong for its own: refused."""
+    from kinefuse.data.generate import generate
+    from kinefuse.track.calibrate import calibrate
+
+    data = tmp_path / "marker"
+    generate(
+        data,
+        episodes=1,
+        frames=2,
+        val_episodes=1,
+        width=64,
+        height=48,
+        seed=4,
+        objects=("marker",),
+        progress=False,
+    )
+    run = tmp_path / "vonly"
+    shutil.copytree(pretrained("vonly-cpu"), run)
+    with pytest.raises(InputError, match="tool 'marker' is not the tool the model was trained on"):
+        calibrate(run, data, episodes=1, every=2, max_frames=2, log=lambda *a: None)
+    shipped = (pretrained("vonly-cpu") / "tracking.json").read_text()
+    assert (run / "tracking.json").read_text() == shipped  # nothing was overwritten

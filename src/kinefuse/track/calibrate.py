@@ -171,6 +171,25 @@ def thresholds(score: np.ndarray, good: np.ndarray) -> tuple[float, float, dict]
     return t_ok, t_lost, info
 
 
+def _data_tool(run: Path, data: str | Path):
+    """The tool to calibrate `run` with on `data` (its one tool): None (the run's own) when the run was
+    trained on it, the data's tool for a run trained on a family of tools; data of another tool than a
+    one-tool run's is an InputError (the thresholds would belong to a tool the model was not meant for)."""
+    from kinefuse.data.io import dataset_tool_record
+    from kinefuse.errors import InputError
+    from kinefuse.models.checkpoint import load_config
+    from kinefuse.objects import is_tool_family, tool_from_record, unseen_tool
+
+    record = dataset_tool_record(data)
+    config = load_config(run)
+    if is_tool_family(config):
+        return tool_from_record(record, f"{data}/manifest.json")
+    diff = unseen_tool(config, record)
+    if diff is not None:
+        raise InputError(f"--data {data}: {diff}; calibrate a model on data of the tool it was trained on")
+    return None
+
+
 def calibrate(
     run: str | Path, data: str | Path, episodes: int = 3, every: int = 3, max_frames=None, log=print
 ):
@@ -191,7 +210,7 @@ def calibrate(
 
     # the episodes' hand (their dataset's record); from_run refuses it for a haptic model of another hand
     hand = episodes_hand(eps)
-    trk = Tracker.from_run(run, K=K, hand=hand, calibration=DEFAULT_CALIBRATION)
+    trk = Tracker.from_run(run, K=K, tool=_data_tool(run, data), hand=hand, calibration=DEFAULT_CALIBRATION)
     t0 = time.perf_counter()
     X, good, kind = collect(trk, eps, every, max_frames)
     w, b = fit_logistic(X, good)
