@@ -103,3 +103,31 @@ def test_track_bad_recording_exits_2_with_one_line(episode_and_recording, tiny_r
         assert main([*base, *argv]) == 2
         err = capsys.readouterr().err.strip()
         assert match in err and len(err.splitlines()) == 1, err
+
+
+def test_track_tool_of_a_recording(episode_and_recording, tiny_run, tmp_path, capsys):
+    """A recording carries no tool: --tool names it; another tool than a one-tool run's needs --new-tool, a
+    run trained on several tools needs --tool, and an HDF5 episode (which records its tool) refuses it."""
+    import shutil
+
+    from kinefuse.errors import InputError
+    from kinefuse.objects import spec_record
+    from kinefuse.track.demo import recording_tool
+
+    ep, rec = episode_and_recording
+    base = ["track", "--checkpoint", str(tiny_run)]
+    assert main([*base, "--out", str(tmp_path / "a"), "--episode", str(rec), "--tool", "marker"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "tool 'marker' is not the tool the model was trained on" in err and "--new-tool" in err
+    assert main([*base, "--out", str(tmp_path / "b"), "--episode", str(ep), "--tool", "pencil"]) == 2
+    assert "records its own tool" in capsys.readouterr().err
+    assert recording_tool(tiny_run, None, False) is None  # the run's own
+    assert recording_tool(tiny_run, "marker", True).name == "marker"
+    family = tmp_path / "family"
+    shutil.copytree(tiny_run, family)
+    config = json.loads((family / "config.json").read_text())
+    config["tools"] = [spec_record("marker"), spec_record("pencil")]
+    (family / "config.json").write_text(json.dumps(config))
+    with pytest.raises(InputError, match=r"trained on several tools \(marker, pencil\)"):
+        recording_tool(family, None, False)
+    assert recording_tool(family, "screwdriver", False).name == "screwdriver"  # any tool, seen or not

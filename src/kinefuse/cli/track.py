@@ -3,7 +3,8 @@
 The episode is an HDF5 file in the documented schema (docs/dataset.md) or a ROS 2 recording (an MCAP file or
 a rosbag2 folder; topics per `--topics MAP`, see docs/ros.md). Tracking starts from the first ground-truth
 pose (or a recording's initial-pose topic). The tool is the checkpoint's (from its config.json); an episode of
-another tool is refused unless --new-tool. Writes the same outputs as `kinefuse demo`: table, video, error
+another tool is refused unless --new-tool; a recording records no tool: --tool names it (needed for a
+checkpoint trained on several tools). Writes the same outputs as `kinefuse demo`: table, video, error
 plot, Rerun recording, and summary.json with the proxy metrics (temporal jitter in mm, tracking failures).
 """
 
@@ -33,6 +34,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="track an episode of another tool than the checkpoint's, with the episode's tool "
         "(default: refused)",
     )
+    p.add_argument(
+        "--tool",
+        help="the tool of a ROS recording (it records none): a built-in name, variant:N or a mesh file; "
+        "default the checkpoint's; needed for a checkpoint trained on several tools",
+    )
     return p
 
 
@@ -49,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
         jump_mm=args.jump_mm,
         tag=args.tag,
         new_tool=args.new_tool,
+        tool_spec=args.tool,
     )
     print(s["table"])
     return 0

@@ -248,6 +248,7 @@ def run_track(
     jump_mm: float | None = None,
     tag: str | Path | None = None,
     new_tool: bool = False,
+    tool_spec: str | None = None,
 ) -> dict:
     """Track a recorded episode with one checkpoint: an HDF5 file in the documented schema, or a ROS 2
     recording (an .mcap file or a rosbag2 folder, topics per `topics`; `kinefuse.data.ros`), read as a
@@ -256,7 +257,9 @@ def run_track(
 
     The tool is the checkpoint's (its config.json). An HDF5 episode of another tool (`episode_tool_record`:
     its dataset manifest's record) is refused unless `new_tool`, which tracks it with the episode's own tool
-    (a model on a tool it was not trained on); a recording carries no tool and is tracked with the run's.
+    (a model on a tool it was not trained on); a recording carries no tool and is tracked with the run's, or
+    with `tool_spec` (a built-in name, variant:N or a mesh file; `recording_tool`), which a run trained on
+    several tools needs.
     The hand is the episode's (`kinefuse.data.io.episode_hand`: its dataset's record or its sim config),
     refused by a checkpoint that reads haptics and was trained on another; a recording's joints are read
     as the checkpoint's hand names them."""
@@ -279,7 +282,14 @@ def run_track(
         source = open_source(episode, topics)
         hand = episode_hand(episode, source.attrs)
     recording = isinstance(source, RecordingSource)
-    tool = None if recording else episode_tool_for(episode, source.attrs, checkpoint, new_tool)
+    if recording:
+        tool = recording_tool(checkpoint, tool_spec, new_tool)
+    elif tool_spec is not None:
+        from kinefuse.errors import InputError
+
+        raise InputError(f"--tool {tool_spec}: {episode} records its own tool; --tool is for ROS recordings")
+    else:
+        tool = episode_tool_for(episode, source.attrs, checkpoint, new_tool)
     if recording:
         info = source.info
         log(
@@ -303,6 +313,32 @@ def run_track(
         summary["recording"] = source.info
         atomic_write_json(Path(out) / "summary.json", summary)
     return summary
+
+
+def recording_tool(checkpoint, tool_spec: str | None, new_tool: bool):
+    """The tool to track a ROS recording with (it carries none): None (the checkpoint's own) without
+    `tool_spec`; the named tool for a checkpoint trained on several tools, or with `new_tool`; else an
+    InputError naming the difference. A family checkpoint without `tool_spec` is an InputError listing its
+    tools."""
+    from kinefuse.errors import InputError
+    from kinefuse.models.checkpoint import load_config
+    from kinefuse.objects import config_tool_names, is_tool_family, spec_record, tool_from_record, unseen_tool
+
+    config = load_config(pretrained(str(checkpoint)))
+    family = is_tool_family(config)
+    if tool_spec is None:
+        if family:
+            names = ", ".join(config_tool_names(config))
+            raise InputError(
+                f"--tool: {checkpoint} was trained on several tools ({names}); name the recording's tool "
+                "with --tool NAME|MESH"
+            )
+        return None
+    record = spec_record(tool_spec)
+    diff = None if family else unseen_tool(config, record)
+    if diff is not None and not new_tool:
+        raise InputError(f"--tool {tool_spec}: {diff}; pass --new-tool to track it with this tool")
+    return tool_from_record(record, f"--tool {tool_spec}")
 
 
 def episode_tool_for(episode, attrs: dict, checkpoint, new_tool: bool):
