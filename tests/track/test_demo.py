@@ -68,3 +68,35 @@ def test_shipped_checkpoints_load_into_trackers():
         assert trk.model.uses_haptics is haptic and trk.model.cfg.crop_px == 64
         assert trk.image_hw is None  # taken from the first frame
         assert (pretrained(name) / "config.json").is_file()
+
+
+def test_demo_tool_of_one_tool_and_family_checkpoints(tiny_run, tmp_path, capsys):
+    """The demo's tool: the one-tool checkpoints' own; --tool must match them; checkpoints trained on several
+    tools take any tool, and need --tool when no one-tool checkpoint fixes it."""
+    import shutil
+
+    import pytest
+
+    from kinefuse.errors import InputError
+    from kinefuse.objects import spec_record
+    from kinefuse.objects.record import record_signature
+    from kinefuse.track.demo import checkpoints_tool
+
+    family = tmp_path / "family"
+    shutil.copytree(tiny_run, family)
+    config = json.loads((family / "config.json").read_text())
+    config["tools"] = [spec_record("marker"), spec_record("pencil")]
+    (family / "config.json").write_text(json.dumps(config))
+    one, fam = str(tiny_run), str(family)
+    assert record_signature(checkpoints_tool({"a": one, "b": one}))["name"] == "pencil"
+    with pytest.raises(InputError, match="--tool marker: tool 'marker' is not the tool --a was trained on"):
+        checkpoints_tool({"a": one, "b": fam}, "marker")  # the one-tool checkpoint was trained on the pencil
+    assert record_signature(checkpoints_tool({"a": one, "b": fam}))["name"] == "pencil"
+    with pytest.raises(InputError, match="every checkpoint was trained on several tools"):
+        checkpoints_tool({"a": fam, "b": fam})
+    assert record_signature(checkpoints_tool({"a": fam, "b": fam}, "screwdriver"))["name"] == "screwdriver"
+    out = tmp_path / "demo"
+    argv = ["demo", "--out", str(out), "--frames", "3", "--size", "64x48", "--vonly", fam, "--kinefuse", fam]
+    assert main([*argv, "--tool", "marker"]) == 0
+    assert json.loads((out / "summary.json").read_text())["frames"] == 3
+    capsys.readouterr()

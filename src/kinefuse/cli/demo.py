@@ -2,7 +2,8 @@
 
 Simulates a new occluded in-hand reorientation episode of the checkpoints' tool (from their config.json: the
 pencil for the shipped ones, a user's mesh for runs trained on one), tracks it with the V-only and KineFuse
-checkpoints (shipped by default), prints a table (position and angular error per model, Hz) and writes a
+checkpoints (shipped by default; `--tool` names another tool, needed when both were trained on several),
+prints a table (position and angular error per model, Hz) and writes a
 side-by-side video, an error-versus-step plot and a Rerun recording (`rerun DIR/tracking.rrd`). Two
 checkpoints trained on different tools are refused.
 """
@@ -26,6 +27,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
     p.add_argument("--vonly", default="vonly-cpu", help="V-only checkpoint name or run folder")
     p.add_argument("--kinefuse", default="kinefuse-cpu", help="KineFuse checkpoint name or run folder")
+    p.add_argument(
+        "--tool",
+        help="tool to simulate: a built-in name, variant:N or a mesh file (default the checkpoints'; needed "
+        "when both were trained on several tools)",
+    )
     return p
 
 
@@ -51,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
         h,
         {"vonly": args.vonly, "kinefuse": args.kinefuse},
         log=lambda m: print(m, file=sys.stderr),
+        tool_spec=args.tool,
     )
     print(s["table"])
     print(

@@ -125,25 +125,38 @@ def track_and_report(
     return summary
 
 
-def checkpoints_tool(checkpoints: dict[str, str]):
-    """The tool record the checkpoints were trained on (a bare built-in name for older config.json files).
+def checkpoints_tool(checkpoints: dict[str, str], tool_spec: str | None = None):
+    """The tool record to simulate and track: `tool_spec`'s (a built-in name, variant:N or a mesh file) when
+    given, else the tool the checkpoints of one tool were trained on (a bare built-in name for older
+    config.json files). A checkpoint trained on several tools takes any tool.
 
     Raises:
-        InputError: two checkpoints were trained on different tools (one line naming both).
+        InputError: a one-tool checkpoint was trained on another tool than `tool_spec` or than another
+            checkpoint, or every checkpoint was trained on several tools and no `tool_spec` names one.
     """
     from kinefuse.errors import InputError
     from kinefuse.models.checkpoint import load_config
-    from kinefuse.objects import config_tool_record, tool_difference
+    from kinefuse.objects import config_tool_records, spec_record, tool_difference
 
-    first, record = None, None
+    fixed = {}  # the checkpoints of one tool: name -> its record
     for name, ckpt in checkpoints.items():
-        rec = config_tool_record(load_config(ckpt))
-        if record is None:
-            first, record = name, rec
-            continue
+        records = config_tool_records(load_config(ckpt))
+        if len(records) == 1:
+            fixed[name] = records[0]
+    if tool_spec is not None:
+        record = spec_record(tool_spec)
+        for name, rec in fixed.items():
+            diff = tool_difference(rec, record, f"--{name} was trained on")
+            if diff is not None:
+                raise InputError(f"--tool {tool_spec}: {diff}")
+        return record
+    if not fixed:
+        raise InputError("--tool: every checkpoint was trained on several tools; name the tool to simulate")
+    first, record = next(iter(fixed.items()))
+    for name, rec in fixed.items():
         diff = tool_difference(record, rec, f"--{first} was trained on")
         if diff is not None:
-            raise InputError(f"--{name} {ckpt}: {diff}; the demo simulates one tool")
+            raise InputError(f"--{name} {checkpoints[name]}: {diff}; the demo simulates one tool")
     return record
 
 
@@ -189,17 +202,21 @@ def run_demo(
     height: int = 480,
     checkpoints: dict[str, str] | None = None,
     log=print,
+    tool_spec: str | None = None,
 ) -> dict:
-    """Simulate a new occluded episode, track it with V-only and KineFuse, write the outputs into `out`."""
+    """Simulate a new occluded episode, track it with V-only and KineFuse, write the outputs into `out`.
+    The tool is the checkpoints' (`checkpoints_tool`), or `tool_spec` (needed when both checkpoints were
+    trained on several tools)."""
     from kinefuse.data.augment import occluded_frames
     from kinefuse.errors import InputError
-    from kinefuse.objects import tool_spec_of
+    from kinefuse.objects import tool_from_record, tool_spec_of
     from kinefuse.sim import EpisodeConfig, simulate_episode
 
     if not 0.0 <= occlusion < 1.0:
         raise InputError(f"--occlusion {occlusion}: must be in [0, 1)")
     checkpoints = {k: str(pretrained(v)) for k, v in (checkpoints or DEMO_CHECKPOINTS).items()}  # fail early
-    spec, scale, symmetry = tool_spec_of(checkpoints_tool(checkpoints))
+    record = checkpoints_tool(checkpoints, tool_spec)
+    spec, scale, symmetry = tool_spec_of(record)
     hand_kw = checkpoints_hand(checkpoints)
     t0 = time.perf_counter()
     arrays, attrs = simulate_episode(
@@ -222,9 +239,8 @@ def run_demo(
     )
     fr = list(occluded_frames(frames_of(arrays), occlusion, seed, 0))
     title = f"{occlusion:.0%} synthetic + physical occlusion, seed {seed}"
-    summary = track_and_report(
-        checkpoints or DEMO_CHECKPOINTS, fr, arrays["T_cam_palm"], Path(out), title, log
-    )
+    tool = tool_from_record(record, "the demo's tool")  # named: a checkpoint of several tools needs it
+    summary = track_and_report(checkpoints, fr, arrays["T_cam_palm"], Path(out), title, log, tool=tool)
     summary.update(
         simulate_wall_s=round(t_sim, 2),
         occlusion=occlusion,
