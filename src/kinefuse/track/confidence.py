@@ -119,7 +119,7 @@ class Calibration:
         evidence either way (the tool hidden, the depth missing); where the hand rule applies, the hand
         still holds the tool where it is estimated, so that is "uncertain" (module docstring)."""
         if hand_cm is not None and self.hand_max_cm is not None:
-            if hand_cm > self.hand_max_cm:
+            if self.off_hand(hand_cm):
                 return "lost"
             if score <= 0.0:
                 return "uncertain"
@@ -131,8 +131,12 @@ class Calibration:
         """Whether an update is worth re-registering (the tracker's recovery): its score is below `lost` or
         it left the hand. Includes the score-0 updates that `status` calls "uncertain": a registration is
         the only way to find a tool that the estimate no longer covers."""
-        off_hand = hand_cm is not None and self.hand_max_cm is not None and hand_cm > self.hand_max_cm
-        return off_hand or score < self.lost
+        return self.off_hand(hand_cm) or score < self.lost
+
+    def off_hand(self, hand_cm: float | None) -> bool:
+        """Whether an estimate this far (cm) from the fingertips' centroid has left the hand (False where the
+        rule does not apply: no distance, or no `hand_max_cm`)."""
+        return hand_cm is not None and self.hand_max_cm is not None and hand_cm > self.hand_max_cm
 
     def to_dict(self) -> dict:
         d = asdict(self)

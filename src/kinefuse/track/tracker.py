@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kinefuse.track.confidence import LOST_POS_CM
 from kinefuse.track.inputs import (
     HapticHistory,
     HapticRecord,
@@ -53,7 +54,7 @@ RECOVERY_EVERY = 5
 # A recovery may not move the estimate farther from the last "ok" pose than the lost tolerance plus what the
 # tool can have moved in the hand since (wrist camera: the camera frame is the palm's): the score, the best of
 # a registration's many hypotheses, is fooled by poses that cover the visible part of an occluded tool.
-RECOVERY_GATE_CM = 2.0  # (cm) = confidence.LOST_POS_CM
+RECOVERY_GATE_CM = LOST_POS_CM  # (cm)
 RECOVERY_GATE_CM_S = 7.0  # (cm/s) the fastest in-hand tool motion in the validation episodes: 6.6 cm/s
 BF16_MIN_DIM = (
     256  # bf16 autocast pays off on CPU from this token width on (bench track: paper 2.2x, cpu none)
@@ -378,7 +379,7 @@ class Tracker:
         return float(np.linalg.norm(T[:3, 3] - self._last_ok[:3, 3])) * 100.0 <= reach
 
     def _off_hand(self, hand_cm: float | None) -> bool:
-        return hand_cm is not None and hand_cm > self.calibration.hand_max_cm
+        return self.calibration.off_hand(hand_cm)
 
     def _priors(self, haptics: HapticRecord | None, seeded: bool) -> list:
         """Registration priors [(centre, axis)]: the fingertips (with T_cam_palm and a haptic record), and
