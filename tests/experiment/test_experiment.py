@@ -70,6 +70,19 @@ def test_with_manipulation_adds_table_ii(smoke_report, tmp_path_factory):
     policy = tmp_path_factory.mktemp("policy") / "p"
     cfg = PPOConfig(timesteps=64, n_envs=1, n_steps=64, batch_size=32, n_epochs=1, net_arch=[16])
     train_policy(policy, cfg, log=lambda *a: None)
+    # split as two processes would: this one runs only the ground-truth row and leaves the rest, no report
+    part = run_experiment(
+        "smoke",
+        out,
+        seeds=1,
+        encoders=("kinefuse",),
+        progress=False,
+        manipulation=True,
+        policy=str(policy),
+        stages=("manip-gt",),
+    )
+    assert "manip-vonly-s0" in part["left"] and "manip-gt" not in part["left"]
+    assert (out / "manip-gt" / "result.json").is_file() and not (out / "manip-vonly-s0").exists()
     report = run_experiment(
         "smoke", out, seeds=1, encoders=("kinefuse",), progress=False, manipulation=True, policy=str(policy)
     )

@@ -36,3 +36,22 @@ def test_stage_with_missing_output_or_broken_record_is_redone(tmp_path):
     cache.run("s", {}, work)
     assert len(calls) == 3
     assert json.loads((tmp_path / "s" / STAGE_FILE).read_text())["name"] == "s"
+
+
+def test_unselected_stage_is_left_with_its_key_and_selected_ones_run(tmp_path):
+    calls = []
+
+    def work(d):
+        calls.append(d.name)
+        (d / "out.txt").write_text("x")
+        return ["out.txt"]
+
+    StageCache(tmp_path, log=lambda m: None).run("train-a", {"lr": 1}, work)  # done before the split
+    cache = StageCache(tmp_path, log=lambda m: None, select=("eval-*",))
+    done = cache.run("train-a", {"lr": 1}, work)  # done stages are returned whatever the selection
+    left = cache.run("manip-a", {"n": 3}, work)
+    ran = cache.run("eval-a", {"up": done["key"]}, work)
+    assert calls == ["train-a", "eval-a"]
+    assert not done.get("skipped") and not ran.get("skipped")
+    assert left["skipped"] and not (tmp_path / "manip-a").exists()
+    assert left["key"] == StageCache(tmp_path, log=lambda m: None).run("manip-a", {"n": 3}, work)["key"]

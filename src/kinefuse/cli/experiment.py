@@ -31,6 +31,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--policy", default="reorient-cpu", help="manipulation policy folder or shipped name (reorient-cpu)"
     )
+    p.add_argument(
+        "--stages",
+        default=None,
+        help="comma-separated glob patterns of the stages this process runs (e.g. 'manip-*'; default all): "
+        "processes or machines sharing --out split the work; the report is written by a run that finds "
+        "every stage done",
+    )
     return p
 
 
@@ -44,9 +51,24 @@ def run(args: argparse.Namespace) -> int:
         from kinefuse.control.policy import resolve_policy
 
         resolve_policy(args.policy)  # fail before hours of work
+    stages = tuple(s for s in args.stages.split(",") if s) if args.stages is not None else None
     report = run_experiment(
-        args.preset, args.out, args.seeds, encoders, manipulation=args.with_manipulation, policy=args.policy
+        args.preset,
+        args.out,
+        args.seeds,
+        encoders,
+        manipulation=args.with_manipulation,
+        policy=args.policy,
+        stages=stages,
     )
+    if report.get("left"):
+        print(
+            f"kinefuse experiment: {len(report['left'])} stage(s) not selected by --stages and not done "
+            f"({', '.join(report['left'][:4])}{', ...' if len(report['left']) > 4 else ''}); "
+            "no report yet: run again without --stages once they are",
+            file=sys.stderr,
+        )
+        return 0
     print(
         f"kinefuse experiment: report in {args.out}/report.md ({report['wall_s_total_this_call']:.0f} s)",
         file=sys.stderr,

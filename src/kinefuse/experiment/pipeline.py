@@ -48,6 +48,7 @@ class Experiment:
     manipulation: bool = False
     policy: str = "reorient-cpu"
     records: dict = field(default_factory=dict)
+    stages: tuple[str, ...] | None = None  # glob patterns of the stages to run here (None: all)
 
     def __post_init__(self) -> None:
         known = encoder_names()
@@ -59,7 +60,7 @@ class Experiment:
         if not self.seeds:
             raise InputError("--seeds: need at least one seed")
         self.out = Path(self.out)
-        self.cache = StageCache(self.out)
+        self.cache = StageCache(self.out, select=self.stages)
 
     # ---- stages ------------------------------------------------------------------------------------------
     def data_dir(self) -> Path:
@@ -145,6 +146,9 @@ class Experiment:
         self._qualitative()
         if self.manipulation:
             self._manipulation()
+        left = [n for n, r in self.records.items() if isinstance(r, dict) and r.get("skipped")]
+        if left:  # another process (--stages) owns them: the report waits for a run that finds all done
+            return {"left": left, "wall_s_total_this_call": round(time.time() - t0, 1)}
         from kinefuse.experiment.report import write_report
 
         report = write_report(self)
@@ -370,11 +374,14 @@ def run_experiment(
     progress: bool = True,
     manipulation: bool = False,
     policy: str = "reorient-cpu",
+    stages: tuple[str, ...] | None = None,
 ) -> dict:
     """Run (or continue) an experiment; returns the report dictionary also written to report.json.
 
     `encoders`: registered encoder names (`kinefuse.models.registry`; None = all of them); V-only is always
-    included.
+    included. `stages`: glob patterns of the stage names this call may run (None: all), so several processes
+    or machines sharing DIR can split the work; stages outside them that are not done yet are left, and the
+    report is written only by a call that finds every stage done (then it returns {"left": [names], ...}).
     """
     if preset not in EXPERIMENT_PRESETS:
         raise InputError(f"--preset {preset!r}: choose from {', '.join(EXPERIMENT_PRESETS)}")
@@ -388,6 +395,7 @@ def run_experiment(
         progress,
         manipulation,
         policy,
+        stages=stages,
     )
     exp.records["machine"] = machine_info()
     return exp.run()

@@ -9,6 +9,7 @@ at most the work since the last checkpoint.
 
 from __future__ import annotations
 
+import fnmatch
 import hashlib
 import json
 import os
@@ -53,10 +54,15 @@ def machine_info() -> dict:
 class StageCache:
     """Runs named stages under one root folder, skipping those already done with the same inputs."""
 
-    def __init__(self, root: Path, log: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self, root: Path, log: Callable[[str], None] | None = None, select: tuple[str, ...] | None = None
+    ) -> None:
+        """`select`: glob patterns of the stages this process may run (None: all); a stage that matches none
+        and is not done is left for another process sharing the folder (its record says "skipped")."""
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
+        self.select = select
 
     def record(self, name: str) -> dict | None:
         path = self.root / name / STAGE_FILE
@@ -78,6 +84,9 @@ class StageCache:
         if self.is_done(name, inputs):
             self.log(f"[stage] {name}: done, skipped")
             return self.record(name)
+        if self.select is not None and not any(fnmatch.fnmatchcase(name, pat) for pat in self.select):
+            self.log(f"[stage] {name}: not selected (--stages), left to another run")
+            return {"name": name, "key": stage_key(inputs), "skipped": True}
         stage_dir = self.root / name
         stage_dir.mkdir(parents=True, exist_ok=True)
         (stage_dir / STAGE_FILE).unlink(missing_ok=True)  # inputs changed or incomplete: redo
