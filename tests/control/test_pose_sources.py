@@ -73,6 +73,14 @@ def test_tracker_source_starts_at_the_true_pose_and_tracks(tiny_run):
         obs, *_, info = env.step(np.zeros(16))
         assert np.all(np.isfinite(obs)) and np.all(np.isfinite(env._T_est))
     assert env.pose_source._t == 4  # one tracker update per control step after the first frame
+    assert env.pose_source._tracker.recovery  # "tracker:" re-registers when lost, the Tracker's default
+    env.close()
+    opened = make_pose_source(f"tracker-open:{tiny_run}", 0.3)  # the paper's open-loop protocol (Table II)
+    env = ToolTipReorientEnv(opened, max_steps=1, image_size=(96, 72))
+    env.reset(seed=1)
+    assert (
+        opened.spec.startswith("tracker-open:") and not opened._tracker.recovery and opened.occlusion == 0.3
+    )
     env.close()
 
 

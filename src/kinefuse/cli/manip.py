@@ -2,7 +2,7 @@
 
 kinefuse manip train --out DIR [--timesteps N] [--envs 4] [--seed 0] [--resume]
                      [--pose-source noise-range:CM,DEG --asymmetric --init POLICY]   (pose-robust)
-kinefuse manip evaluate [--policy reorient-cpu] --pose-source gt|noise:CM,DEG|tracker:CHECKPOINT
+kinefuse manip evaluate [--policy reorient-cpu] --pose-source gt|noise:CM,DEG|tracker[-open]:CHECKPOINT
                         [--tool NAME|MESH] [--occlusion R] [--episodes 5] [--seeds 3] [--json]
     The environment's tool and hand are a tracker checkpoint's (its config.json), else the pencil and our
     hand; --tool sets the tool (a tracker of another tool is refused). A policy trained for another hand is
@@ -47,7 +47,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     e.add_argument(
         "--policy", default=DEFAULT_POLICY, help=f"policy folder or shipped name ({DEFAULT_POLICY})"
     )
-    e.add_argument("--pose-source", required=True, help="gt | noise:CM,DEG | tracker:CHECKPOINT")
+    e.add_argument(
+        "--pose-source",
+        required=True,
+        help="gt | noise:CM,DEG | tracker:CHECKPOINT (re-registers when lost) | tracker-open:CHECKPOINT "
+        "(open loop)",
+    )
     e.add_argument(
         "--tool",
         default=None,

@@ -9,8 +9,10 @@
 - "tracker:CHECKPOINT": a `kinefuse.Tracker` (a run folder or a shipped name such as "kinefuse-cpu") fed the
   rendered wrist-camera RGB-D (the data simulator's depth sensor model) with `occlusion` of the tool's image
   region covered by the evaluation's seeded rectangle, and the hand's haptic stream (F/T with the data
-  simulator's noise). It starts from the true pose at reset and then runs open loop, as in the sequential
-  benchmark.
+  simulator's noise). It starts from the true pose at reset and then tracks on its own, re-registering when
+  its status is "lost" (the Tracker's default).
+- "tracker-open:CHECKPOINT": the same tracker open loop (no recovery), as in the sequential benchmark and the
+  paper's Table II protocol (`kinefuse experiment --with-manipulation` uses it).
 
 Every source returns a 4x4 tool pose in the palm frame.
 """
@@ -24,6 +26,7 @@ import numpy as np
 from kinefuse.errors import InputError
 from kinefuse.geometry.rot3 import rotvec_to_matrix
 
+TRACKER_KINDS = ("tracker:", "tracker-open:")  # spec prefixes of a TrackerSource
 NOISE_HOLD_STEPS = 30  # (control steps, 1 s) how long one drawn noise offset lasts
 
 
@@ -104,12 +107,13 @@ class NoisyRange(Noisy):
 class TrackerSource(PoseSource):
     """A tracker on the rendered RGB-D and the haptic stream (module docstring)."""
 
-    def __init__(self, checkpoint: str, occlusion: float = 0.0):
+    def __init__(self, checkpoint: str, occlusion: float = 0.0, recovery: bool = True):
         from kinefuse.track.pretrained import pretrained
 
         self.checkpoint = str(pretrained(checkpoint))  # fails early, naming the checkpoint
         self.occlusion = float(occlusion)
-        self.spec = f"tracker:{checkpoint}"
+        self.recovery = bool(recovery)
+        self.spec = f"{'tracker' if recovery else 'tracker-open'}:{checkpoint}"
         self._tracker = None
         self._K = None
 
@@ -148,7 +152,7 @@ class TrackerSource(PoseSource):
                 raise InputError(f"pose source {self.spec}: {diff}")
         if self._tracker is None or not np.allclose(K, self._K):
             self._tracker = Tracker.from_run(
-                self.checkpoint, K=K, tool=env.tool, hand=env.hand, image_hw=(h, w)
+                self.checkpoint, K=K, tool=env.tool, hand=env.hand, image_hw=(h, w), recovery=self.recovery
             )
             self._K = K
         self._seed = int(seed)
@@ -198,11 +202,11 @@ def tracker_tool_difference(checkpoint, env) -> str | None:
 
 
 def tracker_records(spec) -> tuple[dict | str, dict | str | None] | None:
-    """(tool record, hand record) of the checkpoint of a "tracker:CHECKPOINT" spec (its config.json; a bare
-    name for older ones), or None for any other spec."""
+    """(tool record, hand record) of the checkpoint of a "tracker:CHECKPOINT" or "tracker-open:CHECKPOINT"
+    spec (its config.json; a bare name for older ones), or None for any other spec."""
     if isinstance(spec, TrackerSource):
         checkpoint = spec.checkpoint
-    elif isinstance(spec, str) and spec.startswith("tracker:") and spec.partition(":")[2]:
+    elif isinstance(spec, str) and spec.startswith(TRACKER_KINDS) and spec.partition(":")[2]:
         from kinefuse.track.pretrained import pretrained
 
         checkpoint = pretrained(spec.partition(":")[2])
@@ -233,8 +237,9 @@ def make_pose_source(spec, occlusion: float = 0.0) -> PoseSource:
         except ValueError:
             raise InputError(f"pose source {spec!r}: expected {kind}:CM,DEG, e.g. {kind}:1,10") from None
         return Noisy(cm, deg) if kind == "noise" else NoisyRange(cm, deg)
-    if kind == "tracker" and arg:
-        return TrackerSource(arg, occlusion)
+    if kind in ("tracker", "tracker-open") and arg:
+        return TrackerSource(arg, occlusion, recovery=kind == "tracker")
     raise InputError(
-        f"pose source {spec!r}: expected gt, noise:CM,DEG, noise-range:CM,DEG or tracker:CHECKPOINT"
+        f"pose source {spec!r}: expected gt, noise:CM,DEG, noise-range:CM,DEG, tracker:CHECKPOINT or "
+        "tracker-open:CHECKPOINT"
     )

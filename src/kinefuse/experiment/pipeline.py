@@ -306,7 +306,7 @@ class Experiment:
                     lambda run=run, seed=seed: {
                         str(r): evaluate_source(
                             policy,
-                            f"tracker:{run}",
+                            f"tracker-open:{run}",  # open loop, as Table I and the paper's protocol
                             r,
                             p.manip_episodes,
                             [seed],
