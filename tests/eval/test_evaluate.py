@@ -186,3 +186,27 @@ def test_components_separate_the_rotation_and_translation_of_one_refinement(tiny
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert out["mode"] == "components" and "translation_only" in out["results"]
+
+
+def test_sequential_tracking_with_one_iteration_per_update(tiny_data, tiny_run, capsys):
+    """`--iterations 1` (camera rate): each update refines once, from the previous estimate; a per-frame
+    mode refuses the flag."""
+    from kinefuse.cli.main import main
+    from kinefuse.track.confidence import DEFAULT_CALIBRATION
+
+    model, config = load_run(tiny_run)
+    tool = get_tool(config["tool"])
+    ep = FrameDataset(tiny_data, split="test").episodes[0]
+    frames = list(ev.episode_frames(ep["path"]))
+    one, r1 = ev.track_episode(
+        model, frames, tool, calibration=DEFAULT_CALIBRATION, hand=load_hand(), iterations=1
+    )
+    two, r2 = ev.track_episode(model, frames, tool, calibration=DEFAULT_CALIBRATION, hand=load_hand())
+    assert {len(r.iterations) for r in r1} == {1} and {len(r.iterations) for r in r2} == {2}
+    assert np.array_equal(r1[0].iterations[0], r2[0].iterations[0])  # the same first pass
+    assert not np.array_equal(one.T_est, two.T_est)
+    args = ["evaluate", "--run", str(tiny_run), "--data", str(tiny_data), "--occlusion", "0"]
+    assert main([*args, "--mode", "perframe", "--iterations", "1"]) == 2
+    assert "--iterations: only with --mode sequential" in capsys.readouterr().err
+    assert main([*args, "--mode", "sequential", "--iterations", "0"]) == 2
+    assert "--iterations 0: expected an integer >= 1" in capsys.readouterr().err

@@ -2,6 +2,8 @@
 
 from argparse import Namespace
 
+import pytest
+
 from kinefuse.cli.bench import BENCHES
 from kinefuse.models.bench import bench_model
 
@@ -22,3 +24,13 @@ def test_bench_model_reports_figures():
     ):
         assert out[f"kinefuse/{key}"] > 0
     assert out["peak_rss_mb"] > 0
+
+
+def test_bench_track_times_the_requested_iterations():
+    from kinefuse.errors import InputError
+    from kinefuse.track.bench import bench_track
+
+    out = bench_track("smoke", Namespace(quick=True, iterations=1))
+    assert out["iterations"] == 1 and out["kinefuse/fp32/hz"] > 0 and out["vonly/bf16/median_ms"] > 0
+    with pytest.raises(InputError, match="--iterations 0"):
+        bench_track("smoke", Namespace(quick=True, iterations=0))

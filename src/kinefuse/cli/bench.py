@@ -27,6 +27,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--preset", default="cpu", help="model preset (smoke, cpu, paper); default cpu")
     p.add_argument("--json", action="store_true", help="machine-readable figures on stdout")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")
+    p.add_argument(
+        "--iterations",
+        type=int,
+        default=2,
+        help="track: refinement passes per update (default 2, the paper's)",
+    )
     return p
 
 

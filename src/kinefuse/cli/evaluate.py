@@ -73,6 +73,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="sequential mode: re-register after a 'lost' update (default off: open loop, as the paper)",
     )
     p.add_argument(
+        "--iterations",
+        type=int,
+        default=2,
+        help="sequential mode: refinement passes per tracker update (default 2, the paper's; 1 doubles the "
+        "update rate)",
+    )
+    p.add_argument(
         "--any-tool",
         "--new-tool",
         dest="new_tool",
@@ -118,6 +125,10 @@ def run(args: argparse.Namespace) -> int:
     if args.mode != "sequential" and (args.init != "truth" or args.recovery):
         flag = "--recovery" if args.recovery else "--init"
         raise InputError(f"{flag}: only with --mode sequential")
+    if args.iterations < 1:
+        raise InputError(f"--iterations {args.iterations}: expected an integer >= 1")
+    if args.mode != "sequential" and args.iterations != 2:
+        raise InputError("--iterations: only with --mode sequential (the per-frame modes use the paper's 2)")
     zero = tuple(m for m in args.zero_haptics.split(",") if m)
     from kinefuse.track.pretrained import pretrained
 
@@ -142,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
             recovery=args.recovery,
             calibration=run_dir,
             hand=hand,
+            iterations=args.iterations,
         )
     out = {
         "run": args.run,

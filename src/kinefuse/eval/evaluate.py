@@ -224,6 +224,7 @@ def track_episode(
     zero_modalities=(),
     bf16: bool = False,
     hand=None,
+    iterations: int = 2,
 ) -> tuple[SequenceResult, list]:
     """Track one episode's frames with a `kinefuse.Tracker` (the exact, unfolded network): (errors, the
     TrackResult of every frame).
@@ -235,6 +236,7 @@ def track_episode(
         calibration: the `Calibration` (or run folder) of the score and status.
         hand: the HandSpec of the episode (its fingertips give the registration's priors and the status's
             hand bound); the caller takes it from where it is recorded (`sequential`: the dataset's).
+        iterations: refinement passes per update (the paper's 2; 1 reaches camera rate, docs/tracking.md).
     """
     from kinefuse.track.tracker import Tracker
 
@@ -258,6 +260,7 @@ def track_episode(
         calibration=calibration,
         zero_modalities=zero_modalities,
         fold_batchnorm=False,
+        iterations=iterations,
     )
     step, results = _tracker_step(tracker, init)
     seq = track_sequence(step, frames, tool.model_points, tool.symmetry, tool.axis)
@@ -310,6 +313,7 @@ def sequential(
     recovery: bool = False,
     calibration=None,
     hand=None,
+    iterations: int = 2,
 ) -> dict:
     """Tracking of every episode per occlusion ratio with `kinefuse.Tracker` (`track_episode`); errors
     averaged over frames and episodes. The defaults are the paper's protocol: open loop from the true first
@@ -325,6 +329,7 @@ def sequential(
             do not depend on it).
         hand: the HandSpec of the episodes (e.g. `run_hand`'s); None = the one their dataset records
             (`kinefuse.data.io.episodes_hand`).
+        iterations: refinement passes per tracker update (default 2, the paper's).
 
     Returns:
         {ratio: {pos_cm, ang_deg, axis_deg, roll_deg, add_cm, adds_cm, adds_auc, n, diverged_share (episodes
@@ -372,6 +377,7 @@ def sequential(
                     calibration,
                     zero_modalities,
                     bf16,
+                    iterations,
                     hand,
                 )
             )
@@ -398,10 +404,12 @@ def sequential(
     return out
 
 
-def _track(model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16, hand):
-    """`track_episode` (a seam for tests)."""
+def _track(
+    model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16, iterations, hand
+):
+    """`track_episode` (a seam for tests; the hand is the last argument)."""
     return track_episode(
-        model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16, hand
+        model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16, hand, iterations
     )
 
 

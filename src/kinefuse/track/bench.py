@@ -20,6 +20,7 @@ def bench_track(preset: str, args) -> dict:
     import torch
 
     from kinefuse.config import get_preset
+    from kinefuse.errors import InputError
     from kinefuse.hand import load_hand
     from kinefuse.models import make_model
     from kinefuse.objects import get_tool
@@ -29,6 +30,9 @@ def bench_track(preset: str, args) -> dict:
     from kinefuse.track.tracker import Tracker
 
     get_preset(preset)
+    iterations = int(getattr(args, "iterations", 2))
+    if iterations < 1:
+        raise InputError(f"--iterations {iterations}: expected an integer >= 1")
     quick = bool(getattr(args, "quick", False))
     n = 10 if quick else 60
     w, h = (160, 120) if quick else (640, 480)
@@ -42,13 +46,23 @@ def bench_track(preset: str, args) -> dict:
         "updates_timed": n,
         "device": device,
         "threads": torch.get_num_threads(),
+        "iterations": iterations,
     }
     for enc in ("vonly", "kinefuse"):
         model = make_model(enc, preset, hand).to(device)
         for bf16 in (False, True):
             # recovery off: this times the update itself (fresh weights score "lost", and a registration
             # is timed on its own in docs/tracking.md)
-            trk = Tracker(model, tool, hand, frames[0]["K"], image_hw=(h, w), bf16=bf16, recovery=False)
+            trk = Tracker(
+                model,
+                tool,
+                hand,
+                frames[0]["K"],
+                image_hw=(h, w),
+                bf16=bf16,
+                recovery=False,
+                iterations=iterations,
+            )
             trk.reset(frames[0]["T_cam_obj"])
             lat, parts = [], {}
             for k in range(WARMUP + n):
