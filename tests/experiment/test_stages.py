@@ -3,13 +3,20 @@ import json
 from kinefuse.experiment.stages import STAGE_FILE, StageCache
 
 
-def test_stage_runs_once_and_reruns_when_inputs_change(tmp_path):
+def _recording_work():
+    """(calls, work): a stage function that writes out.txt and records each stage it ran in."""
     calls = []
 
     def work(d):
         calls.append(d.name)
         (d / "out.txt").write_text("x")
         return ["out.txt"]
+
+    return calls, work
+
+
+def test_stage_runs_once_and_reruns_when_inputs_change(tmp_path):
+    calls, work = _recording_work()
 
     cache = StageCache(tmp_path, log=lambda m: None)
     rec = cache.run("train", {"lr": 1e-3}, work)
@@ -21,12 +28,7 @@ def test_stage_runs_once_and_reruns_when_inputs_change(tmp_path):
 
 
 def test_stage_with_missing_output_or_broken_record_is_redone(tmp_path):
-    calls = []
-
-    def work(d):
-        calls.append(1)
-        (d / "out.txt").write_text("x")
-        return ["out.txt"]
+    calls, work = _recording_work()
 
     cache = StageCache(tmp_path, log=lambda m: None)
     cache.run("s", {}, work)
@@ -39,12 +41,7 @@ def test_stage_with_missing_output_or_broken_record_is_redone(tmp_path):
 
 
 def test_unselected_stage_is_left_with_its_key_and_selected_ones_run(tmp_path):
-    calls = []
-
-    def work(d):
-        calls.append(d.name)
-        (d / "out.txt").write_text("x")
-        return ["out.txt"]
+    calls, work = _recording_work()
 
     StageCache(tmp_path, log=lambda m: None).run("train-a", {"lr": 1}, work)  # done before the split
     cache = StageCache(tmp_path, log=lambda m: None, select=("eval-*",))
