@@ -26,7 +26,7 @@ import numpy as np
 from kinefuse.errors import InputError
 from kinefuse.geometry.rot3 import rotvec_to_matrix
 
-TRACKER_KINDS = ("tracker:", "tracker-open:")  # spec prefixes of a TrackerSource
+TRACKER_KINDS = ("tracker", "tracker-open")  # spec kinds (before the ":") of a TrackerSource
 NOISE_HOLD_STEPS = 30  # (control steps, 1 s) how long one drawn noise offset lasts
 
 
@@ -206,7 +206,7 @@ def tracker_records(spec) -> tuple[dict | str, dict | str | None] | None:
     spec (its config.json; a bare name for older ones), or None for any other spec."""
     if isinstance(spec, TrackerSource):
         checkpoint = spec.checkpoint
-    elif isinstance(spec, str) and spec.startswith(TRACKER_KINDS) and spec.partition(":")[2]:
+    elif isinstance(spec, str) and spec.partition(":")[0] in TRACKER_KINDS and spec.partition(":")[2]:
         from kinefuse.track.pretrained import pretrained
 
         checkpoint = pretrained(spec.partition(":")[2])
@@ -237,7 +237,7 @@ def make_pose_source(spec, occlusion: float = 0.0) -> PoseSource:
         except ValueError:
             raise InputError(f"pose source {spec!r}: expected {kind}:CM,DEG, e.g. {kind}:1,10") from None
         return Noisy(cm, deg) if kind == "noise" else NoisyRange(cm, deg)
-    if kind in ("tracker", "tracker-open") and arg:
+    if kind in TRACKER_KINDS and arg:
         return TrackerSource(arg, occlusion, recovery=kind == "tracker")
     raise InputError(
         f"pose source {spec!r}: expected gt, noise:CM,DEG, noise-range:CM,DEG, tracker:CHECKPOINT or "

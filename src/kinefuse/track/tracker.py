@@ -315,8 +315,8 @@ class Tracker:
                 t_register += time.perf_counter() - t_r
                 h_r = self._hand_cm(T_r, tips_centre)
                 # better: a higher score, or back in the hand when the hand rule said the estimate left it
-                better = s_r > score or self._off_hand(hand_cm)
-                if not self._off_hand(h_r) and better and self._near_last_ok(T_r, t):
+                better = s_r > score or self.calibration.off_hand(hand_cm)
+                if not self.calibration.off_hand(h_r) and better and self._near_last_ok(T_r, t):
                     self.T, score, note, hand_cm = T_r, s_r, "recovered", h_r
                     status = self.calibration.status(score, hand_cm)
                 else:
@@ -326,7 +326,7 @@ class Tracker:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok, self._last_ok_t = self.T.copy(), t
-        if self._off_hand(hand_cm):
+        if self.calibration.off_hand(hand_cm):
             note = (note + "; " if note else "") + f"{hand_cm:.1f} cm from the fingertips"
         attention = None
         if return_attention:
@@ -377,9 +377,6 @@ class Tracker:
             self._last_ok_t = t
         reach = RECOVERY_GATE_CM + RECOVERY_GATE_CM_S * max(t - self._last_ok_t, 0.0)
         return float(np.linalg.norm(T[:3, 3] - self._last_ok[:3, 3])) * 100.0 <= reach
-
-    def _off_hand(self, hand_cm: float | None) -> bool:
-        return self.calibration.off_hand(hand_cm)
 
     def _priors(self, haptics: HapticRecord | None, seeded: bool) -> list:
         """Registration priors [(centre, axis)]: the fingertips (with T_cam_palm and a haptic record), and
