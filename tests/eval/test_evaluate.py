@@ -192,7 +192,9 @@ def test_sequential_tracking_with_one_iteration_per_update(tiny_data, tiny_run, 
     """`--iterations 1` (camera rate): each update refines once, from the previous estimate; a per-frame
     mode refuses the flag."""
     from kinefuse.cli.main import main
-    from kinefuse.track.confidence import DEFAULT_CALIBRATION
+    from dataclasses import asdict
+
+    from kinefuse.track.confidence import DEFAULT_CALIBRATION, Calibration
 
     model, config = load_run(tiny_run)
     tool = get_tool(config["tool"])
@@ -205,6 +207,11 @@ def test_sequential_tracking_with_one_iteration_per_update(tiny_data, tiny_run, 
     assert {len(r.iterations) for r in r1} == {1} and {len(r.iterations) for r in r2} == {2}
     assert np.array_equal(r1[0].iterations[0], r2[0].iterations[0])  # the same first pass
     assert not np.array_equal(one.T_est, two.T_est)
+    fitted = Calibration(**{**asdict(DEFAULT_CALIBRATION), "iterations": 1})
+    res = ev.sequential(model, [ep], tool, (0.0,), calibration=fitted, hand=load_hand(), max_frames=2)
+    assert res["0.0"]["iterations"] == 1  # None: the passes the calibration was fitted for
+    res = ev.sequential(model, [ep], tool, (0.0,), calibration=DEFAULT_CALIBRATION, max_frames=2)
+    assert res["0.0"]["iterations"] == 2  # uncalibrated: the paper's
     args = ["evaluate", "--run", str(tiny_run), "--data", str(tiny_data), "--occlusion", "0"]
     assert main([*args, "--mode", "perframe", "--iterations", "1"]) == 2
     assert "--iterations: only with --mode sequential" in capsys.readouterr().err

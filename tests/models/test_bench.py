@@ -34,3 +34,14 @@ def test_bench_track_times_the_requested_iterations():
     assert out["iterations"] == 1 and out["kinefuse/fp32/hz"] > 0 and out["vonly/bf16/median_ms"] > 0
     with pytest.raises(InputError, match="--iterations 0"):
         bench_track("smoke", Namespace(quick=True, iterations=0))
+
+
+def test_bench_track_defaults_to_the_shipped_trackers_iterations():
+    """Without --iterations the bench times what `Tracker.from_run("kinefuse-cpu")` runs: the passes its
+    calibration was fitted for."""
+    from kinefuse.track.bench import bench_track, shipped_iterations
+    from kinefuse.track.confidence import load_calibration
+    from kinefuse.track.pretrained import pretrained
+
+    assert shipped_iterations() == load_calibration(pretrained("kinefuse-cpu")).iterations
+    assert bench_track("smoke", Namespace(quick=True, iterations=None))["iterations"] == shipped_iterations()

@@ -78,6 +78,32 @@ def test_calibration_file_round_trip(tmp_path):
     assert np.allclose(back.score(f), cal.score(f))
 
 
+def test_tracker_refines_as_many_passes_as_its_calibration_was_fitted_for(tiny, tmp_path):
+    """A calibration knows the refinement passes of the tracks it was fitted on; the tracker defaults to
+    them (the paper's 2 without), and another count is allowed with a CalibrationWarning."""
+    run, frames = tiny
+    K = frames[0]["K"]
+    one = Calibration(weights=[0.5] * len(FEATURES), bias=-1.0, iterations=1)
+    save_calibration(tmp_path, one)
+    assert load_calibration(tmp_path).iterations == 1
+    legacy = json.loads((tmp_path / CALIBRATION_FILE).read_text())
+    legacy.pop("iterations")
+    legacy["info"] = {"iterations": 3}  # written before the field: info kept the count
+    (tmp_path / CALIBRATION_FILE).write_text(json.dumps(legacy))
+    assert load_calibration(tmp_path).iterations == 3
+    with pytest.raises(InputError, match="calibration iterations"):
+        Calibration(weights=[0.5] * len(FEATURES), bias=-1.0, iterations=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CalibrationWarning)
+        assert Tracker.from_run(run, K=K, calibration=one).iterations == 1
+        assert Tracker.from_run(run, K=K, calibration=DEFAULT_CALIBRATION).iterations == 2
+        assert Tracker.from_run(run, K=K, calibration=DEFAULT_CALIBRATION, iterations=1).iterations == 1
+    with pytest.warns(CalibrationWarning, match="calibrated for 1 refinement pass"):
+        trk = Tracker.from_run(run, K=K, calibration=one, iterations=2)
+    trk.reset(frames[0]["T_cam_obj"])
+    assert len(trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0).iterations) == 2
+
+
 def test_missing_calibration_warns_and_falls_back_to_the_defaults(tmp_path):
     with pytest.warns(CalibrationWarning, match="default"):
         cal = load_calibration(tmp_path)

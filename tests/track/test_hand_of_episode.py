@@ -18,6 +18,7 @@ from kinefuse.hand import load_hand
 from kinefuse.hand.constants import TRI_HAND_URDF
 from kinefuse.track import demo
 from kinefuse.track.calibrate import hand_bound
+from kinefuse.track.confidence import load_calibration
 from kinefuse.track.pretrained import pretrained
 
 
@@ -103,8 +104,9 @@ def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
 
     vonly = tmp_path / "vonly"
     shutil.copytree(pretrained("vonly-cpu"), vonly)  # calibrate writes tracking.json into the run
-    cal = calibrate(vonly, tri_data, episodes=1, every=2, max_frames=4, log=lambda *a: None)
+    cal = calibrate(vonly, tri_data, episodes=1, every=2, max_frames=4, log=lambda *a: None, iterations=1)
     eps = FrameDataset(tri_data, split="val").episodes
+    assert cal.iterations == 1 and load_calibration(vonly).iterations == 1  # the tracker's default now
     assert cal.hand_max_cm == pytest.approx(hand_bound(eps, load_hand(TRI_HAND_URDF))[0])
     kinefuse = tmp_path / "kinefuse"
     shutil.copytree(pretrained("kinefuse-cpu"), kinefuse)

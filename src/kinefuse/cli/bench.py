@@ -30,8 +30,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--iterations",
         type=int,
-        default=2,
-        help="track: refinement passes per update (default 2, the paper's)",
+        default=None,
+        help="track: refinement passes per update (default: the shipped checkpoints' calibration's, 1; the "
+        "paper's is 2)",
     )
     return p
 

@@ -75,9 +75,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--iterations",
         type=int,
-        default=2,
-        help="sequential mode: refinement passes per tracker update (default 2, the paper's; 1 doubles the "
-        "update rate)",
+        default=None,
+        help="sequential mode: refinement passes per tracker update (default: the checkpoint's calibration's, "
+        "1 for the shipped checkpoints, camera rate; else 2, the paper's)",
     )
     p.add_argument(
         "--any-tool",
@@ -125,9 +125,9 @@ def run(args: argparse.Namespace) -> int:
     if args.mode != "sequential" and (args.init != "truth" or args.recovery):
         flag = "--recovery" if args.recovery else "--init"
         raise InputError(f"{flag}: only with --mode sequential")
-    if args.iterations < 1:
+    if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations {args.iterations}: expected an integer >= 1")
-    if args.mode != "sequential" and args.iterations != 2:
+    if args.mode != "sequential" and args.iterations is not None:
         raise InputError("--iterations: only with --mode sequential (the per-frame modes use the paper's 2)")
     zero = tuple(m for m in args.zero_haptics.split(",") if m)
     from kinefuse.track.pretrained import pretrained
@@ -176,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
     how = ""
     if seq:
         how = f", init {args.init}, recovery {'on' if args.recovery else 'off'}"
+        how += f", {next(iter(res.values()))['iterations']} iteration(s) per update"
         how += f", calibration {next(iter(res.values()))['calibration']}"
     print(
         f"{args.mode} evaluation of {args.run} ({out['encoder']}) on {args.data} [{args.split}]{how}",

@@ -7,7 +7,8 @@
   included), warm-started from the shipped policy so that it succeeds and draws new targets as in late
   training; measured between the first and the last of the rollouts, so the subprocesses' start is excluded;
 - tracker: ms per control step with the shipped KineFuse tracker in the loop (640x480 render, depth model,
-  two refinement iterations), i.e. the cost of one closed-loop evaluation step.
+  the tracker's default refinement passes: its calibration's, 1), i.e. the cost of one closed-loop
+  evaluation step.
 """
 
 from __future__ import annotations

@@ -224,7 +224,7 @@ def track_episode(
     zero_modalities=(),
     bf16: bool = False,
     hand=None,
-    iterations: int = 2,
+    iterations: int | None = None,
 ) -> tuple[SequenceResult, list]:
     """Track one episode's frames with a `kinefuse.Tracker` (the exact, unfolded network): (errors, the
     TrackResult of every frame).
@@ -236,7 +236,8 @@ def track_episode(
         calibration: the `Calibration` (or run folder) of the score and status.
         hand: the HandSpec of the episode (its fingertips give the registration's priors and the status's
             hand bound); the caller takes it from where it is recorded (`sequential`: the dataset's).
-        iterations: refinement passes per update (the paper's 2; 1 reaches camera rate, docs/tracking.md).
+        iterations: refinement passes per update; None = the Tracker's default (the calibration's, else the
+            paper's 2; 1 reaches camera rate, docs/tracking.md).
     """
     from kinefuse.track.tracker import Tracker
 
@@ -313,7 +314,7 @@ def sequential(
     recovery: bool = False,
     calibration=None,
     hand=None,
-    iterations: int = 2,
+    iterations: int | None = None,
 ) -> dict:
     """Tracking of every episode per occlusion ratio with `kinefuse.Tracker` (`track_episode`); errors
     averaged over frames and episodes. The defaults are the paper's protocol: open loop from the true first
@@ -329,10 +330,11 @@ def sequential(
             do not depend on it).
         hand: the HandSpec of the episodes (e.g. `run_hand`'s); None = the one their dataset records
             (`kinefuse.data.io.episodes_hand`).
-        iterations: refinement passes per tracker update (default 2, the paper's).
+        iterations: refinement passes per tracker update; None = the calibration's (the passes its thresholds
+            were fitted for: 1 for the shipped checkpoints), else the paper's 2.
 
     Returns:
-        {ratio: {pos_cm, ang_deg, axis_deg, roll_deg, add_cm, adds_cm, adds_auc, n, diverged_share (episodes
+        {ratio: {iterations, pos_cm, ang_deg, axis_deg, roll_deg, add_cm, adds_cm, adds_auc, n, diverged_share (episodes
         whose position passed 5 cm or geodesic angle 45 deg), diverged_at (list, None = never),
         diverged_share_axis (the same with the long-axis angle), diverged_frames_share (frames with position
         > 5 cm or long-axis angle > 45 deg), lost_precision, lost_recall (status "lost" against those
@@ -359,6 +361,10 @@ def sequential(
         with warnings.catch_warnings():  # the source is reported in the results' "calibration"
             warnings.simplefilter("ignore", CalibrationWarning)
             calibration = load_calibration(calibration)
+    if iterations is None:
+        from kinefuse.track.tracker import PAPER_ITERATIONS
+
+        iterations = calibration.iterations or PAPER_ITERATIONS
     per_ratio: dict[float, list] = {r: [] for r in ratios}
     for k, ep in enumerate(tqdm(episodes, desc="sequential", disable=not progress, leave=False)):
         frames = list(islice(episode_frames(Path(ep["path"])), max_frames))  # decoded once for every ratio
@@ -389,7 +395,7 @@ def sequential(
             np.concatenate([getattr(r, a) for r in results])
             for a in ("pos_cm", "ang_deg", "add_cm", "adds_cm", "axis_deg", "roll_deg")
         )
-        summary = _summary(*errors)
+        summary = {"iterations": iterations, **_summary(*errors)}
         diverged = [r.diverged_at for r in results]
         summary.update(
             diverged_share=float(np.mean([d is not None for d in diverged])),

@@ -1,10 +1,11 @@
-"""`kinefuse bench track [--preset cpu|paper] [--json]`: Tracker.update() latency at 640x480.
+"""`kinefuse bench track [--preset cpu|paper] [--iterations N] [--json]`: Tracker.update() latency at 640x480.
 
 A short episode is simulated once; V-only and KineFuse trackers of the preset (fresh weights: the cost does
 not depend on them) are updated frame after frame, each from the true pose so that every update renders a
 real view of the tool. Reports the median and 95th percentile latency, Hz, the per-iteration breakdown
 (render, warp and XYZ maps, network), in fp32 and bf16 autocast, and the peak memory. CUDA is used when
-present.
+present. The refinement passes per update default to the shipped checkpoints' (their calibration's, what
+`Tracker.from_run` uses: 1).
 """
 
 from __future__ import annotations
@@ -14,6 +15,19 @@ import resource
 import numpy as np
 
 WARMUP = 5
+
+
+def shipped_iterations() -> int:
+    """The refinement passes per update of the shipped kinefuse-cpu checkpoint's tracker (its calibration's)."""
+    import warnings
+
+    from kinefuse.track.confidence import CalibrationWarning, load_calibration
+    from kinefuse.track.pretrained import CHECKPOINTS
+    from kinefuse.track.tracker import PAPER_ITERATIONS
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CalibrationWarning)  # a clone without it: the paper's
+        return load_calibration(CHECKPOINTS / "kinefuse-cpu").iterations or PAPER_ITERATIONS
 
 
 def bench_track(preset: str, args) -> dict:
@@ -30,7 +44,9 @@ def bench_track(preset: str, args) -> dict:
     from kinefuse.track.tracker import Tracker
 
     get_preset(preset)
-    iterations = int(getattr(args, "iterations", 2))
+    iterations = getattr(args, "iterations", None)
+    if iterations is None:
+        iterations = shipped_iterations()
     if iterations < 1:
         raise InputError(f"--iterations {iterations}: expected an integer >= 1")
     quick = bool(getattr(args, "quick", False))

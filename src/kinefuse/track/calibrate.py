@@ -1,10 +1,12 @@
 """Calibrate a checkpoint's tracking confidence on validation episodes and store it as RUN/tracking.json.
 
-    python -m kinefuse.track.calibrate RUN --data DATASET [--episodes 3] [--every 3]
+    python -m kinefuse.track.calibrate RUN --data DATASET [--episodes 3] [--every 3] [--iterations 1]
 
 For every `--every`-th frame of the first `--episodes` validation episodes, at a seeded synthetic occlusion of
 0, 0.3 or 0.5 of the tool, hypotheses around the true pose (small, medium, large and very large
-perturbations) are refined as the tracker refines one update (its `iterations` passes). The
+perturbations) are refined as the tracker refines one update (`--iterations` passes, default 1: camera rate
+on a laptop CPU; the paper's protocol is 2). The count is stored: it becomes the tracker's default for the
+checkpoint, since the features of the last pass differ with it. The
 features of the last pass (`kinefuse.track.confidence.crop_signals`) and the final pose's error give the
 samples: "good" = position error <= 2 cm and long-axis angle <= 20 deg. A logistic model of the features is
 fitted (the score) and the thresholds chosen: `lost` maximises the F1 of "lost" against "not good", `ok` is
@@ -191,9 +193,16 @@ def _data_tool(run: Path, data: str | Path):
 
 
 def calibrate(
-    run: str | Path, data: str | Path, episodes: int = 3, every: int = 3, max_frames=None, log=print
+    run: str | Path,
+    data: str | Path,
+    episodes: int = 3,
+    every: int = 3,
+    max_frames=None,
+    log=print,
+    iterations: int = 1,
 ):
-    """Fit and save the calibration of `run` on the first `episodes` validation episodes of `data`."""
+    """Fit and save the calibration of `run` on the first `episodes` validation episodes of `data`, for a
+    tracker of `iterations` refinement passes per update."""
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.track.confidence import DEFAULT_CALIBRATION
     from kinefuse.track.pretrained import pretrained
@@ -210,11 +219,13 @@ def calibrate(
 
     # the episodes' hand (their dataset's record); from_run refuses it for a haptic model of another hand
     hand = episodes_hand(eps)
-    trk = Tracker.from_run(run, K=K, tool=_data_tool(run, data), hand=hand, calibration=DEFAULT_CALIBRATION)
+    trk = Tracker.from_run(
+        run, K=K, tool=_data_tool(run, data), hand=hand, calibration=DEFAULT_CALIBRATION, iterations=iterations
+    )
     t0 = time.perf_counter()
     X, good, kind = collect(trk, eps, every, max_frames)
     w, b = fit_logistic(X, good)
-    cal = Calibration(weights=w.tolist(), bias=b)
+    cal = Calibration(weights=w.tolist(), bias=b, iterations=trk.iterations)
     s = cal.score(X)
     t_ok, t_lost, info = thresholds(s, good)
     cal.ok, cal.lost = t_ok, t_lost
@@ -250,8 +261,14 @@ def main(argv=None) -> None:
     ap.add_argument("--episodes", type=int, default=3)
     ap.add_argument("--every", type=int, default=3, help="use every N-th frame")
     ap.add_argument("--max-frames", type=int, default=None)
+    ap.add_argument(
+        "--iterations",
+        type=int,
+        default=1,
+        help="refinement passes per update the thresholds are fitted for, the tracker's default after (1)",
+    )
     a = ap.parse_args(argv)
-    calibrate(a.run, a.data, a.episodes, a.every, a.max_frames)
+    calibrate(a.run, a.data, a.episodes, a.every, a.max_frames, iterations=a.iterations)
 
 
 if __name__ == "__main__":

@@ -71,6 +71,9 @@ class Calibration:
             axis sign of a first registration; None = no prior (registration compares colours instead).
         hand_max_cm: an estimate whose centre is farther than this (cm) from the fingertips' centroid is
             "lost" whatever its score (see the module docstring); None = off.
+        iterations: the refinement passes per update of the tracks it was fitted on (the features of a
+            one-pass update are not those of a two-pass one); the Tracker's default; None = not fitted
+            (the default calibration: the Tracker then uses the paper's 2).
         source: where it was read from ("default" for DEFAULT_CALIBRATION); not saved.
     """
 
@@ -82,6 +85,7 @@ class Calibration:
     info: dict = field(default_factory=dict)
     palm_axis: list[float] | None = None
     hand_max_cm: float | None = None
+    iterations: int | None = None
     source: str = "default"
 
     def __post_init__(self) -> None:
@@ -102,6 +106,10 @@ class Calibration:
             raise InputError(
                 f"calibration hand_max_cm: expected a positive number or null, got {self.hand_max_cm}"
             )
+        if self.iterations is not None and (
+            isinstance(self.iterations, bool) or not isinstance(self.iterations, int) or self.iterations < 1
+        ):
+            raise InputError(f"calibration iterations: expected an integer >= 1 or null, got {self.iterations}")
 
     def score(self, feats: np.ndarray) -> np.ndarray:
         """Scores in [0, 1] of N,len(FEATURES) features (or one vector). No depth agreement anywhere on the
@@ -179,8 +187,10 @@ def load_calibration(run_dir: str | Path | None) -> Calibration:
         d = json.loads(path.read_text())
         if d.get("format") != "kinefuse-tracking-calibration":
             raise ValueError("not a kinefuse tracking calibration")
-        keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis", "hand_max_cm")
-        return Calibration(**{k: d[k] for k in keys if k in d}, source=str(path))
+        keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis", "hand_max_cm", "iterations")
+        kw = {k: d[k] for k in keys if k in d}
+        kw.setdefault("iterations", kw.get("info", {}).get("iterations"))  # files written before the field
+        return Calibration(**kw, source=str(path))
     except (OSError, ValueError, TypeError, KeyError) as e:
         raise InputError(f"{path}: unreadable tracking calibration ({e})") from e
 

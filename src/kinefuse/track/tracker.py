@@ -25,6 +25,7 @@ and says why in `TrackResult.note`.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,6 +49,7 @@ from kinefuse.track.inputs import (
 )
 from kinefuse.track.step import refine_step
 
+PAPER_ITERATIONS = 2  # refinement passes per update of the paper's protocol (an uncalibrated tracker's)
 # After a recovery that did not find the tool, re-register only every this many lost frames (a registration
 # costs ~25-70 updates' time; a tool out of view would otherwise make every frame a registration).
 RECOVERY_EVERY = 5
@@ -67,7 +69,7 @@ class TrackResult:
 
     Attributes:
         T_cam_obj: 4x4 float64 estimate after the last iteration.
-        iterations: the pose after each refinement iteration (2 by default).
+        iterations: the pose after each refinement iteration (`Tracker.iterations` of them).
         timings_ms: wall time of the update and its parts (ms; "register" when this update registered).
         status: "ok", "uncertain" or "lost" (`kinefuse.track.confidence`).
         attention: per-head [visual, haptic] shares of the translation and rotation heads (when requested).
@@ -96,7 +98,10 @@ class Tracker:
         K: 3x3 camera intrinsics (px) of the colour image (depth aligned to it); the principal point must lie
             inside the image.
         image_hw: (H, W) of the images; None = taken from the first frame (every later frame must match).
-        iterations: refinement passes per frame, an integer >= 1 (the paper: 2).
+        iterations: refinement passes per frame, an integer >= 1; None = the calibration's (the passes its
+            thresholds were fitted for: 1 for the shipped checkpoints, camera rate on a laptop CPU), or the
+            paper's 2 for an uncalibrated checkpoint. Another count than the calibration's gets a
+            CalibrationWarning: its score and status then use thresholds fitted for other features.
         bf16: bfloat16 autocast of the network; None = where it measurably helps: on CUDA, and on CPUs with
             AMX/AVX512-BF16 for models of width >= 256 (paper preset: 2.2x; cpu preset: no gain, see
             docs/benchmarks.md).
@@ -121,7 +126,7 @@ class Tracker:
         hand=None,
         K=None,
         image_hw=None,
-        iterations: int = 2,
+        iterations: int | None = None,
         bf16: bool = False,
         T_cam_palm: np.ndarray | None = None,
         recovery: bool = True,
@@ -145,7 +150,6 @@ class Tracker:
         self.hand = hand if hand is not None else load_hand()
         self.image_hw = None if image_hw is None else check_image_hw(image_hw)
         self.K = check_K(K, self.image_hw)
-        self.iterations = check_iterations(iterations)
         if bf16 is None:
             from kinefuse.models.precision import cpu_has_bf16
 
@@ -165,6 +169,7 @@ class Tracker:
         if not isinstance(calibration, Calibration):
             calibration = load_calibration(calibration)
         self.calibration = calibration
+        self.iterations = self._iterations(iterations)
         self.tap = SignalTap(self.model)
         self.T_cam_palm = None if T_cam_palm is None else check_pose("T_cam_palm", T_cam_palm).copy()
         self.recovery = bool(recovery)
@@ -172,6 +177,24 @@ class Tracker:
         self._last_ok: np.ndarray | None = None
         self._last_ok_t: float | None = None
         self._lost_since_try = 0
+
+    def _iterations(self, iterations) -> int:
+        """The refinement passes per update: `iterations`, else the calibration's, else the paper's."""
+        from kinefuse.track.confidence import CalibrationWarning
+
+        fitted = self.calibration.iterations
+        if iterations is None:
+            return fitted if fitted is not None else PAPER_ITERATIONS
+        iterations = check_iterations(iterations)
+        if fitted is not None and iterations != fitted:
+            warnings.warn(
+                f"iterations {iterations}: the tracking confidence ({self.calibration.source}) was calibrated "
+                f"for {fitted} refinement passes per update; its score and status may be off "
+                f"(calibrate with python -m kinefuse.track.calibrate --iterations {iterations})",
+                CalibrationWarning,
+                stacklevel=3,
+            )
+        return iterations
 
     @classmethod
     def from_run(cls, run: str | Path, K, tool=None, hand=None, **kw) -> Tracker:
