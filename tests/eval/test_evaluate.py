@@ -191,9 +191,9 @@ def test_components_separate_the_rotation_and_translation_of_one_refinement(tiny
 def test_sequential_tracking_with_one_iteration_per_update(tiny_data, tiny_run, capsys):
     """`--iterations 1` (camera rate): each update refines once, from the previous estimate; a per-frame
     mode refuses the flag."""
-    from kinefuse.cli.main import main
     from dataclasses import asdict
 
+    from kinefuse.cli.main import main
     from kinefuse.track.confidence import DEFAULT_CALIBRATION, Calibration
 
     model, config = load_run(tiny_run)

@@ -76,8 +76,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--iterations",
         type=int,
         default=None,
-        help="sequential mode: refinement passes per tracker update (default: the checkpoint's calibration's, "
-        "1 for the shipped checkpoints, camera rate; else 2, the paper's)",
+        help="sequential mode: refinement passes per tracker update (default: the checkpoint's "
+        "calibration's, 1 for the shipped checkpoints, camera rate; else 2, the paper's)",
     )
     p.add_argument(
         "--any-tool",

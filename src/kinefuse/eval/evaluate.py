@@ -334,8 +334,8 @@ def sequential(
             were fitted for: 1 for the shipped checkpoints), else the paper's 2.
 
     Returns:
-        {ratio: {iterations, pos_cm, ang_deg, axis_deg, roll_deg, add_cm, adds_cm, adds_auc, n, diverged_share (episodes
-        whose position passed 5 cm or geodesic angle 45 deg), diverged_at (list, None = never),
+        {ratio: {iterations, pos_cm, ang_deg, axis_deg, roll_deg, add_cm, adds_cm, adds_auc, n, diverged_share
+        (episodes whose position passed 5 cm or geodesic angle 45 deg), diverged_at (list, None = never),
         diverged_share_axis (the same with the long-axis angle), diverged_frames_share (frames with position
         > 5 cm or long-axis angle > 45 deg), lost_precision, lost_recall (status "lost" against those
         frames; None without any), status_share, score_mean, recovered, recovery_failed, kept_previous

@@ -18,7 +18,7 @@ WARMUP = 5
 
 
 def shipped_iterations() -> int:
-    """The refinement passes per update of the shipped kinefuse-cpu checkpoint's tracker (its calibration's)."""
+    """The refinement passes per update of the shipped kinefuse-cpu tracker (its calibration's)."""
     import warnings
 
     from kinefuse.track.confidence import CalibrationWarning, load_calibration

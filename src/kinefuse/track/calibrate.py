@@ -219,8 +219,9 @@ def calibrate(
 
     # the episodes' hand (their dataset's record); from_run refuses it for a haptic model of another hand
     hand = episodes_hand(eps)
+    tool = _data_tool(run, data)
     trk = Tracker.from_run(
-        run, K=K, tool=_data_tool(run, data), hand=hand, calibration=DEFAULT_CALIBRATION, iterations=iterations
+        run, K=K, tool=tool, hand=hand, calibration=DEFAULT_CALIBRATION, iterations=iterations
     )
     t0 = time.perf_counter()
     X, good, kind = collect(trk, eps, every, max_frames)

@@ -109,7 +109,9 @@ class Calibration:
         if self.iterations is not None and (
             isinstance(self.iterations, bool) or not isinstance(self.iterations, int) or self.iterations < 1
         ):
-            raise InputError(f"calibration iterations: expected an integer >= 1 or null, got {self.iterations}")
+            raise InputError(
+                f"calibration iterations: expected an integer >= 1 or null, not {self.iterations}"
+            )
 
     def score(self, feats: np.ndarray) -> np.ndarray:
         """Scores in [0, 1] of N,len(FEATURES) features (or one vector). No depth agreement anywhere on the

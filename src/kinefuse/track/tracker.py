@@ -188,8 +188,8 @@ class Tracker:
         iterations = check_iterations(iterations)
         if fitted is not None and iterations != fitted:
             warnings.warn(
-                f"iterations {iterations}: the tracking confidence ({self.calibration.source}) was calibrated "
-                f"for {fitted} refinement passes per update; its score and status may be off "
+                f"iterations {iterations}: the tracking confidence ({self.calibration.source}) was "
+                f"calibrated for {fitted} refinement passes per update; its score and status may be off "
                 f"(calibrate with python -m kinefuse.track.calibrate --iterations {iterations})",
                 CalibrationWarning,
                 stacklevel=3,
