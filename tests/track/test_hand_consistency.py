@@ -104,3 +104,93 @@ def test_a_recovery_may_not_jump_farther_than_the_tool_can_move(sim, monkeypatch
     assert reach < 4.0 < tracker_module.RECOVERY_GATE_CM + tracker_module.RECOVERY_GATE_CM_S * 1.0
     assert "recovery failed" in got[1 / 30].note  # 4 cm in one frame: refused
     assert got[1.0].note == "recovered"  # 4 cm in a second: within reach
+
+
+def test_status_with_the_contact_bound():
+    """A fingertip that reports contact off the estimate's surface contradicts it: "lost" whatever the
+    score, and worth re-registering; within the bound, or without one, the other rules decide."""
+    cal = dataclasses.replace(DEFAULT_CALIBRATION, contact_max_cm=2.0)
+    assert cal.status(0.95, None, 3.0) == "lost" and cal.suspect(0.95, None, 3.0)
+    assert cal.contradicted(None, 3.0) and not cal.contradicted(None, 1.0) and not cal.contradicted(None)
+    assert cal.status(0.95, None, 1.0) == "ok" and not cal.suspect(0.95, None, 1.0)
+    assert cal.status(0.0, 2.0, 3.0) == "lost"  # no visual evidence, but the touch contradicts it
+    assert DEFAULT_CALIBRATION.status(0.95, None, 9.0) == "ok"  # no bound calibrated: contacts not consulted
+
+
+def test_contact_bound_round_trip_and_validation(tmp_path):
+    save_calibration(tmp_path, dataclasses.replace(DEFAULT_CALIBRATION, contact_max_cm=2.0))
+    assert load_calibration(tmp_path).contact_max_cm == 2.0
+    for bad in (0.0, -1.0, float("inf")):
+        with pytest.raises(InputError, match="contact_max_cm"):
+            Calibration(weights=[0.0] * 6, bias=0.0, contact_max_cm=bad)
+
+
+def test_contact_gap_of_a_fingertip_on_and_off_the_pencil():
+    from scipy.spatial import cKDTree
+
+    from kinefuse.objects import get_tool
+    from kinefuse.track.register import contact_gap_cm
+
+    tool = get_tool("pencil")
+    surface = cKDTree(tool.model_points)
+    T = np.eye(4)
+    T[:3, 3] = (0.0, 0.0, 0.4)  # the pencil 40 cm in front of the camera, along the optical axis
+    half = tool.model_points[:, 0].max()  # the pencil's half width along x
+    touching = np.array([[half + 0.012, 0.0, 0.4]]), np.array([0.012])  # a 12 mm fingertip sphere on it
+    assert abs(contact_gap_cm(surface, touching, T)) < 0.3
+    away = touching[0] + np.array([0.03, 0.0, 0.0]), touching[1]
+    assert contact_gap_cm(surface, away, T) == pytest.approx(3.0, abs=0.3)
+
+
+def test_an_estimate_off_the_touching_fingertips_is_lost_and_recovered(sim):
+    """The pose 8 cm off along the palm normal with the centroid rule off: the touching fingertips flag it
+    (the note names them), and recovery brings it back."""
+    from kinefuse.track.register import contact_gap_cm, contact_tips
+
+    frames, T_cam_palm, run, cal = sim
+    fr = frames[1]
+    cal = dataclasses.replace(cal, hand_max_cm=None, contact_max_cm=2.0)
+    rec = record_of(fr)
+    trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, calibration=cal)
+    hand = trk.hand
+    # touch where the fingertips really are on the tool: the contact joints of fingers within 1 cm of it
+    from scipy.spatial import cKDTree
+
+    surface = cKDTree(trk.tool.model_points)
+    contact = np.zeros(hand.n_joints)
+    for f in hand.fingers:
+        j = [hand.joint_names.index(n) for n in f.joints if hand.contact_mask[hand.joint_names.index(n)]][-1]
+        one = np.zeros(hand.n_joints)
+        one[j] = 1.0
+        tips = contact_tips(hand, rec.joint_pos, one, T_cam_palm)
+        if contact_gap_cm(surface, tips, fr["T_cam_obj"]) < 1.0:
+            contact[j] = 1.0
+    assert contact.any(), "no fingertip near the tool in this frame"
+    rec = dataclasses.replace(rec, contact=contact)
+    out = {}
+    for recovery in (False, True):
+        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, recovery=recovery, calibration=cal)
+        trk.reset(frames[0]["T_cam_obj"])
+        trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
+        T = fr["T_cam_obj"].copy()
+        T[:3, 3] += trk.T_cam_palm[:3, :3] @ np.array([0.0, 0.0, 0.08])  # 8 cm along the palm normal
+        trk.T = T
+        out[recovery] = trk.update(fr["rgb"], fr["depth"], rec, 1 / 30)
+    assert out[False].status == "lost" and "touching fingertip" in out[False].note, out[False].note
+    assert out[True].note == "recovered" and out[True].status != "lost"
+    assert np.linalg.norm(out[True].T_cam_obj[:3, 3] - fr["T_cam_obj"][:3, 3]) < 0.02
+
+
+def test_calibration_turns_the_contact_rule_on_only_where_true_poses_pass_it(tiny_data):
+    from kinefuse.data.dataset import FrameDataset
+    from kinefuse.hand import load_hand
+    from kinefuse.objects import get_tool
+    from kinefuse.track.calibrate import contact_bound
+
+    eps = FrameDataset(tiny_data, split="val").episodes
+    tool = get_tool("pencil")
+    bound, info = contact_bound(eps, load_hand(), tool)
+    assert info["contact_frames"] > 0 and info["contact_true_within_share"] >= 0.99 and bound == 2.0
+    moved = dataclasses.replace(tool, model_points=tool.model_points + np.array([0.06, 0.0, 0.0]))
+    bound, info = contact_bound(eps, load_hand(), moved)  # a mesh that is not where the fingers touch
+    assert bound is None and info["contact_true_within_share"] < 0.99

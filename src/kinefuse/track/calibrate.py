@@ -14,7 +14,9 @@ the lowest score at or above it whose "ok" updates are >= 98 % good. tracking.js
 precision and recall at the thresholds (`info`). It also keeps the grasp prior (`palm_axis_prior`): the
 tool's long axis in the palm frame, where the episodes agree on its sign; and the hand bound
 (`hand_bound`): an estimate farther from the fingertips' centroid than the true centre ever was, plus the
-lost tolerance, is "lost" (`kinefuse.track.confidence`).
+lost tolerance, is "lost" (`kinefuse.track.confidence`); and the contact bound (`contact_max_cm`): the lost
+tolerance, where the true poses' surfaces are within it of a contacting fingertip on >= 99 % of the
+episodes' contact frames.
 
 A pose flipped end for end is not among the samples: its silhouette and depth are those of the right pose,
 so no per-update score separates the two (measured: AUROC 0.75 with flips, 0.95 without); registration
@@ -48,6 +50,7 @@ PERTURBATIONS = (
 )
 OCCLUSIONS = (0.0, 0.3, 0.5)
 OK_PRECISION = 0.98
+CONTACT_AGREE = 0.99  # share of true contact frames that must pass the contact rule for it to be on
 
 
 def is_good(E: np.ndarray, G: np.ndarray, tool) -> np.ndarray:
@@ -137,6 +140,34 @@ def hand_bound(episodes: list[dict], hand=None) -> tuple[float, float]:
         for t, G in enumerate(low[S.T_CAM_OBJ]):
             worst = max(worst, hand_distance_cm(hand, q[t], T_cam_palm, G))
     return worst + LOST_POS_CM, worst
+
+
+def contact_bound(episodes: list[dict], hand, tool, agree=CONTACT_AGREE) -> tuple[float | None, dict]:
+    """(contact_max_cm, info): the lost tolerance `LOST_POS_CM` where the true pose's surface is within it
+    of a contacting fingertip on >= `agree` of the episodes' frames with contact, else None (the hand's
+    contact sensors do not reliably mean the tool); info: that share, the frames, the largest true gap."""
+    from scipy.spatial import cKDTree
+
+    from kinefuse import schema as S
+    from kinefuse.data.haptics import haptic_tensors
+    from kinefuse.data.io import EpisodeReader
+    from kinefuse.track.register import contact_gap_cm, contact_tips
+
+    surface = cKDTree(np.asarray(tool.model_points, np.float64))
+    gaps = []
+    for ep in episodes:
+        with EpisodeReader(ep["path"]) as r:
+            low, T_cam_palm = r.lowdim(), r.T_cam_palm
+        h = haptic_tensors(low, tau=1)[:, :, -1]  # T,J,7: joint position, velocity, contact, ...
+        for t, G in enumerate(low[S.T_CAM_OBJ]):
+            tips = contact_tips(hand, h[t, :, 0], h[t, :, 2], T_cam_palm)
+            if tips is not None:
+                gaps.append(contact_gap_cm(surface, tips, G))
+    g = np.asarray(gaps)
+    share = float(np.mean(g <= LOST_POS_CM)) if len(g) else float("nan")
+    info = {"contact_frames": len(g), "contact_true_within_share": share}
+    info["contact_true_max_gap_cm"] = float(g.max()) if len(g) else None
+    return (LOST_POS_CM if len(g) and share >= agree else None), info
 
 
 def thresholds(score: np.ndarray, good: np.ndarray) -> tuple[float, float, dict]:
@@ -247,6 +278,8 @@ def calibrate(
     )
     cal.palm_axis, info["palm_axis_agreement"] = palm_axis_prior(eps)
     cal.hand_max_cm, info["hand_true_max_cm"] = hand_bound(eps, trk.hand)
+    cal.contact_max_cm, contact_info = contact_bound(eps, trk.hand, trk.tool)
+    info.update(contact_info)
     cal.info = info
     path = save_calibration(run, cal)
     log(f"{path}: ok >= {t_ok:.3f}, lost < {t_lost:.3f}; " + ", ".join(f"{k} {v}" for k, v in info.items()))

@@ -29,6 +29,13 @@ checks it where it knows the hand: T_cam_palm and a haptic record). Where it kno
 (no depth agreement anywhere on the silhouette: no visual evidence for or against the estimate) is
 "uncertain", not "lost": the hand is then the only witness, and it says the tool is still held there (the
 tracker still re-registers such updates, `Calibration.suspect`). Otherwise the score's thresholds decide.
+
+Contact consistency (`contact_max_cm`): a fingertip whose binary contact sensor fires touches the tool, so an
+estimate whose surface lies farther than this from every contacting fingertip's sphere is contradicted by
+the hand: "lost" as well (`Calibration.contradicted`). The tracker measures the gap to the tool's model points
+(`contact_gap_cm`); `kinefuse.track.calibrate` sets the bound to the lost tolerance where the true poses of
+the calibration episodes pass it on >= 99 % of their contact frames (a hand whose contact sensors also fire
+on other things leaves it off: None).
 """
 
 from __future__ import annotations
@@ -71,6 +78,8 @@ class Calibration:
             axis sign of a first registration; None = no prior (registration compares colours instead).
         hand_max_cm: an estimate whose centre is farther than this (cm) from the fingertips' centroid is
             "lost" whatever its score (see the module docstring); None = off.
+        contact_max_cm: an estimate whose surface is farther than this (cm) from every fingertip that
+            reports contact is "lost" whatever its score (module docstring); None = off.
         iterations: the refinement passes per update of the tracks it was fitted on (the features of a
             one-pass update are not those of a two-pass one); the Tracker's default; None = not fitted
             (the default calibration: the Tracker then uses the paper's 2).
@@ -85,6 +94,7 @@ class Calibration:
     info: dict = field(default_factory=dict)
     palm_axis: list[float] | None = None
     hand_max_cm: float | None = None
+    contact_max_cm: float | None = None
     iterations: int | None = None
     source: str = "default"
 
@@ -106,6 +116,12 @@ class Calibration:
             raise InputError(
                 f"calibration hand_max_cm: expected a positive number or null, got {self.hand_max_cm}"
             )
+        if self.contact_max_cm is not None and not (
+            np.isfinite(self.contact_max_cm) and self.contact_max_cm > 0
+        ):
+            raise InputError(
+                f"calibration contact_max_cm: expected a positive number or null, got {self.contact_max_cm}"
+            )
         if self.iterations is not None and (
             isinstance(self.iterations, bool) or not isinstance(self.iterations, int) or self.iterations < 1
         ):
@@ -122,12 +138,16 @@ class Calibration:
         s = 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
         return np.where(f[..., FEATURES.index("sil_fit")] > 0, s, 0.0)
 
-    def status(self, score: float, hand_cm: float | None = None) -> str:
-        """ "ok", "uncertain" or "lost" for a score, and the estimate's distance from the fingertips' centroid
-        (cm; None = unknown: the score alone decides). "Lost" needs evidence against the estimate: it left
-        the hand, or the image partly disagrees with it (0 < score < lost). A score of 0 is no visual
-        evidence either way (the tool hidden, the depth missing); where the hand rule applies, the hand
-        still holds the tool where it is estimated, so that is "uncertain" (module docstring)."""
+    def status(self, score: float, hand_cm: float | None = None, contact_cm: float | None = None) -> str:
+        """ "ok", "uncertain" or "lost" for a score, the estimate's distance from the fingertips' centroid
+        and its surface's gap to the contacting fingertips (cm; None = unknown: the score alone decides).
+        "Lost" needs evidence against the estimate: the hand contradicts it (it left the hand, or a
+        contacting fingertip is off its surface), or the image partly disagrees with it (0 < score < lost).
+        A score of 0 is no visual evidence either way (the tool hidden, the depth missing); where the hand
+        rule applies, the hand still holds the tool where it is estimated, so that is "uncertain" (module
+        docstring)."""
+        if self.contact_off(contact_cm):
+            return "lost"
         if hand_cm is not None and self.hand_max_cm is not None:
             if self.off_hand(hand_cm):
                 return "lost"
@@ -137,11 +157,21 @@ class Calibration:
             return "ok"
         return "lost" if score < self.lost else "uncertain"
 
-    def suspect(self, score: float, hand_cm: float | None = None) -> bool:
+    def suspect(self, score: float, hand_cm: float | None = None, contact_cm: float | None = None) -> bool:
         """Whether an update is worth re-registering (the tracker's recovery): its score is below `lost` or
-        it left the hand. Includes the score-0 updates that `status` calls "uncertain": a registration is
-        the only way to find a tool that the estimate no longer covers."""
-        return self.off_hand(hand_cm) or score < self.lost
+        the hand contradicts it. Includes the score-0 updates that `status` calls "uncertain": a
+        registration is the only way to find a tool that the estimate no longer covers."""
+        return self.contradicted(hand_cm, contact_cm) or score < self.lost
+
+    def contradicted(self, hand_cm: float | None, contact_cm: float | None = None) -> bool:
+        """Whether the hand contradicts an estimate: it left the hand (`off_hand`) or a contacting fingertip
+        is off its surface (`contact_off`)."""
+        return self.off_hand(hand_cm) or self.contact_off(contact_cm)
+
+    def contact_off(self, contact_cm: float | None) -> bool:
+        """Whether an estimate whose surface is this far (cm) from the nearest contacting fingertip's sphere
+        is contradicted by the contact sensors (False where the rule does not apply)."""
+        return contact_cm is not None and self.contact_max_cm is not None and contact_cm > self.contact_max_cm
 
     def off_hand(self, hand_cm: float | None) -> bool:
         """Whether an estimate this far (cm) from the fingertips' centroid has left the hand (False where the
@@ -189,7 +219,8 @@ def load_calibration(run_dir: str | Path | None) -> Calibration:
         d = json.loads(path.read_text())
         if d.get("format") != "kinefuse-tracking-calibration":
             raise ValueError("not a kinefuse tracking calibration")
-        keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis", "hand_max_cm", "iterations")
+        keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis", "hand_max_cm")
+        keys += ("contact_max_cm", "iterations")
         kw = {k: d[k] for k in keys if k in d}
         kw.setdefault("iterations", kw.get("info", {}).get("iterations"))  # files written before the field
         return Calibration(**kw, source=str(path))

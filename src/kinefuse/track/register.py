@@ -172,3 +172,33 @@ def hand_distance_cm(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray, T_cam_
 def centre_distance_cm(centre: np.ndarray, T_cam_obj: np.ndarray) -> float:
     """Distance (cm) of an estimate's centre from a fingertip centroid (both in the camera frame)."""
     return float(np.linalg.norm(np.asarray(T_cam_obj)[:3, 3] - centre) * 100.0)
+
+
+def contact_tips(hand, joint_pos: np.ndarray, contact: np.ndarray, T_cam_palm: np.ndarray):
+    """(centres (K,3) in the camera frame, sphere radii (K,) m) of the fingertips whose contact sensor fires
+    (`contact`: the record's (J,) flags on `hand.contact_mask`'s joints); None when none does."""
+    flags = np.asarray(contact, np.float64) > 0.5
+    on = [
+        i
+        for i, f in enumerate(hand.fingers)
+        if f.contact
+        and any(
+            flags[hand.joint_names.index(j)] and hand.contact_mask[hand.joint_names.index(j)]
+            for j in f.joints
+        )
+    ]
+    if not on:
+        return None
+    tips = np.asarray(hand.tip_positions(np.asarray(joint_pos, np.float64)), np.float64)[on]
+    radii = np.array([hand.fingers[i].tip_radius for i in on], np.float64)
+    return tips @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3], radii
+
+
+def contact_gap_cm(surface, tips, T_cam_obj: np.ndarray) -> float:
+    """Smallest gap (cm) between an estimate's surface and the contacting fingertips' spheres (`tips`:
+    `contact_tips`' pair); `surface`: a scipy cKDTree of the tool's model points in the object frame (1000
+    surface samples: ~2 mm apart on the pencil, finer than the centimetre bounds this is compared with)."""
+    centres, radii = tips
+    T = np.asarray(T_cam_obj, np.float64)
+    d, _ = surface.query((centres - T[:3, 3]) @ T[:3, :3])  # object frame: R^T (x - t)
+    return float(np.min(d - radii) * 100.0)

@@ -177,6 +177,7 @@ class Tracker:
         self._last_ok: np.ndarray | None = None
         self._last_ok_t: float | None = None
         self._lost_since_try = 0
+        self._surface = None  # KD-tree of the tool's model points, built at the first contact check
 
     def _iterations(self, iterations) -> int:
         """The refinement passes per update: `iterations`, else the calibration's, else the paper's."""
@@ -326,31 +327,36 @@ class Tracker:
             t_score = time.perf_counter() - t_s
             self.T = step.T
         t_h = time.perf_counter()
-        tips_centre = self._tips_centre(haptics)  # once per update: it depends on the joints, not the pose
-        hand_cm = self._hand_cm(self.T, tips_centre)
+        # once per update: the fingertips depend on the joints, not on the pose
+        tips_centre, touching = self._tips_centre(haptics), self._touching(haptics)
+        hand = (self._hand_cm(self.T, tips_centre), self._contact_cm(self.T, touching))  # hand_cm, contact_cm
         t_score += time.perf_counter() - t_h
         t2 = time.perf_counter()
-        status = self.calibration.status(score, hand_cm)
-        if self.calibration.suspect(score, hand_cm) and self.recovery and note != "registered":
+        cal = self.calibration
+        status = cal.status(score, *hand)
+        if cal.suspect(score, *hand) and self.recovery and note != "registered":
             if self._lost_since_try % RECOVERY_EVERY == 0:
                 t_r = time.perf_counter()
                 T_r, s_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
                 t_register += time.perf_counter() - t_r
-                h_r = self._hand_cm(T_r, tips_centre)
-                # better: a higher score, or back in the hand when the hand rule said the estimate left it
-                better = s_r > score or self.calibration.off_hand(hand_cm)
-                if not self.calibration.off_hand(h_r) and better and self._near_last_ok(T_r, t):
-                    self.T, score, note, hand_cm = T_r, s_r, "recovered", h_r
-                    status = self.calibration.status(score, hand_cm)
+                hand_r = (self._hand_cm(T_r, tips_centre), self._contact_cm(T_r, touching))
+                # better: a higher score, or one the hand accepts where it contradicted the estimate
+                better = s_r > score or cal.contradicted(*hand)
+                if not cal.contradicted(*hand_r) and better and self._near_last_ok(T_r, t):
+                    self.T, score, note, hand = T_r, s_r, "recovered", hand_r
+                    status = cal.status(score, *hand)
                 else:
                     note = (note + "; " if note else "") + "recovery failed"
-            self._lost_since_try = self._lost_since_try + 1 if self.calibration.suspect(score, hand_cm) else 0
+            self._lost_since_try = self._lost_since_try + 1 if cal.suspect(score, *hand) else 0
         else:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok, self._last_ok_t = self.T.copy(), t
-        if self.calibration.off_hand(hand_cm):
+        hand_cm, contact_cm = hand
+        if cal.off_hand(hand_cm):
             note = (note + "; " if note else "") + f"{hand_cm:.1f} cm from the fingertips"
+        if cal.contact_off(contact_cm):
+            note = (note + "; " if note else "") + f"a touching fingertip {contact_cm:.1f} cm off the surface"
         attention = None
         if return_attention:
             attention = self._attention(rgb, depth_m, window)
@@ -381,6 +387,27 @@ class Tracker:
         from kinefuse.track.register import fingertip_prior
 
         return fingertip_prior(self.hand, haptics.joint_pos, self.T_cam_palm)[0]
+
+    def _touching(self, haptics: HapticRecord | None):
+        """The contacting fingertips (`kinefuse.track.register.contact_tips`) where the contact rule applies:
+        the calibration has `contact_max_cm` and the tracker knows T_cam_palm and this frame's record."""
+        if self.calibration.contact_max_cm is None or self.T_cam_palm is None or haptics is None:
+            return None
+        from kinefuse.track.register import contact_tips
+
+        return contact_tips(self.hand, haptics.joint_pos, haptics.contact, self.T_cam_palm)
+
+    def _contact_cm(self, T: np.ndarray, touching) -> float | None:
+        """The gap (cm) between the estimate's surface and the touching fingertips; None: no rule or touch."""
+        if touching is None:
+            return None
+        from kinefuse.track.register import contact_gap_cm
+
+        if self._surface is None:
+            from scipy.spatial import cKDTree
+
+            self._surface = cKDTree(np.asarray(self.tool.model_points, np.float64))
+        return contact_gap_cm(self._surface, touching, T)
 
     @staticmethod
     def _hand_cm(T: np.ndarray, tips_centre: np.ndarray | None) -> float | None:
