@@ -2,32 +2,40 @@
 
 A short episode is simulated once; V-only and KineFuse trackers of the preset (fresh weights: the cost does
 not depend on them) are updated frame after frame, each from the true pose so that every update renders a
-real view of the tool. Reports the median and 95th percentile latency, Hz, the per-iteration breakdown
-(render, warp and XYZ maps, network), in fp32 and bf16 autocast, and the peak memory. CUDA is used when
-present. The refinement passes per update default to the shipped checkpoints' (their calibration's, what
-`Tracker.from_run` uses: 1).
+real view of the tool. They use the shipped kinefuse-cpu calibration and the episode's T_cam_palm, so every
+update is scored and checked against the hand (centroid and contact rules) as the shipped tracker's is.
+Reports the median and 95th percentile latency, Hz, the per-iteration breakdown (render, warp and XYZ maps,
+network), in fp32 and bf16 autocast, and the peak memory. CUDA is used when present. The refinement passes
+per update default to the shipped checkpoints' (their calibration's, what `Tracker.from_run` uses: 1).
 """
 
 from __future__ import annotations
 
 import resource
+import warnings
 
 import numpy as np
 
 WARMUP = 5
 
 
-def shipped_iterations() -> int:
-    """The refinement passes per update of the shipped kinefuse-cpu tracker (its calibration's)."""
+def shipped_calibration():
+    """The shipped kinefuse-cpu checkpoint's calibration (the default one where it has none)."""
     import warnings
 
     from kinefuse.track.confidence import CalibrationWarning, load_calibration
     from kinefuse.track.pretrained import CHECKPOINTS
-    from kinefuse.track.tracker import PAPER_ITERATIONS
 
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", CalibrationWarning)  # a clone without it: the paper's
-        return load_calibration(CHECKPOINTS / "kinefuse-cpu").iterations or PAPER_ITERATIONS
+        warnings.simplefilter("ignore", CalibrationWarning)
+        return load_calibration(CHECKPOINTS / "kinefuse-cpu")
+
+
+def shipped_iterations() -> int:
+    """The refinement passes per update of the shipped kinefuse-cpu tracker (its calibration's)."""
+    from kinefuse.track.tracker import PAPER_ITERATIONS
+
+    return shipped_calibration().iterations or PAPER_ITERATIONS
 
 
 def bench_track(preset: str, args) -> dict:
@@ -39,6 +47,7 @@ def bench_track(preset: str, args) -> dict:
     from kinefuse.models import make_model
     from kinefuse.objects import get_tool
     from kinefuse.sim import EpisodeConfig, simulate_episode
+    from kinefuse.track.confidence import CalibrationWarning
     from kinefuse.track.demo import frames_of
     from kinefuse.track.offline import record_of
     from kinefuse.track.tracker import Tracker
@@ -64,21 +73,26 @@ def bench_track(preset: str, args) -> dict:
         "threads": torch.get_num_threads(),
         "iterations": iterations,
     }
+    calibration = shipped_calibration()
     for enc in ("vonly", "kinefuse"):
         model = make_model(enc, preset, hand).to(device)
         for bf16 in (False, True):
             # recovery off: this times the update itself (fresh weights score "lost", and a registration
             # is timed on its own in docs/tracking.md)
-            trk = Tracker(
-                model,
-                tool,
-                hand,
-                frames[0]["K"],
-                image_hw=(h, w),
-                bf16=bf16,
-                recovery=False,
-                iterations=iterations,
-            )
+            with warnings.catch_warnings():  # --iterations other than the calibration's: timed all the same
+                warnings.simplefilter("ignore", CalibrationWarning)
+                trk = Tracker(
+                    model,
+                    tool,
+                    hand,
+                    frames[0]["K"],
+                    image_hw=(h, w),
+                    bf16=bf16,
+                    T_cam_palm=arrays["T_cam_palm"],
+                    recovery=False,
+                    calibration=calibration,
+                    iterations=iterations,
+                )
             trk.reset(frames[0]["T_cam_obj"])
             lat, parts = [], {}
             for k in range(WARMUP + n):
