@@ -61,20 +61,30 @@ def test_hand_bound_round_trip_and_validation(tmp_path):
             Calibration(weights=[0.0] * 6, bias=0.0, hand_max_cm=bad)
 
 
-def test_an_estimate_that_left_the_hand_is_lost_and_recovered(sim):
-    frames, T_cam_palm, run, cal = sim
+def _moved_off_along_the_palm_normal(sim, metres, record, cal=None) -> dict:
+    """{recovery: the TrackResult of frame 1}: tracked from the truth on frame 0, then the estimate moved
+    `metres` along the palm normal before frame 1's update (with `record`), without and with recovery."""
+    frames, T_cam_palm, run, sim_cal = sim
+    cal = sim_cal if cal is None else cal
     fr = frames[1]
-    hand = Tracker.from_run(run, K=fr["K"], calibration=cal).hand
-    assert hand_distance_cm(hand, record_of(fr).joint_pos, T_cam_palm, fr["T_cam_obj"]) < cal.hand_max_cm
     out = {}
     for recovery in (False, True):
         trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, recovery=recovery, calibration=cal)
         trk.reset(frames[0]["T_cam_obj"])
         trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
         T = fr["T_cam_obj"].copy()
-        T[:3, 3] += trk.T_cam_palm[:3, :3] @ np.array([0.0, 0.0, 0.12])  # 12 cm away along the palm normal
+        T[:3, 3] += trk.T_cam_palm[:3, :3] @ np.array([0.0, 0.0, metres])
         trk.T = T
-        out[recovery] = trk.update(fr["rgb"], fr["depth"], record_of(fr), 1 / 30)
+        out[recovery] = trk.update(fr["rgb"], fr["depth"], record, 1 / 30)
+    return out
+
+
+def test_an_estimate_that_left_the_hand_is_lost_and_recovered(sim):
+    frames, T_cam_palm, run, cal = sim
+    fr = frames[1]
+    hand = Tracker.from_run(run, K=fr["K"], calibration=cal).hand
+    assert hand_distance_cm(hand, record_of(fr).joint_pos, T_cam_palm, fr["T_cam_obj"]) < cal.hand_max_cm
+    out = _moved_off_along_the_palm_normal(sim, 0.12, record_of(fr))  # 12 cm away
     assert out[False].status == "lost" and "cm from the fingertips" in out[False].note
     assert out[True].note == "recovered" and out[True].status != "lost"
     err = np.linalg.norm(out[True].T_cam_obj[:3, 3] - fr["T_cam_obj"][:3, 3])
@@ -167,15 +177,7 @@ def test_an_estimate_off_the_touching_fingertips_is_lost_and_recovered(sim):
             contact[j] = 1.0
     assert contact.any(), "no fingertip near the tool in this frame"
     rec = dataclasses.replace(rec, contact=contact)
-    out = {}
-    for recovery in (False, True):
-        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, recovery=recovery, calibration=cal)
-        trk.reset(frames[0]["T_cam_obj"])
-        trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
-        T = fr["T_cam_obj"].copy()
-        T[:3, 3] += trk.T_cam_palm[:3, :3] @ np.array([0.0, 0.0, 0.08])  # 8 cm along the palm normal
-        trk.T = T
-        out[recovery] = trk.update(fr["rgb"], fr["depth"], rec, 1 / 30)
+    out = _moved_off_along_the_palm_normal(sim, 0.08, rec, cal)
     assert out[False].status == "lost" and "touching fingertip" in out[False].note, out[False].note
     assert out[True].note == "recovered" and out[True].status != "lost"
     assert np.linalg.norm(out[True].T_cam_obj[:3, 3] - fr["T_cam_obj"][:3, 3]) < 0.02
