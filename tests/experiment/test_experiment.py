@@ -61,6 +61,10 @@ def test_second_run_skips_every_stage(smoke_report, capsys):
 def test_bad_experiment_arguments(tmp_path, capsys):
     assert main(["experiment", "--preset", "smoke", "--out", str(tmp_path), "--encoders", "nope"]) == 2
     assert "unknown nope" in capsys.readouterr().err
+    # a --stages typo runs nothing and says so, instead of listing every stage as left to another run
+    args = ["experiment", "--preset", "smoke", "--out", str(tmp_path / "typo"), "--stages", "evl-*"]
+    assert main(args) == 2
+    assert "--stages evl-*: matches none of this experiment's stages (data," in capsys.readouterr().err
 
 
 def test_with_manipulation_adds_table_ii(smoke_report, tmp_path_factory):

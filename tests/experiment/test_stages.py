@@ -52,3 +52,12 @@ def test_unselected_stage_is_left_with_its_key_and_selected_ones_run(tmp_path):
     assert not done.get("skipped") and not ran.get("skipped")
     assert left["skipped"] and not (tmp_path / "manip-a").exists()
     assert left["key"] == StageCache(tmp_path, log=lambda m: None).run("manip-a", {"n": 3}, work)["key"]
+
+
+def test_patterns_that_match_no_stage_are_reported(tmp_path):
+    calls, work = _recording_work()
+    cache = StageCache(tmp_path, log=lambda m: None, select=("eval-*", "evl-*"))
+    cache.run("eval-a", {}, work)
+    cache.run("train-a", {}, work)
+    assert cache.unmatched() == ["evl-*"] and calls == ["eval-a"]
+    assert StageCache(tmp_path, log=lambda m: None).unmatched() == []  # no selection: nothing to report

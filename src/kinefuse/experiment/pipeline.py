@@ -146,6 +146,12 @@ class Experiment:
         self._qualitative()
         if self.manipulation:
             self._manipulation()
+        unmatched = self.cache.unmatched()
+        if unmatched:  # what was selected ran; a pattern that names no stage is a mistake worth saying
+            raise InputError(
+                f"--stages {','.join(unmatched)}: matches none of this experiment's stages "
+                f"({', '.join(self.cache.names[:6])}, ...)"
+            )
         left = [n for n, r in self.records.items() if isinstance(r, dict) and r.get("skipped")]
         if left:  # another process (--stages) owns them: the report waits for a run that finds all done
             return {"left": left, "wall_s_total_this_call": round(time.time() - t0, 1)}

@@ -63,6 +63,11 @@ class StageCache:
         self.root.mkdir(parents=True, exist_ok=True)
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
         self.select = select
+        self.names: list[str] = []  # every stage asked for, in order
+
+    def unmatched(self) -> list[str]:
+        """The `select` patterns that matched none of the stages asked for so far (a typo such as 'evl-*')."""
+        return [p for p in self.select or () if not any(fnmatch.fnmatchcase(n, p) for n in self.names)]
 
     def record(self, name: str) -> dict | None:
         path = self.root / name / STAGE_FILE
@@ -81,6 +86,7 @@ class StageCache:
 
     def run(self, name: str, inputs: dict, fn: Callable[[Path], list[str]]) -> dict:
         """Run `fn(stage_dir) -> outputs` unless the stage is done with these inputs; return its record."""
+        self.names.append(name)
         if self.is_done(name, inputs):
             self.log(f"[stage] {name}: done, skipped")
             return self.record(name)
