@@ -34,6 +34,8 @@ def test_smoke_demo_writes_every_output(tiny_run, tmp_path, capsys):
     assert (
         s["frames"] == 6 and set(s["models"]) == {"vonly", "kinefuse"} and s["models"]["kinefuse"]["hz"] > 0
     )
+    # the trackers know the simulated hand-eye transform: the hand's checks and recovery's priors are on
+    assert all(m["hand_checks"] and m["iterations"] >= 1 for m in s["models"].values())
 
 
 def test_track_a_recorded_episode(tiny_data, tiny_run, tmp_path, capsys):

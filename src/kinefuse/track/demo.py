@@ -80,10 +80,9 @@ def track_and_report(
     out.mkdir(parents=True, exist_ok=True)
     K = frames[0]["K"]
     hw = frames[0]["rgb"].shape[:2]
-    trackers = {
-        name: Tracker.from_run(pretrained(ckpt), K=K, image_hw=hw, tool=tool, hand=hand)
-        for name, ckpt in checkpoints.items()
-    }
+    # with the hand-eye transform: the hand's checks of the status and the fingertip priors of recovery
+    kw = {"K": K, "image_hw": hw, "tool": tool, "hand": hand, "T_cam_palm": T_cam_palm}
+    trackers = {name: Tracker.from_run(pretrained(ckpt), **kw) for name, ckpt in checkpoints.items()}
     t0 = time.perf_counter()
     results = track_frames(trackers, frames, T_init=T_init)
     t_track = time.perf_counter() - t0
@@ -109,6 +108,9 @@ def track_and_report(
                 "hz": float(1000.0 / np.median(r["ms"])),
                 "kept_previous": int(sum("kept" in n for n in r.get("note", ()))),
                 "score_mean": float(np.mean(r["score"])) if "score" in r else None,
+                "iterations": trackers[name].iterations,
+                "hand_checks": trackers[name].T_cam_palm is not None,  # the status's hand and contact rules
+                "recovered": int(sum("recovered" in n for n in r.get("note", ()))),
                 **proxy_metrics(r["T"], r["status"], jump_mm),
             }
             for name, r in results.items()
