@@ -74,6 +74,8 @@ def test_tracker_source_starts_at_the_true_pose_and_tracks(tiny_run):
         assert np.all(np.isfinite(obs)) and np.all(np.isfinite(env._T_est))
     assert env.pose_source._t == 4  # one tracker update per control step after the first frame
     assert env.pose_source._tracker.recovery  # "tracker:" re-registers when lost, the Tracker's default
+    # it knows the episode's hand-eye transform: the hand's checks of the status and recovery's priors
+    assert np.allclose(env.pose_source._tracker.T_cam_palm, env.T_cam_palm())
     env.close()
     opened = make_pose_source(f"tracker-open:{tiny_run}", 0.3)  # the paper's open-loop protocol (Table II)
     env = ToolTipReorientEnv(opened, max_steps=1, image_size=(96, 72))

@@ -219,3 +219,17 @@ def test_a_refused_frame_does_not_consume_its_timestamp(trk, episode):
 
 def test_tracker_input_error_is_the_library_input_error():
     assert issubclass(TrackerInputError, InputError)
+
+
+def test_reset_takes_a_new_hand_eye_transform(episode):
+    run, frames = episode
+    t = Tracker.from_run(run, K=frames[0]["K"])
+    assert t.T_cam_palm is None
+    T = np.eye(4)
+    T[:3, 3] = (0.0, 0.05, 0.2)
+    t.reset(frames[0]["T_cam_obj"], T_cam_palm=T)
+    assert np.array_equal(t.T_cam_palm, T)
+    t.reset(frames[0]["T_cam_obj"])  # None keeps it
+    assert np.array_equal(t.T_cam_palm, T)
+    with pytest.raises(TrackerInputError, match="T_cam_palm"):
+        t.reset(frames[0]["T_cam_obj"], T_cam_palm=np.full((4, 4), np.nan))

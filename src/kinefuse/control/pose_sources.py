@@ -163,7 +163,8 @@ class TrackerSource(PoseSource):
         self._t = 0  # frames tracked; the env's first estimate (at reset) tracks frame 0
         T_cam_palm = env.T_cam_palm()
         self._T_palm_cam = np.linalg.inv(T_cam_palm)
-        self._tracker.reset(T_cam_palm @ env.T_palm_tool())
+        # the episode's hand-eye transform: the status's hand and contact rules, recovery's fingertip priors
+        self._tracker.reset(T_cam_palm @ env.T_palm_tool(), T_cam_palm=T_cam_palm)
 
     def estimate(self, env) -> np.ndarray:
         out = self._tracker.update(*self._frame(env), self._haptics(env), self._t / env.control_hz)

@@ -227,9 +227,12 @@ class Tracker:
             tool = config_tool(config, f"{run_dir}/config.json")
         return cls(model, tool, hand, K, **kw)
 
-    def reset(self, T_cam_obj: np.ndarray | None) -> None:
+    def reset(self, T_cam_obj: np.ndarray | None, T_cam_palm: np.ndarray | None = None) -> None:
         """Start a new track at a known pose (4x4, the tool in the camera frame, m; in front of it), or with
-        None at the pose registered from the next frame (needs T_cam_palm and that frame's haptic record)."""
+        None at the pose registered from the next frame (needs T_cam_palm and that frame's haptic record).
+        `T_cam_palm`: the hand-eye transform from now on (a new episode's, a recalibration); None keeps it."""
+        if T_cam_palm is not None:
+            self.T_cam_palm = check_pose("T_cam_palm", T_cam_palm).copy()
         if T_cam_obj is None:
             if self.T_cam_palm is None:
                 raise TrackerInputError(
