@@ -36,14 +36,6 @@ the hand: "lost" as well (`Calibration.contradicted`). The tracker measures the 
 (`contact_gap_cm`); `kinefuse.track.calibrate` sets the bound to the lost tolerance where the true poses of
 the calibration episodes pass it on >= 99 % of their contact frames (a hand whose contact sensors also fire
 on other things leaves it off: None).
-
-Hand score (`hand_score`, a `HandScore`): where the tracker knows the hand, the score is a logistic model of
-the crop features and four hand features together (`hand_features`: the distance from the fingertips'
-centroid, the gap to the contacting fingertips, whether one touches, the angle between the tool's long axis
-and the fingertips' principal direction), and a second one of the same features estimates P(diverged): off
-by more than 5 cm or 45 deg, issue 14's loss of track. There "lost" is that divergence (P(diverged) >=
-`diverged`) or the hand's contradiction; a low score without either is "uncertain", and still re-registered
-below the hand score's own `lost` threshold. The registration ranks its hypotheses by the same score.
 """
 
 from __future__ import annotations
@@ -66,87 +58,6 @@ STATUSES = ("ok", "uncertain", "lost")
 # "lost" as the calibration labels it: the estimate is off by more than this
 LOST_POS_CM = 2.0
 LOST_AXIS_DEG = 20.0
-# diverged (issue 14's loss of track: what "lost" reports where the hand is known): off by more than this
-DIVERGED_POS_CM = 5.0
-DIVERGED_AXIS_DEG = 45.0
-
-# Where the tracker knows the hand: the estimate against the fingertips (`hand_features`)
-HAND_FEATURES = ("hand_dist", "contact_gap", "touching", "tip_axis")
-
-
-def hand_features(hand_cm, contact_cm, tip_axis_deg) -> np.ndarray:
-    """The hand features (N, len(HAND_FEATURES)) of N estimates, scaled to about 0..1: the centre's distance
-    from the fingertips' centroid (/ 5 cm), the surface's gap to the contacting fingertips (clipped to
-    -1..5 cm, / 2 cm; 0 without contact), whether a fingertip reports contact, and the angle between the
-    tool's long axis and the fingertips' principal direction (/ 45 deg)."""
-    hand = np.atleast_1d(np.asarray(hand_cm, np.float64))
-    gap = np.broadcast_to(np.asarray(np.nan if contact_cm is None else contact_cm, np.float64), hand.shape)
-    touching = np.isfinite(gap)
-    return np.stack(
-        (
-            hand / 5.0,
-            np.where(touching, np.clip(np.nan_to_num(gap), -1.0, 5.0), 0.0) / 2.0,
-            touching.astype(np.float64),
-            np.broadcast_to(np.asarray(tip_axis_deg, np.float64), hand.shape) / 45.0,
-        ),
-        axis=-1,
-    )
-
-
-def _sigmoid(z: np.ndarray) -> np.ndarray:
-    return 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
-
-
-def _check_weights(name: str, weights, bias, n: int) -> None:
-    from kinefuse.errors import InputError
-
-    if len(weights) != n or not np.all(np.isfinite([*weights, bias])):
-        raise InputError(f"calibration {name}: expected {n} finite weights and a bias")
-
-
-@dataclass
-class HandScore:
-    """Score and status of an update where the tracker knows the hand (T_cam_palm and a haptic record):
-    logistic models of the crop features and the hand features together (`FEATURES` + `HAND_FEATURES`).
-
-    Attributes:
-        weights, bias: P(good), the score: within the lost tolerance (2 cm, 20 deg), as `Calibration`'s.
-        ok, lost: its thresholds: score >= ok is "ok"; score < lost is re-registered (recovery).
-        diverged_weights, diverged_bias: P(diverged): off by more than 5 cm or 45 deg (long axis).
-        diverged: P(diverged) >= this is status "lost"; an update neither ok nor that is "uncertain".
-    """
-
-    weights: list[float]
-    bias: float
-    ok: float
-    lost: float
-    diverged_weights: list[float]
-    diverged_bias: float
-    diverged: float
-
-    def __post_init__(self) -> None:
-        from kinefuse.errors import InputError
-
-        n = len(FEATURES) + len(HAND_FEATURES)
-        _check_weights("hand_score weights", self.weights, self.bias, n)
-        _check_weights("hand_score diverged_weights", self.diverged_weights, self.diverged_bias, n)
-        if not (0.0 <= self.lost <= self.ok <= 1.0) or not (0.0 <= self.diverged <= 1.0):
-            raise InputError(
-                f"calibration hand_score thresholds: need 0 <= lost ({self.lost}) <= ok ({self.ok}) <= 1 "
-                f"and 0 <= diverged ({self.diverged}) <= 1"
-            )
-
-    def score(self, feats: np.ndarray, hand: np.ndarray) -> np.ndarray:
-        """P(good) of N estimates from their crop features (N,6) and hand features (N,4); 0 where the
-        silhouette has no depth agreement (no visual evidence, as `Calibration.score`)."""
-        f = np.asarray(feats, np.float64)
-        s = _sigmoid(np.concatenate((f, hand), -1) @ np.asarray(self.weights) + self.bias)
-        return np.where(f[..., FEATURES.index("sil_fit")] > 0, s, 0.0)
-
-    def p_diverged(self, feats: np.ndarray, hand: np.ndarray) -> np.ndarray:
-        """P(diverged) of N estimates (features as `score`)."""
-        x = np.concatenate((np.asarray(feats, np.float64), hand), -1)
-        return _sigmoid(x @ np.asarray(self.diverged_weights) + self.diverged_bias)
 
 
 class CalibrationWarning(UserWarning):
@@ -172,9 +83,6 @@ class Calibration:
         iterations: the refinement passes per update of the tracks it was fitted on (the features of a
             one-pass update are not those of a two-pass one); the Tracker's default; None = not fitted
             (the default calibration: the Tracker then uses the paper's 2).
-        hand_score: the score and status where the tracker knows the hand (`HandScore`: crop and hand
-            features together; its "lost" is a diverged estimate); None = the crop features' score and
-            thresholds above everywhere.
         source: where it was read from ("default" for DEFAULT_CALIBRATION); not saved.
     """
 
@@ -188,7 +96,6 @@ class Calibration:
     hand_max_cm: float | None = None
     contact_max_cm: float | None = None
     iterations: int | None = None
-    hand_score: HandScore | None = None
     source: str = "default"
 
     def __post_init__(self) -> None:
@@ -196,12 +103,8 @@ class Calibration:
 
         if list(self.features) != list(FEATURES):
             raise InputError(f"calibration features {self.features}: expected {list(FEATURES)}")
-        _check_weights("weights", self.weights, self.bias, len(FEATURES))
-        if isinstance(self.hand_score, dict):
-            try:
-                self.hand_score = HandScore(**self.hand_score)
-            except TypeError as e:
-                raise InputError(f"calibration hand_score: {e}") from e
+        if len(self.weights) != len(FEATURES) or not np.all(np.isfinite([*self.weights, self.bias])):
+            raise InputError(f"calibration weights: expected {len(FEATURES)} finite numbers and a bias")
         if not (0.0 <= self.lost <= self.ok <= 1.0):
             raise InputError(f"calibration thresholds: need 0 <= lost ({self.lost}) <= ok ({self.ok}) <= 1")
         if self.palm_axis is not None:
@@ -235,48 +138,30 @@ class Calibration:
         s = 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
         return np.where(f[..., FEATURES.index("sil_fit")] > 0, s, 0.0)
 
-    def status(
-        self,
-        score: float,
-        hand_cm: float | None = None,
-        contact_cm: float | None = None,
-        diverged: float | None = None,
-    ) -> str:
+    def status(self, score: float, hand_cm: float | None = None, contact_cm: float | None = None) -> str:
         """ "ok", "uncertain" or "lost" for a score, the estimate's distance from the fingertips' centroid
-        and its surface's gap to the contacting fingertips (cm; None = unknown: the score alone decides),
-        and P(diverged) where the score is `hand_score`'s (None: the crop features' score and thresholds).
+        and its surface's gap to the contacting fingertips (cm; None = unknown: the score alone decides).
         "Lost" needs evidence against the estimate: the hand contradicts it (it left the hand, or a
-        contacting fingertip is off its surface), or the crops and the hand make a divergence likely
-        (`hand_score`), or without the hand model the image partly disagrees with it (0 < score < lost).
+        contacting fingertip is off its surface), or the image partly disagrees with it (0 < score < lost).
         A score of 0 is no visual evidence either way (the tool hidden, the depth missing); where the hand
-        is known, the hand still holds the tool where it is estimated, so that is "uncertain" (module
+        rule applies, the hand still holds the tool where it is estimated, so that is "uncertain" (module
         docstring)."""
-        if self.contradicted(hand_cm, contact_cm):
+        if self.contact_off(contact_cm):
             return "lost"
-        hand_known = diverged is not None or (hand_cm is not None and self.hand_max_cm is not None)
-        if hand_known and score <= 0.0:
-            return "uncertain"
-        if diverged is not None and self.hand_score is not None:
-            if score >= self.hand_score.ok:
-                return "ok"
-            return "lost" if diverged >= self.hand_score.diverged else "uncertain"
+        if hand_cm is not None and self.hand_max_cm is not None:
+            if self.off_hand(hand_cm):
+                return "lost"
+            if score <= 0.0:
+                return "uncertain"
         if score >= self.ok:
             return "ok"
         return "lost" if score < self.lost else "uncertain"
 
-    def suspect(
-        self,
-        score: float,
-        hand_cm: float | None = None,
-        contact_cm: float | None = None,
-        diverged: float | None = None,
-    ) -> bool:
-        """Whether an update is worth re-registering (the tracker's recovery): its score is below `lost`
-        (`hand_score.lost` where the score is the hand model's: `diverged` given) or the hand contradicts it.
-        Includes the score-0 updates that `status` calls "uncertain": a registration is the only way to find
-        a tool that the estimate no longer covers."""
-        below = self.hand_score.lost if diverged is not None and self.hand_score is not None else self.lost
-        return self.contradicted(hand_cm, contact_cm) or score < below
+    def suspect(self, score: float, hand_cm: float | None = None, contact_cm: float | None = None) -> bool:
+        """Whether an update is worth re-registering (the tracker's recovery): its score is below `lost` or
+        the hand contradicts it. Includes the score-0 updates that `status` calls "uncertain": a
+        registration is the only way to find a tool that the estimate no longer covers."""
+        return self.contradicted(hand_cm, contact_cm) or score < self.lost
 
     def contradicted(self, hand_cm: float | None, contact_cm: float | None = None) -> bool:
         """Whether the hand contradicts an estimate: it left the hand (`off_hand`) or a contacting fingertip
@@ -335,7 +220,7 @@ def load_calibration(run_dir: str | Path | None) -> Calibration:
         if d.get("format") != "kinefuse-tracking-calibration":
             raise ValueError("not a kinefuse tracking calibration")
         keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis", "hand_max_cm")
-        keys += ("contact_max_cm", "iterations", "hand_score")
+        keys += ("contact_max_cm", "iterations")
         kw = {k: d[k] for k in keys if k in d}
         kw.setdefault("iterations", kw.get("info", {}).get("iterations"))  # files written before the field
         return Calibration(**kw, source=str(path))
