@@ -108,7 +108,6 @@ def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
     eps = FrameDataset(tri_data, split="val").episodes
     assert cal.iterations == 1 and load_calibration(vonly).iterations == 1  # the tracker's default now
     assert cal.hand_max_cm == pytest.approx(hand_bound(eps, load_hand(TRI_HAND_URDF))[0])
-    assert cal.diverged is not None and load_calibration(vonly).diverged == cal.diverged
     kinefuse = tmp_path / "kinefuse"
     shutil.copytree(pretrained("kinefuse-cpu"), kinefuse)
     with pytest.raises(InputError, match="9 joints, trained on 16"):

@@ -33,8 +33,6 @@ from pathlib import Path
 import numpy as np
 
 from kinefuse.track.confidence import (
-    DIVERGED_AXIS_DEG,
-    DIVERGED_POS_CM,
     LOST_AXIS_DEG,
     LOST_POS_CM,
     Calibration,
@@ -49,10 +47,7 @@ PERTURBATIONS = (
     ((5.0, 15.0), (0.005, 0.015)),
     ((15.0, 35.0), (0.015, 0.04)),
     ((35.0, 90.0), (0.04, 0.10)),
-    ((15.0, 45.0), (0.02, 0.05)),  # two more around the divergence bound (5 cm, 45 deg) that "lost" reports:
-    ((30.0, 70.0), (0.03, 0.07)),  # for the divergence model only
 )
-CROP_BANDS = 4  # the score is fitted on the first four
 OCCLUSIONS = (0.0, 0.3, 0.5)
 OK_PRECISION = 0.98
 CONTACT_AGREE = 0.99  # share of true contact frames that must pass the contact rule for it to be on
@@ -63,13 +58,6 @@ def is_good(E: np.ndarray, G: np.ndarray, tool) -> np.ndarray:
     from kinefuse.geometry.metrics import axis_error_deg, position_error_cm
 
     return (position_error_cm(E, G) <= LOST_POS_CM) & (axis_error_deg(E, G, tool.axis) <= LOST_AXIS_DEG)
-
-
-def is_diverged(E: np.ndarray, G: np.ndarray, tool) -> np.ndarray:
-    """Estimates off by more than 5 cm or 45 deg (long axis), issue 14's loss of track: N bool."""
-    from kinefuse.geometry.metrics import axis_error_deg, position_error_cm
-
-    return (position_error_cm(E, G) > DIVERGED_POS_CM) | (axis_error_deg(E, G, tool.axis) > DIVERGED_AXIS_DEG)
 
 
 def hypotheses_around(G: np.ndarray, seed: int) -> np.ndarray:
@@ -88,18 +76,12 @@ def hypotheses_around(G: np.ndarray, seed: int) -> np.ndarray:
 
 
 def collect(tracker, episodes: list[dict], every: int = 3, max_frames: int | None = None, seed: int = 0):
-    """Samples of the episodes: {"X": crop features N,F, "hand": hand features N,4 (`hand_features`; NaN
-    where an episode has no T_cam_palm), "good", "diverged": N bool, "kind": N int (PERTURBATIONS index)}."""
+    """Samples (features N,F, good N bool, kind N int: the PERTURBATIONS index) from the episodes."""
     from kinefuse.data.augment import eval_occlusion_rng, occlude_frame
     from kinefuse.data.dataset import episode_frames
-    from kinefuse.data.io import EpisodeReader
-    from kinefuse.track.confidence import HAND_FEATURES, hand_features
-    from kinefuse.track.register import hand_frame
 
-    out: dict[str, list] = {k: [] for k in ("X", "hand", "good", "diverged", "kind")}
+    X, y, kind = [], [], []
     for k, ep in enumerate(episodes):
-        with EpisodeReader(Path(ep["path"])) as r:
-            T_cam_palm = r.T_cam_palm
         for t, fr in enumerate(islice(episode_frames(Path(ep["path"])), max_frames)):
             if t % every:
                 continue
@@ -112,18 +94,10 @@ def collect(tracker, episodes: list[dict], every: int = 3, max_frames: int | Non
             H = hypotheses_around(G, seed * 1_000_003 + k * 1009 + t)
             window = fr["haptics"] if tracker.model.uses_haptics else None
             P = tracker._refine_batch(rgb, depth, window, H, tracker.iterations)
-            out["X"].append(tracker.tap.features())
-            Gs = np.broadcast_to(G, P.shape)
-            out["good"].append(is_good(P, Gs, tracker.tool))
-            out["diverged"].append(is_diverged(P, Gs, tracker.tool))
-            out["kind"].append(np.arange(len(H)))
-            h = np.full((len(P), len(HAND_FEATURES)), np.nan)
-            if T_cam_palm is not None:
-                q, contact = fr["haptics"][:, -1, 0], fr["haptics"][:, -1, 2]  # this frame's joints, contacts
-                tracker._frame = hand_frame(tracker.hand, q, contact, T_cam_palm)
-                h = hand_features(*tracker._geometry(P))
-            out["hand"].append(h)
-    return {k: np.concatenate(v) for k, v in out.items()}
+            X.append(tracker.tap.features())
+            y.append(is_good(P, np.broadcast_to(G, P.shape), tracker.tool))
+            kind.append(np.arange(len(H)))
+    return np.concatenate(X), np.concatenate(y), np.concatenate(kind)
 
 
 def palm_axis_prior(episodes: list[dict], agree: float = 0.95) -> tuple[list[float] | None, float]:
@@ -230,22 +204,6 @@ def thresholds(score: np.ndarray, good: np.ndarray) -> tuple[float, float, dict]
     return t_ok, t_lost, info
 
 
-def fit_diverged(X: np.ndarray, hand: np.ndarray, diverged: np.ndarray):
-    """(`DivergedModel`, info) fitted on crop features X (N,F), hand features (N,4) and diverged labels: the
-    logistic model and the threshold that maximises the F1 of "lost" (P(diverged) >= it) against them."""
-    from kinefuse.track.confidence import DivergedModel
-
-    w, b = fit_logistic(np.concatenate((X, hand), 1), diverged)
-    model = DivergedModel(w.tolist(), b, 1.0)
-    p = model.p(X, hand)
-    # "lost" = p >= t: thresholds() flags score < t, so hand it 1 - p and map its lost threshold back
-    _, t, info = thresholds(1.0 - p, ~diverged)
-    model.threshold = float(np.clip(1.0 - t, 0.0, 1.0))
-    out = {"auroc": auroc(p[diverged], p[~diverged]), "samples": int(len(p))}
-    out.update(precision=info["lost_precision"], recall=info["lost_recall"])
-    return model, out
-
-
 def _data_tool(run: Path, data: str | Path):
     """The tool to calibrate `run` with on `data` (its one tool): None (the run's own) when the run was
     trained on it, the data's tool for a run trained on a family of tools; data of another tool than a
@@ -297,16 +255,12 @@ def calibrate(
         run, K=K, tool=tool, hand=hand, calibration=DEFAULT_CALIBRATION, iterations=iterations
     )
     t0 = time.perf_counter()
-    S = collect(trk, eps, every, max_frames)
-    crop = S["kind"] < CROP_BANDS  # the score: the four bands it was always fitted on
-    X, good, kind = S["X"][crop], S["good"][crop], S["kind"][crop]
+    X, good, kind = collect(trk, eps, every, max_frames)
     w, b = fit_logistic(X, good)
     cal = Calibration(weights=w.tolist(), bias=b, iterations=trk.iterations)
     s = cal.score(X)
     t_ok, t_lost, info = thresholds(s, good)
     cal.ok, cal.lost = t_ok, t_lost
-    if np.isfinite(S["hand"]).all():  # every episode has T_cam_palm: the divergence model, on all bands
-        cal.diverged, info["diverged_model"] = fit_diverged(S["X"], S["hand"], S["diverged"])
     info.update(
         {
             "data": str(data),
@@ -316,15 +270,9 @@ def calibrate(
             "occlusions": list(OCCLUSIONS),
             "samples": int(len(X)),
             "good_share": float(good.mean()),
-            "good_share_by_perturbation": [float(good[kind == i].mean()) for i in range(CROP_BANDS)],
-            "diverged_share_by_perturbation": [
-                float(S["diverged"][S["kind"] == i].mean()) for i in range(len(PERTURBATIONS))
-            ],
+            "good_share_by_perturbation": [float(good[kind == i].mean()) for i in range(len(PERTURBATIONS))],
             "iterations": trk.iterations,
             "lost_definition": f"position > {LOST_POS_CM} cm or long-axis angle > {LOST_AXIS_DEG} deg",
-            "diverged_definition": (
-                f"position > {DIVERGED_POS_CM} cm or long-axis angle > {DIVERGED_AXIS_DEG} deg"
-            ),
             "seconds": round(time.perf_counter() - t0, 1),
         }
     )
