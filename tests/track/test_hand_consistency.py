@@ -10,8 +10,12 @@ import pytest
 from kinefuse.errors import InputError
 from kinefuse.track.confidence import (
     DEFAULT_CALIBRATION,
+    FEATURES,
+    HAND_FEATURES,
     Calibration,
     CalibrationWarning,
+    DivergedModel,
+    hand_features,
     load_calibration,
     save_calibration,
 )
@@ -105,7 +109,8 @@ def test_a_recovery_may_not_jump_farther_than_the_tool_can_move(sim, monkeypatch
         trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
         far = fr["T_cam_obj"].copy()
         far[:3, 3] += np.array([0.04, 0.0, 0.0])  # 4 cm from the last ok pose, still in the hand
-        monkeypatch.setattr(trk, "_register", lambda *a, far=far, **k: (far.copy(), 0.99, "registered"))
+        registered = (far.copy(), 0.99, np.ones(len(FEATURES)), "registered")
+        monkeypatch.setattr(trk, "_register", lambda *a, r=registered, **k: r)
         off = fr["T_cam_obj"].copy()
         off[:3, 3] += trk.T_cam_palm[:3, :3] @ np.array([0.0, 0.0, 0.12])  # left the hand: suspect
         trk.T = off
@@ -196,3 +201,90 @@ def test_calibration_turns_the_contact_rule_on_only_where_true_poses_pass_it(tin
     moved = dataclasses.replace(tool, model_points=tool.model_points + np.array([0.06, 0.0, 0.0]))
     bound, info = contact_bound(eps, load_hand(), moved)  # a mesh that is not where the fingers touch
     assert bound is None and info["contact_true_within_share"] < 0.99
+
+
+def _diverged(**kw) -> DivergedModel:
+    """A divergence model whose P(diverged) rises with the distance from the fingertips."""
+    w = [0.0] * (len(FEATURES) + len(HAND_FEATURES))
+    w[len(FEATURES)] = 4.0  # hand_dist (/ 5 cm)
+    return DivergedModel(**{"weights": w, "bias": -4.0, "threshold": 0.5, **kw})
+
+
+def test_hand_features_are_scaled_and_say_whether_a_fingertip_touches():
+    h = hand_features([5.0, 2.5], None, [45.0, 0.0])
+    assert np.allclose(h, [[1.0, 0.0, 0.0, 1.0], [0.5, 0.0, 0.0, 0.0]])
+    h = hand_features([1.0, 1.0], np.array([4.0, 99.0]), [0.0, 0.0])
+    assert np.allclose(h[:, 1:3], [[2.0, 1.0], [2.5, 1.0]])  # the gap is clipped to 5 cm
+
+
+def test_status_with_the_divergence_model():
+    """With P(diverged) (the hand known): "ok" by the score, "lost" only for a likely divergence (a low
+    score alone is "uncertain", still re-registered); the hand rules and the no-evidence rule as before."""
+    cal = dataclasses.replace(DEFAULT_CALIBRATION, diverged=_diverged(), hand_max_cm=5.7)
+    assert cal.status(0.9, 2.0, None, 0.9) == "ok"
+    assert cal.status(0.2, 2.0, None, 0.3) == "uncertain" and cal.suspect(0.2, 2.0)
+    assert cal.status(0.45, 2.0, None, 0.6) == "lost" and not cal.suspect(0.45, 2.0)
+    assert cal.status(0.2, 2.0) == "lost"  # no P(diverged): the score's thresholds
+    assert cal.status(0.0, 2.0, None, 0.9) == "uncertain"  # no visual evidence: the hand holds it there
+    assert cal.status(0.9, 7.0, None, 0.1) == "lost"  # left the hand: lost whatever the score
+
+
+def test_divergence_model_round_trip_and_validation(tmp_path):
+    save_calibration(tmp_path, dataclasses.replace(DEFAULT_CALIBRATION, diverged=_diverged()))
+    back = load_calibration(tmp_path).diverged
+    assert back == _diverged()
+    f, near, far = np.ones((1, len(FEATURES))), hand_features(1.0, None, 0.0), hand_features(8.0, None, 0.0)
+    assert back.p(f, near) < 0.5 < back.p(f, far)
+    with pytest.raises(InputError, match="diverged weights"):
+        _diverged(weights=[0.0] * len(FEATURES))
+    with pytest.raises(InputError, match="diverged threshold"):
+        _diverged(threshold=1.5)
+    with pytest.raises(InputError, match="calibration diverged"):
+        Calibration(weights=[0.0] * 6, bias=0.0, diverged={"weights": [0.0]})
+
+
+def _tracking_like_samples(n=600, seed=0):
+    """Samples shaped like `tracking_samples`' whose crops and hand both worsen with the error (cm)."""
+    rng = np.random.default_rng(seed)
+    err = rng.uniform(0.0, 10.0, n)
+    X = np.clip(1.0 - err[:, None] / 10.0 + 0.1 * rng.normal(size=(n, len(FEATURES))), 0.01, 1.0)
+    H = hand_features(2.0 + 0.5 * err + rng.normal(size=n), None, 3.0 * err)
+    S = {"X": X, "hand": H, "score": np.clip(1.0 - err / 8.0, 0.01, 1.0), "contradicted": err > 9.5}
+    return err, {**S, "diverged": err > 5.0}
+
+
+def test_fitted_divergence_model_separates_diverged_updates():
+    from kinefuse.track.calibrate import fit_diverged
+
+    err, S = _tracking_like_samples()
+    model, info = fit_diverged(S, ok=0.9)
+    assert info["auroc"] > 0.9 and info["lost_precision"] > 0.8 and info["lost_recall"] > 0.8
+    p = model.p(S["X"], S["hand"])
+    assert (p[err > 7.0] >= model.threshold).mean() > 0.9 and (p[err < 3.0] >= model.threshold).mean() < 0.1
+
+
+def test_no_divergence_model_without_diverged_updates():
+    from kinefuse.track.calibrate import MIN_DIVERGED, fit_diverged
+
+    err, S = _tracking_like_samples()
+    S["diverged"] = err > 9.99  # (almost) never
+    assert S["diverged"].sum() < MIN_DIVERGED
+    model, info = fit_diverged(S, ok=0.9)
+    assert model is None and "no divergence model" in info["skipped"]
+
+
+def test_the_shipped_divergence_model_reads_the_pose_against_the_fingertips(sim):
+    """The shipped calibration's divergence model: with the same crop features, a pose 4 cm off along the palm
+    normal is likelier diverged than the true pose; the score is the crop features' either way."""
+    from kinefuse.track.pretrained import pretrained
+
+    frames, T_cam_palm, _, _ = sim
+    fr = frames[1]
+    trk = Tracker.from_run(pretrained("kinefuse-cpu"), K=fr["K"], T_cam_palm=T_cam_palm)
+    assert trk.calibration.diverged is not None
+    trk._frame = trk._hand_frame(record_of(fr))
+    off = fr["T_cam_obj"].copy()
+    off[:3, 3] += T_cam_palm[:3, :3] @ np.array([0.0, 0.0, 0.04])
+    f = np.full((1, len(FEATURES)), 0.8)
+    (s_true, d_true, _), (s_off, d_off, _) = (trk._assess(T[None], f) for T in (fr["T_cam_obj"], off))
+    assert s_off == s_true and d_off > d_true

@@ -104,10 +104,24 @@ def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
 
     vonly = tmp_path / "vonly"
     shutil.copytree(pretrained("vonly-cpu"), vonly)  # calibrate writes tracking.json into the run
-    cal = calibrate(vonly, tri_data, episodes=1, every=2, max_frames=4, log=lambda *a: None, iterations=1)
+    cal = calibrate(
+        vonly,
+        tri_data,
+        episodes=1,
+        every=2,
+        max_frames=4,
+        log=lambda *a: None,
+        iterations=1,
+        diverged_data=tri_data,
+        diverged_episodes=1,
+        diverged_frames=3,
+    )
     eps = FrameDataset(tri_data, split="val").episodes
     assert cal.iterations == 1 and load_calibration(vonly).iterations == 1  # the tracker's default now
     assert cal.hand_max_cm == pytest.approx(hand_bound(eps, load_hand(TRI_HAND_URDF))[0])
+    # the tracker's own updates on the three-finger hand: 3 frames at each occlusion, none diverged here
+    d = cal.info["diverged_model"]
+    assert d["updates"] == 3 * 2 and cal.diverged is None and "no divergence model" in d["skipped"]
     kinefuse = tmp_path / "kinefuse"
     shutil.copytree(pretrained("kinefuse-cpu"), kinefuse)
     with pytest.raises(InputError, match="9 joints, trained on 16"):

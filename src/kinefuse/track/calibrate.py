@@ -1,6 +1,7 @@
 """Calibrate a checkpoint's tracking confidence on validation episodes and store it as RUN/tracking.json.
 
     python -m kinefuse.track.calibrate RUN --data DATASET [--episodes 3] [--every 3] [--iterations 1]
+        [--diverged-data DATASET2 [--diverged-episodes 40]]
 
 For every `--every`-th frame of the first `--episodes` validation episodes, at a seeded synthetic occlusion of
 0, 0.3 or 0.5 of the tool, hypotheses around the true pose (small, medium, large and very large
@@ -18,6 +19,14 @@ lost tolerance, is "lost" (`kinefuse.track.confidence`); and the contact bound (
 tolerance, where the true poses' surfaces are within it of a contacting fingertip on >= 99 % of the
 episodes' contact frames.
 
+With `--diverged-data`, the divergence model of the status (`kinefuse.track.confidence.DivergedModel`) is
+fitted on the tracker's own updates: the validation episodes of that dataset (other episodes than the
+score's; a dataset generated for it) tracked as shipped (registered first pose, recovery on) at 50 % and 70 %
+synthetic occlusion, every update's crop and hand features against whether it diverged (> 5 cm or 45 deg).
+Its threshold maximises the F1 of the status's "lost" (the hand rules, or a score in (0, ok) with P(diverged)
+at or above it) against divergence on those updates. Samples drawn around the true pose do not do: their
+errors are not the tracker's (docs/tracking.md).
+
 A pose flipped end for end is not among the samples: its silhouette and depth are those of the right pose,
 so no per-update score separates the two (measured: AUROC 0.75 with flips, 0.95 without); registration
 resolves it by comparing the pose with its flip (`kinefuse.track.register`).
@@ -33,6 +42,8 @@ from pathlib import Path
 import numpy as np
 
 from kinefuse.track.confidence import (
+    DIVERGED_AXIS_DEG,
+    DIVERGED_POS_CM,
     LOST_AXIS_DEG,
     LOST_POS_CM,
     Calibration,
@@ -49,6 +60,8 @@ PERTURBATIONS = (
     ((35.0, 90.0), (0.04, 0.10)),
 )
 OCCLUSIONS = (0.0, 0.3, 0.5)
+DIVERGED_OCCLUSIONS = (0.5, 0.7)  # the tracking runs of the divergence model
+MIN_DIVERGED = 20  # diverged updates needed to fit it
 OK_PRECISION = 0.98
 CONTACT_AGREE = 0.99  # share of true contact frames that must pass the contact rule for it to be on
 
@@ -73,6 +86,77 @@ def hypotheses_around(G: np.ndarray, seed: int) -> np.ndarray:
         T[2, 3] = max(T[2, 3], 0.05)
         out.append(T)
     return np.stack(out)
+
+
+def is_diverged(E: np.ndarray, G: np.ndarray, tool) -> np.ndarray:
+    """Estimates off by more than 5 cm or 45 deg (long axis), issue 14's loss of track: N bool."""
+    from kinefuse.geometry.metrics import axis_error_deg, position_error_cm
+
+    return (position_error_cm(E, G) > DIVERGED_POS_CM) | (axis_error_deg(E, G, tool.axis) > DIVERGED_AXIS_DEG)
+
+
+def tracking_samples(
+    make_tracker, episodes: list[dict], occlusions=DIVERGED_OCCLUSIONS, max_frames=None, progress=False
+):
+    """Every update of the tracker on the episodes at each occlusion (`kinefuse evaluate`'s masks), tracked
+    as shipped: `reset(None)`, recovery on. `make_tracker(K, T_cam_palm)`: a fresh Tracker. Returns {"X": the
+    reported poses' crop features N,F, "hand": their hand features N,4, "score": N, "contradicted": N bool
+    (a hand rule), "diverged": N bool}. `progress`: a progress bar over the episodes."""
+    from tqdm import tqdm
+
+    from kinefuse.data.augment import EVAL_SEED, occluded_frames
+    from kinefuse.data.dataset import episode_frames
+    from kinefuse.data.io import EpisodeReader
+    from kinefuse.track.confidence import FEATURES, hand_features
+    from kinefuse.track.step import haptic_record
+
+    out: dict[str, list] = {k: [] for k in ("X", "hand", "score", "contradicted", "diverged")}
+    for k, ep in enumerate(tqdm(episodes, desc="divergence: tracking", disable=not progress, leave=False)):
+        frames = list(islice(episode_frames(Path(ep["path"])), max_frames))
+        with EpisodeReader(Path(ep["path"])) as r:
+            T_cam_palm = r.T_cam_palm
+        for ratio in occlusions:
+            trk = make_tracker(frames[0]["K"], T_cam_palm)
+            trk.reset(None)
+            for t, fr in enumerate(occluded_frames(frames, ratio, EVAL_SEED, k)):
+                res = trk.update(fr["rgb"], fr["depth"], haptic_record(fr["haptics"]), t / 30.0)
+                T = res.T_cam_obj[None]
+                f = trk._features if trk._features is not None else np.zeros((1, len(FEATURES)))
+                out["X"].append(f[0])
+                out["hand"].append(hand_features(*trk._geometry(T))[0])
+                out["score"].append(res.score)
+                out["contradicted"].append(trk.calibration.contradicted(*trk._hand_checks(T)))
+                out["diverged"].append(is_diverged(T, fr["T_cam_obj"][None], trk.tool)[0])
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def fit_diverged(S: dict, ok: float):
+    """(`DivergedModel`, info) fitted on `tracking_samples`: the logistic model of P(diverged), and the
+    threshold that maximises the F1 of the status's "lost" (contradicted, or 0 < score < ok with P(diverged)
+    at or above it) against divergence. None (with the reason in info) where fewer than
+    `MIN_DIVERGED` updates diverged: nothing to learn a loss of track from (more, or harder, episodes)."""
+    from kinefuse.track.confidence import DivergedModel
+
+    y = S["diverged"].astype(bool)
+    if y.sum() < MIN_DIVERGED:
+        why = f"{int(y.sum())} of {len(y)} updates diverged (< {MIN_DIVERGED}): no divergence model"
+        return None, {"updates": int(len(y)), "diverged_updates": int(y.sum()), "skipped": why}
+    w, b = fit_logistic(np.concatenate((S["X"], S["hand"]), 1), y)
+    model = DivergedModel(w.tolist(), b, 1.0)
+    p = model.p(S["X"], S["hand"])
+    open_ = (S["score"] > 0) & (S["score"] < ok)
+    best = (-1.0, 1.0, 0.0, 0.0)
+    for t in np.unique(p[open_ & y]) if (open_ & y).any() else ():
+        flag = S["contradicted"] | (open_ & (p >= t))
+        tp = int(np.sum(flag & y))
+        prec, rec = tp / max(int(flag.sum()), 1), tp / max(int(y.sum()), 1)
+        f1 = 2 * prec * rec / max(prec + rec, 1e-12)
+        if f1 > best[0]:
+            best = (f1, float(t), prec, rec)
+    model.threshold = best[1]
+    info = {"updates": int(len(y)), "diverged_updates": int(y.sum()), "auroc": auroc(p[y], p[~y])}
+    info.update(lost_precision=best[2], lost_recall=best[3])
+    return model, info
 
 
 def collect(tracker, episodes: list[dict], every: int = 3, max_frames: int | None = None, seed: int = 0):
@@ -231,9 +315,15 @@ def calibrate(
     max_frames=None,
     log=print,
     iterations: int = 1,
+    diverged_data: str | Path | None = None,
+    diverged_episodes: int = 40,
+    diverged_frames: int | None = None,
+    progress: bool = False,
 ):
     """Fit and save the calibration of `run` on the first `episodes` validation episodes of `data`, for a
-    tracker of `iterations` refinement passes per update."""
+    tracker of `iterations` refinement passes per update; with `diverged_data`, the divergence model on
+    the tracker's updates over its first `diverged_episodes` validation episodes (`diverged_frames` of each;
+    None = all)."""
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.track.confidence import DEFAULT_CALIBRATION
     from kinefuse.track.pretrained import pretrained
@@ -280,6 +370,19 @@ def calibrate(
     cal.hand_max_cm, info["hand_true_max_cm"] = hand_bound(eps, trk.hand)
     cal.contact_max_cm, contact_info = contact_bound(eps, trk.hand, trk.tool)
     info.update(contact_info)
+    if diverged_data is not None:
+        t1 = time.perf_counter()
+        d_eps = FrameDataset(diverged_data, split="val").episodes[:diverged_episodes]
+
+        def make_tracker(K_, T_cam_palm):
+            return Tracker.from_run(
+                run, K=K_, tool=tool, hand=hand, calibration=cal, T_cam_palm=T_cam_palm, fold_batchnorm=False
+            )
+
+        S = tracking_samples(make_tracker, d_eps, max_frames=diverged_frames, progress=progress)
+        cal.diverged, d_info = fit_diverged(S, cal.ok)
+        d_info.update(data=str(diverged_data), episodes=len(d_eps), occlusions=list(DIVERGED_OCCLUSIONS))
+        info["diverged_model"] = {**d_info, "seconds": round(time.perf_counter() - t1, 1)}
     cal.info = info
     path = save_calibration(run, cal)
     log(f"{path}: ok >= {t_ok:.3f}, lost < {t_lost:.3f}; " + ", ".join(f"{k} {v}" for k, v in info.items()))
@@ -301,8 +404,25 @@ def main(argv=None) -> None:
         default=1,
         help="refinement passes per update the thresholds are fitted for, the tracker's default after (1)",
     )
+    ap.add_argument(
+        "--diverged-data",
+        default=None,
+        help="dataset whose val episodes the tracker runs on to fit the status's divergence model "
+        "(other episodes than --data's; ~10 min for 40 episodes on a 2-core CPU); default: none",
+    )
+    ap.add_argument("--diverged-episodes", type=int, default=40)
     a = ap.parse_args(argv)
-    calibrate(a.run, a.data, a.episodes, a.every, a.max_frames, iterations=a.iterations)
+    calibrate(
+        a.run,
+        a.data,
+        a.episodes,
+        a.every,
+        a.max_frames,
+        iterations=a.iterations,
+        diverged_data=a.diverged_data,
+        diverged_episodes=a.diverged_episodes,
+        progress=True,
+    )
 
 
 if __name__ == "__main__":

@@ -36,6 +36,14 @@ the hand: "lost" as well (`Calibration.contradicted`). The tracker measures the 
 (`contact_gap_cm`); `kinefuse.track.calibrate` sets the bound to the lost tolerance where the true poses of
 the calibration episodes pass it on >= 99 % of their contact frames (a hand whose contact sensors also fire
 on other things leaves it off: None).
+
+Divergence (`diverged`, a `DivergedModel`): where the tracker knows the hand, a logistic model of the crop
+features and four hand features together (`hand_features`: the distance from the fingertips' centroid, the
+gap to the contacting fingertips, whether one touches, the angle between the tool's long axis and the
+fingertips' principal direction) estimates P(diverged): off by more than 5 cm or 45 deg, issue 14's loss of
+track. There "lost" is that likely divergence or the hand's contradiction; a low score without either is
+"uncertain" (an estimate a few centimetres off, which the tracker still re-registers: `suspect` is the
+score's, unchanged).
 """
 
 from __future__ import annotations
@@ -58,6 +66,70 @@ STATUSES = ("ok", "uncertain", "lost")
 # "lost" as the calibration labels it: the estimate is off by more than this
 LOST_POS_CM = 2.0
 LOST_AXIS_DEG = 20.0
+# diverged (issue 14's loss of track: what "lost" reports where the hand is known): off by more than this
+DIVERGED_POS_CM = 5.0
+DIVERGED_AXIS_DEG = 45.0
+
+# Where the tracker knows the hand: the estimate against the fingertips (`hand_features`)
+HAND_FEATURES = ("hand_dist", "contact_gap", "touching", "tip_axis")
+
+
+def hand_features(hand_cm, contact_cm, tip_axis_deg) -> np.ndarray:
+    """The hand features (N, len(HAND_FEATURES)) of N estimates, scaled to about 0..1: the centre's distance
+    from the fingertips' centroid (/ 5 cm), the surface's gap to the contacting fingertips (clipped to
+    -1..5 cm, / 2 cm; 0 without contact), whether a fingertip reports contact, and the angle between the
+    tool's long axis and the fingertips' principal direction (/ 45 deg)."""
+    hand = np.atleast_1d(np.asarray(hand_cm, np.float64))
+    gap = np.broadcast_to(np.asarray(np.nan if contact_cm is None else contact_cm, np.float64), hand.shape)
+    touching = np.isfinite(gap)
+    return np.stack(
+        (
+            hand / 5.0,
+            np.where(touching, np.clip(np.nan_to_num(gap), -1.0, 5.0), 0.0) / 2.0,
+            touching.astype(np.float64),
+            np.broadcast_to(np.asarray(tip_axis_deg, np.float64), hand.shape) / 45.0,
+        ),
+        axis=-1,
+    )
+
+
+def _sigmoid(z: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
+
+
+def _check_weights(name: str, weights, bias, n: int) -> None:
+    from kinefuse.errors import InputError
+
+    if len(weights) != n or not np.all(np.isfinite([*weights, bias])):
+        raise InputError(f"calibration {name}: expected {n} finite weights and a bias")
+
+
+@dataclass
+class DivergedModel:
+    """P(diverged) of an update where the tracker knows the hand (T_cam_palm and a haptic record): a logistic
+    model of the crop features and the hand features together (`FEATURES` + `HAND_FEATURES`); diverged = off
+    by more than 5 cm or 45 deg (long axis), issue 14's loss of track.
+
+    Attributes:
+        weights, bias: the logistic model.
+        threshold: P(diverged) >= this is status "lost" (where the score has visual evidence).
+    """
+
+    weights: list[float]
+    bias: float
+    threshold: float
+
+    def __post_init__(self) -> None:
+        from kinefuse.errors import InputError
+
+        _check_weights("diverged weights", self.weights, self.bias, len(FEATURES) + len(HAND_FEATURES))
+        if not (0.0 <= self.threshold <= 1.0):
+            raise InputError(f"calibration diverged threshold: need 0 <= threshold ({self.threshold}) <= 1")
+
+    def p(self, feats: np.ndarray, hand: np.ndarray) -> np.ndarray:
+        """P(diverged) of N estimates from their crop features (N,6) and hand features (N,4)."""
+        x = np.concatenate((np.asarray(feats, np.float64), hand), -1)
+        return _sigmoid(x @ np.asarray(self.weights) + self.bias)
 
 
 class CalibrationWarning(UserWarning):
@@ -83,6 +155,9 @@ class Calibration:
         iterations: the refinement passes per update of the tracks it was fitted on (the features of a
             one-pass update are not those of a two-pass one); the Tracker's default; None = not fitted
             (the default calibration: the Tracker then uses the paper's 2).
+        diverged: where the tracker knows the hand, status "lost" is a likely divergence by this model
+            (`DivergedModel`: crop and hand features together) instead of score < lost; None = the score's
+            thresholds everywhere.
         source: where it was read from ("default" for DEFAULT_CALIBRATION); not saved.
     """
 
@@ -96,6 +171,7 @@ class Calibration:
     hand_max_cm: float | None = None
     contact_max_cm: float | None = None
     iterations: int | None = None
+    diverged: DivergedModel | None = None
     source: str = "default"
 
     def __post_init__(self) -> None:
@@ -103,8 +179,12 @@ class Calibration:
 
         if list(self.features) != list(FEATURES):
             raise InputError(f"calibration features {self.features}: expected {list(FEATURES)}")
-        if len(self.weights) != len(FEATURES) or not np.all(np.isfinite([*self.weights, self.bias])):
-            raise InputError(f"calibration weights: expected {len(FEATURES)} finite numbers and a bias")
+        _check_weights("weights", self.weights, self.bias, len(FEATURES))
+        if isinstance(self.diverged, dict):
+            try:
+                self.diverged = DivergedModel(**self.diverged)
+            except TypeError as e:
+                raise InputError(f"calibration diverged: {e}") from e
         if not (0.0 <= self.lost <= self.ok <= 1.0):
             raise InputError(f"calibration thresholds: need 0 <= lost ({self.lost}) <= ok ({self.ok}) <= 1")
         if self.palm_axis is not None:
@@ -138,23 +218,31 @@ class Calibration:
         s = 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
         return np.where(f[..., FEATURES.index("sil_fit")] > 0, s, 0.0)
 
-    def status(self, score: float, hand_cm: float | None = None, contact_cm: float | None = None) -> str:
+    def status(
+        self,
+        score: float,
+        hand_cm: float | None = None,
+        contact_cm: float | None = None,
+        diverged: float | None = None,
+    ) -> str:
         """ "ok", "uncertain" or "lost" for a score, the estimate's distance from the fingertips' centroid
-        and its surface's gap to the contacting fingertips (cm; None = unknown: the score alone decides).
+        and its surface's gap to the contacting fingertips (cm; None = unknown: the score alone decides),
+        and its P(diverged) (`DivergedModel`; None = not known).
         "Lost" needs evidence against the estimate: the hand contradicts it (it left the hand, or a
-        contacting fingertip is off its surface), or the image partly disagrees with it (0 < score < lost).
+        contacting fingertip is off its surface), or with P(diverged) the crops and the hand make a
+        divergence likely, or without it the image partly disagrees with it (0 < score < lost).
         A score of 0 is no visual evidence either way (the tool hidden, the depth missing); where the hand
-        rule applies, the hand still holds the tool where it is estimated, so that is "uncertain" (module
+        is known, the hand still holds the tool where it is estimated, so that is "uncertain" (module
         docstring)."""
-        if self.contact_off(contact_cm):
+        if self.contradicted(hand_cm, contact_cm):
             return "lost"
-        if hand_cm is not None and self.hand_max_cm is not None:
-            if self.off_hand(hand_cm):
-                return "lost"
-            if score <= 0.0:
-                return "uncertain"
+        hand_known = diverged is not None or (hand_cm is not None and self.hand_max_cm is not None)
+        if hand_known and score <= 0.0:
+            return "uncertain"
         if score >= self.ok:
             return "ok"
+        if diverged is not None and self.diverged is not None:
+            return "lost" if diverged >= self.diverged.threshold else "uncertain"
         return "lost" if score < self.lost else "uncertain"
 
     def suspect(self, score: float, hand_cm: float | None = None, contact_cm: float | None = None) -> bool:
@@ -220,7 +308,7 @@ def load_calibration(run_dir: str | Path | None) -> Calibration:
         if d.get("format") != "kinefuse-tracking-calibration":
             raise ValueError("not a kinefuse tracking calibration")
         keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis", "hand_max_cm")
-        keys += ("contact_max_cm", "iterations")
+        keys += ("contact_max_cm", "iterations", "diverged")
         kw = {k: d[k] for k in keys if k in d}
         kw.setdefault("iterations", kw.get("info", {}).get("iterations"))  # files written before the field
         return Calibration(**kw, source=str(path))

@@ -20,6 +20,8 @@ kept, unless it scores clearly lower; with one, the pose whose axis agrees with 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 CONE_DEG = 25.0  # axis directions around each prior axis (the refiner corrects ~10 deg per pass)
@@ -160,6 +162,37 @@ def flip(tool) -> np.ndarray:
     F = np.eye(4)
     F[:3, :3] = 2 * np.outer(u, u) - np.eye(3)
     return F
+
+
+@dataclass
+class HandFrame:
+    """The hand in one frame, in the camera frame: the fingertips' centroid and principal direction (the
+    registration's prior, `fingertip_prior`) and the contacting fingertips (`contact_tips`; None: none)."""
+
+    centre: np.ndarray
+    axis: np.ndarray
+    touching: tuple[np.ndarray, np.ndarray] | None
+
+
+def hand_frame(hand, joint_pos, contact, T_cam_palm: np.ndarray) -> HandFrame:
+    """`HandFrame` of one haptic record (joint positions and contact flags) through the hand-eye transform."""
+    centre, axis = fingertip_prior(hand, joint_pos, T_cam_palm)
+    return HandFrame(centre, axis, contact_tips(hand, joint_pos, contact, T_cam_palm))
+
+
+def hand_geometry(frame: HandFrame, surface, tool_axis, P: np.ndarray):
+    """(hand_cm (N,), contact_cm (N,) or None without contact, tip_axis_deg (N,)) of N estimates P (N,4,4):
+    the centre's distance from the fingertips' centroid, the surface's gap to the contacting fingertips
+    (`contact_gap_cm`; `surface`: the tool's model points' cKDTree) and the angle between the tool's long axis
+    and the fingertips' principal direction (0-90 deg)."""
+    P = np.asarray(P, np.float64)
+    hand_cm = np.linalg.norm(P[:, :3, 3] - frame.centre, axis=1) * 100.0
+    contact = None
+    if frame.touching is not None:
+        contact = np.array([contact_gap_cm(surface, frame.touching, T) for T in P])
+    axes = P[:, :3, :3] @ np.asarray(tool_axis, np.float64)
+    cos = np.abs(axes @ frame.axis) / np.linalg.norm(axes, axis=1)
+    return hand_cm, contact, np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
 
 
 def hand_distance_cm(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray, T_cam_obj: np.ndarray) -> float:

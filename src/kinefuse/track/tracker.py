@@ -10,7 +10,10 @@ estimate is within 2 cm and 20 deg (long axis) of the truth, and `status` is "ok
 the thresholds calibrated for the checkpoint (its tracking.json). `reset(None)` registers the first pose from
 the next frame (`kinefuse.track.register`: hypotheses around the fingertips, refined and scored); with
 `recovery=True` (the default) a suspect update (score below the "lost" threshold, or off the hand:
-`Calibration.suspect`) re-registers from the same frame, seeded with the last "ok" pose.
+`Calibration.suspect`) re-registers from the same frame, seeded with the last "ok" pose. Where the tracker
+knows the hand (T_cam_palm and a haptic record) and the calibration has a divergence model, the status
+reads the estimate against the fingertips too: "lost" is then a likely divergence
+(`kinefuse.track.confidence.DivergedModel`) or the hand's contradiction.
 Every step goes through `kinefuse.track.step.refine_step`, as the evaluation's (`kinefuse evaluate --mode
 sequential` tracks with this class, open loop by default: the paper's protocol).
 
@@ -31,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinefuse.track.confidence import LOST_POS_CM
+from kinefuse.track.confidence import FEATURES, LOST_POS_CM
 from kinefuse.track.inputs import (
     HapticHistory,
     HapticRecord,
@@ -177,6 +180,8 @@ class Tracker:
         self._last_ok: np.ndarray | None = None
         self._last_ok_t: float | None = None
         self._lost_since_try = 0
+        self._features = None  # the crop features of the last update's pose (1,F), None: none
+        self._frame = None  # this update's HandFrame (None: the hand is not known)
         self._surface = None  # KD-tree of the tool's model points, built at the first contact check
 
     def _iterations(self, iterations) -> int:
@@ -303,13 +308,16 @@ class Tracker:
         window = self.history.push(haptics, age)
         t1 = time.perf_counter()
         parts: dict[str, list[float]] = {}
-        t_register = t_score = 0.0
+        t_register = 0.0
+        self._frame = self._hand_frame(haptics)  # once per update: the fingertips depend on the joints only
+        t_score = time.perf_counter() - t1
+        feats = None  # the crop features of the estimate's last pass (None: a diverged refinement)
         if self._register_next:
             self._register_next = False
-            T_new, score, note = self._register(rgb, depth_m, window, haptics, seeded=False)
-            self.T = T_new
+            T_new, _, f, note = self._register(rgb, depth_m, window, haptics, seeded=False)
+            self.T, feats = T_new, f[None]
             poses = [T_new]
-            t_register = time.perf_counter() - t1
+            t_register = time.perf_counter() - t1 - t_score
         else:
             step = refine_step(
                 self.model,
@@ -325,29 +333,29 @@ class Tracker:
                 timings=parts,
             )
             poses, note = step.poses, step.note
-            t_s = time.perf_counter()
-            score = 0.0 if note else float(self.calibration.score(self.tap.features()[0]))
-            t_score = time.perf_counter() - t_s
             self.T = step.T
+            feats = None if note else self.tap.features()
         t_h = time.perf_counter()
-        # once per update: the fingertips depend on the joints, not on the pose
-        tips_centre, touching = self._tips_centre(haptics), self._touching(haptics)
-        hand = (self._hand_cm(self.T, tips_centre), self._contact_cm(self.T, touching))  # hand_cm, contact_cm
+        if feats is None:  # a diverged refinement: the previous pose, score 0
+            score, diverged, hand = 0.0, None, self._hand_checks(self.T[None])
+        else:
+            score, diverged, hand = self._assess(self.T[None], feats)
         t_score += time.perf_counter() - t_h
         t2 = time.perf_counter()
         cal = self.calibration
-        status = cal.status(score, *hand)
+        status = cal.status(score, *hand, diverged)
         if cal.suspect(score, *hand) and self.recovery and note != "registered":
             if self._lost_since_try % RECOVERY_EVERY == 0:
                 t_r = time.perf_counter()
-                T_r, s_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
+                T_r, s_r, f_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
                 t_register += time.perf_counter() - t_r
-                hand_r = (self._hand_cm(T_r, tips_centre), self._contact_cm(T_r, touching))
+                _, div_r, hand_r = self._assess(T_r[None], f_r[None])
                 # better: a higher score, or one the hand accepts where it contradicted the estimate
                 better = s_r > score or cal.contradicted(*hand)
                 if not cal.contradicted(*hand_r) and better and self._near_last_ok(T_r, t):
-                    self.T, score, note, hand = T_r, s_r, "recovered", hand_r
-                    status = cal.status(score, *hand)
+                    self.T, score, note, hand, diverged = T_r, s_r, "recovered", hand_r, div_r
+                    feats = f_r[None]
+                    status = cal.status(score, *hand, diverged)
                 else:
                     note = (note + "; " if note else "") + "recovery failed"
             self._lost_since_try = self._lost_since_try + 1 if cal.suspect(score, *hand) else 0
@@ -355,6 +363,7 @@ class Tracker:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok, self._last_ok_t = self.T.copy(), t
+        self._features = feats  # of the reported pose (None: a diverged refinement): calibrate's samples
         hand_cm, contact_cm = hand
         if cal.off_hand(hand_cm):
             note = (note + "; " if note else "") + f"{hand_cm:.1f} cm from the fingertips"
@@ -382,44 +391,50 @@ class Tracker:
             note,
         )
 
-    def _tips_centre(self, haptics: HapticRecord | None) -> np.ndarray | None:
-        """The fingertips' centroid in the camera frame where the hand rule applies: the calibration has
-        `hand_max_cm` and the tracker knows T_cam_palm and this frame's joints; else None."""
-        if self.calibration.hand_max_cm is None or self.T_cam_palm is None or haptics is None:
+    def _hand_frame(self, haptics: HapticRecord | None):
+        """This frame's `HandFrame` (fingertips in the camera frame) where the calibration uses the hand
+        (a hand or contact bound, or a divergence model) and the tracker knows T_cam_palm and the haptic
+        record; else None."""
+        cal = self.calibration
+        uses = cal.hand_max_cm is not None or cal.contact_max_cm is not None or cal.diverged is not None
+        if not uses or self.T_cam_palm is None or haptics is None:
             return None
-        from kinefuse.track.register import fingertip_prior
+        from kinefuse.track.register import hand_frame
 
-        return fingertip_prior(self.hand, haptics.joint_pos, self.T_cam_palm)[0]
+        return hand_frame(self.hand, haptics.joint_pos, haptics.contact, self.T_cam_palm)
 
-    def _touching(self, haptics: HapticRecord | None):
-        """The contacting fingertips (`kinefuse.track.register.contact_tips`) where the contact rule applies:
-        the calibration has `contact_max_cm` and the tracker knows T_cam_palm and this frame's record."""
-        if self.calibration.contact_max_cm is None or self.T_cam_palm is None or haptics is None:
+    def _geometry(self, P: np.ndarray):
+        """`kinefuse.track.register.hand_geometry` of the poses P (N,4,4) in this frame's hand (None: no
+        hand)."""
+        if self._frame is None:
             return None
-        from kinefuse.track.register import contact_tips
-
-        return contact_tips(self.hand, haptics.joint_pos, haptics.contact, self.T_cam_palm)
-
-    def _contact_cm(self, T: np.ndarray, touching) -> float | None:
-        """The gap (cm) between the estimate's surface and the touching fingertips; None: no rule or touch."""
-        if touching is None:
-            return None
-        from kinefuse.track.register import contact_gap_cm
+        from kinefuse.track.register import hand_geometry
 
         if self._surface is None:
             from scipy.spatial import cKDTree
 
             self._surface = cKDTree(np.asarray(self.tool.model_points, np.float64))
-        return contact_gap_cm(self._surface, touching, T)
+        return hand_geometry(self._frame, self._surface, self.tool.axis, P)
 
-    @staticmethod
-    def _hand_cm(T: np.ndarray, tips_centre: np.ndarray | None) -> float | None:
-        """The estimate's distance from the fingertips' centroid (cm); None where the rule does not apply."""
-        if tips_centre is None:
-            return None
-        from kinefuse.track.register import centre_distance_cm
+    def _hand_checks(self, P: np.ndarray) -> tuple[float | None, float | None]:
+        """(hand_cm, contact_cm) of one pose P (1,4,4) for the status's hand rules (None: not known)."""
+        g = self._geometry(P)
+        if g is None:
+            return None, None
+        return float(g[0][0]), None if g[1] is None else float(g[1][0])
 
-        return centre_distance_cm(tips_centre, T)
+    def _assess(self, P: np.ndarray, feats: np.ndarray):
+        """(score, P(diverged) or None, (hand_cm, contact_cm)) of one pose P (1,4,4) whose last pass had the
+        crop features `feats` (1,F); P(diverged) where the calibration has a divergence model and the hand
+        is known (`kinefuse.track.confidence`)."""
+        g = self._geometry(P)
+        checks = (None, None) if g is None else (float(g[0][0]), None if g[1] is None else float(g[1][0]))
+        score = float(self.calibration.score(feats)[0])
+        if g is None or self.calibration.diverged is None:
+            return score, None, checks
+        from kinefuse.track.confidence import hand_features
+
+        return score, float(self.calibration.diverged.p(feats, hand_features(*g))[0]), checks
 
     def _near_last_ok(self, T: np.ndarray, t: float) -> bool:
         """Whether a recovered pose T is within the recovery gate of the last "ok" pose (always, without a
@@ -443,21 +458,23 @@ class Tracker:
             priors.append((self._last_ok[:3, 3], self._last_ok[:3, :3] @ np.asarray(self.tool.axis)))
         return priors
 
-    def _register(self, rgb, depth_m, window, haptics, seeded: bool) -> tuple[np.ndarray, float, str]:
-        """(pose, score, note) registered from this frame; without a prior: the current estimate, score 0."""
+    def _register(self, rgb, depth_m, window, haptics, seeded: bool) -> tuple:
+        """(pose, score, its crop features, note) registered from this frame; without a prior: the current
+        estimate, score 0."""
         from kinefuse.track.register import register
 
         priors = self._priors(haptics, seeded)
         if not priors:
-            return self.T.copy(), 0.0, "recovery failed: no prior (T_cam_palm or an ok pose)"
+            note = "recovery failed: no prior (T_cam_palm or an ok pose)"
+            return self.T.copy(), 0.0, np.zeros(len(FEATURES)), note
         hint = None  # the axis sign: the last ok pose's, else the grasp prior's (calibration.palm_axis)
         if seeded and self._last_ok is not None:
             hint = self._last_ok[:3, :3] @ np.asarray(self.tool.axis, np.float64)
         elif self.calibration.palm_axis is not None and self.T_cam_palm is not None:
             hint = self.T_cam_palm[:3, :3] @ np.asarray(self.calibration.palm_axis, np.float64)
         window = window if self.model.uses_haptics else None
-        T, score, _, _ = register(self, rgb, depth_m, window, priors, axis_hint=hint)
-        return T, score, "registered"
+        T, score, f, _ = register(self, rgb, depth_m, window, priors, axis_hint=hint)
+        return T, score, f, "registered"
 
     def _refine_batch(self, rgb, depth_m, window, H: np.ndarray, iterations: int) -> np.ndarray:
         """Refine N hypotheses (N,4,4) of one frame `iterations` passes: the last poses (N,4,4); the signal
