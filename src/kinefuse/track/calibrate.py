@@ -408,7 +408,7 @@ def main(argv=None) -> None:
         "--diverged-data",
         default=None,
         help="dataset whose val episodes the tracker runs on to fit the status's divergence model "
-        "(other episodes than --data's; ~10 min for 40 episodes on a 2-core CPU); default: none",
+        "(other episodes than --data's; ~12 min for 40 episodes on a 2-core CPU); default: none",
     )
     ap.add_argument("--diverged-episodes", type=int, default=40)
     a = ap.parse_args(argv)
