@@ -122,10 +122,11 @@ def tracking_samples(
                 res = trk.update(fr["rgb"], fr["depth"], haptic_record(fr["haptics"]), t / 30.0)
                 T = res.T_cam_obj[None]
                 f = trk._features if trk._features is not None else np.zeros((1, len(FEATURES)))
+                g = trk._geometry(T)
                 out["X"].append(f[0])
-                out["hand"].append(hand_features(*trk._geometry(T))[0])
+                out["hand"].append(hand_features(*g)[0])
                 out["score"].append(res.score)
-                out["contradicted"].append(trk.calibration.contradicted(*trk._hand_checks(T)))
+                out["contradicted"].append(trk.calibration.contradicted(*trk._hand_checks(T, g)))
                 out["diverged"].append(is_diverged(T, fr["T_cam_obj"][None], trk.tool)[0])
     return {k: np.asarray(v) for k, v in out.items()}
 

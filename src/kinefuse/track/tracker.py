@@ -416,9 +416,10 @@ class Tracker:
             self._surface = cKDTree(np.asarray(self.tool.model_points, np.float64))
         return hand_geometry(self._frame, self._surface, self.tool.axis, P)
 
-    def _hand_checks(self, P: np.ndarray) -> tuple[float | None, float | None]:
-        """(hand_cm, contact_cm) of one pose P (1,4,4) for the status's hand rules (None: not known)."""
-        g = self._geometry(P)
+    def _hand_checks(self, P: np.ndarray, g=None) -> tuple[float | None, float | None]:
+        """(hand_cm, contact_cm) of one pose P (1,4,4) for the status's hand rules (None: not known); `g`: its
+        `_geometry`, where already computed."""
+        g = self._geometry(P) if g is None else g
         if g is None:
             return None, None
         return float(g[0][0]), None if g[1] is None else float(g[1][0])
@@ -428,7 +429,7 @@ class Tracker:
         crop features `feats` (1,F); P(diverged) where the calibration has a divergence model and the hand
         is known (`kinefuse.track.confidence`)."""
         g = self._geometry(P)
-        checks = (None, None) if g is None else (float(g[0][0]), None if g[1] is None else float(g[1][0]))
+        checks = self._hand_checks(P, g)
         score = float(self.calibration.score(feats)[0])
         if g is None or self.calibration.diverged is None:
             return score, None, checks
