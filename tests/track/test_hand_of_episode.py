@@ -151,3 +151,18 @@ def test_calibration_refuses_data_of_another_tool(tmp_path):
         calibrate(run, data, episodes=1, every=2, max_frames=2, log=lambda *a: None)
     shipped = (pretrained("vonly-cpu") / "tracking.json").read_text()
     assert (run / "tracking.json").read_text() == shipped  # nothing was overwritten
+
+
+def test_calibrate_command_names_a_bad_dataset_in_one_line(capsys, tmp_path, tiny_data):
+    """Either dataset missing: one line naming it, exit code 2, before any work; tracking.json untouched."""
+    from kinefuse.track.calibrate import main
+
+    run = tmp_path / "vonly"
+    shutil.copytree(pretrained("vonly-cpu"), run)
+    none = str(tmp_path / "none")
+    for argv in (["--data", none], ["--data", str(tiny_data), "--diverged-data", none]):
+        with pytest.raises(SystemExit) as e:
+            main([str(run), *argv])
+        err = capsys.readouterr().err.strip()
+        assert e.value.code == 2 and len(err.splitlines()) == 1 and "none" in err, err
+    assert (run / "tracking.json").read_bytes() == (pretrained("vonly-cpu") / "tracking.json").read_bytes()

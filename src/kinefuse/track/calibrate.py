@@ -35,6 +35,7 @@ resolves it by comparing the pose with its flip (`kinefuse.track.register`).
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from itertools import islice
 from pathlib import Path
@@ -332,6 +333,12 @@ def calibrate(
 
     run = pretrained(str(run))
     eps = FrameDataset(data, split="val").episodes[:episodes]
+    # the divergence model's episodes, checked before the minutes of work that precede them
+    d_eps = (
+        None
+        if diverged_data is None
+        else FrameDataset(diverged_data, split="val").episodes[:diverged_episodes]
+    )
     K = None
     from kinefuse.data.io import EpisodeReader
 
@@ -371,9 +378,8 @@ def calibrate(
     cal.hand_max_cm, info["hand_true_max_cm"] = hand_bound(eps, trk.hand)
     cal.contact_max_cm, contact_info = contact_bound(eps, trk.hand, trk.tool)
     info.update(contact_info)
-    if diverged_data is not None:
+    if d_eps is not None:
         t1 = time.perf_counter()
-        d_eps = FrameDataset(diverged_data, split="val").episodes[:diverged_episodes]
 
         def make_tracker(K_, T_cam_palm):
             return Tracker.from_run(
@@ -413,17 +419,23 @@ def main(argv=None) -> None:
     )
     ap.add_argument("--diverged-episodes", type=int, default=40)
     a = ap.parse_args(argv)
-    calibrate(
-        a.run,
-        a.data,
-        a.episodes,
-        a.every,
-        a.max_frames,
-        iterations=a.iterations,
-        diverged_data=a.diverged_data,
-        diverged_episodes=a.diverged_episodes,
-        progress=True,
-    )
+    from kinefuse.errors import InputError
+
+    try:
+        calibrate(
+            a.run,
+            a.data,
+            a.episodes,
+            a.every,
+            a.max_frames,
+            iterations=a.iterations,
+            diverged_data=a.diverged_data,
+            diverged_episodes=a.diverged_episodes,
+            progress=True,
+        )
+    except InputError as e:  # one line naming the input, exit code 2 (as the kinefuse CLI)
+        print(f"python -m kinefuse.track.calibrate: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":
