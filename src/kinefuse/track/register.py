@@ -172,26 +172,12 @@ class HandFrame:
     centre: np.ndarray
     axis: np.ndarray
     touching: tuple[np.ndarray, np.ndarray] | None
-    tips: np.ndarray | None = None  # every fingertip's centre (K,3)
 
 
 def hand_frame(hand, joint_pos, contact, T_cam_palm: np.ndarray) -> HandFrame:
     """`HandFrame` of one haptic record (joint positions and contact flags) through the hand-eye transform."""
     centre, axis = fingertip_prior(hand, joint_pos, T_cam_palm)
-    tips = np.asarray(hand.tip_positions(np.asarray(joint_pos, np.float64)), np.float64)
-    tips = tips @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3]
-    return HandFrame(centre, axis, contact_tips(hand, joint_pos, contact, T_cam_palm), tips)
-
-
-def fingertip_motion(before: np.ndarray, after: np.ndarray) -> np.ndarray:
-    """4x4 rigid motion (camera frame) that best maps the fingertips `before` (K,3) onto `after` (Kabsch)."""
-    from scipy.spatial.transform import Rotation
-
-    cb, ca = before.mean(0), after.mean(0)
-    R = Rotation.align_vectors(after - ca, before - cb)[0].as_matrix()
-    M = np.eye(4)
-    M[:3, :3], M[:3, 3] = R, ca - R @ cb
-    return M
+    return HandFrame(centre, axis, contact_tips(hand, joint_pos, contact, T_cam_palm))
 
 
 def hand_geometry(frame: HandFrame, surface, tool_axis, P: np.ndarray):

@@ -181,7 +181,6 @@ class Tracker:
         self._last_ok_t: float | None = None
         self._lost_since_try = 0
         self._features = None  # the crop features of the last update's pose (1,F), None: none
-        self._prev_tips = None  # the previous update's fingertips (camera frame)
         self._frame = None  # this update's HandFrame (None: the hand is not known)
         self._surface = None  # KD-tree of the tool's model points, built at the first contact check
 
@@ -334,20 +333,8 @@ class Tracker:
                 timings=parts,
             )
             poses, note = step.poses, step.note
-            T_before = self.T
             self.T = step.T
             feats = None if note else self.tap.features()
-            if (
-                feats is not None
-                and self._blind(feats)
-                and self._frame is not None
-                and self._prev_tips is not None
-            ):
-                from kinefuse.track.register import fingertip_motion
-
-                # no visual evidence: the refiner's step is drift; the tool moves with the fingertips
-                self.T = fingertip_motion(self._prev_tips, self._frame.tips) @ T_before
-                note = "moved with the fingertips"
         t_h = time.perf_counter()
         if feats is None:  # a diverged refinement: the previous pose, score 0
             score, diverged, hand = 0.0, None, self._hand_checks(self.T[None])
@@ -376,7 +363,6 @@ class Tracker:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok, self._last_ok_t = self.T.copy(), t
-        self._prev_tips = None if self._frame is None else self._frame.tips
         self._features = feats  # of the reported pose (None: a diverged refinement): calibrate's samples
         hand_cm, contact_cm = hand
         if cal.off_hand(hand_cm):
@@ -416,10 +402,6 @@ class Tracker:
         from kinefuse.track.register import hand_frame
 
         return hand_frame(self.hand, haptics.joint_pos, haptics.contact, self.T_cam_palm)
-
-    def _blind(self, feats: np.ndarray) -> bool:
-        """Whether the last pass had no visual evidence: no depth agreement anywhere on the silhouette."""
-        return bool(feats[0, FEATURES.index("sil_fit")] <= 0)
 
     def _geometry(self, P: np.ndarray):
         """`kinefuse.track.register.hand_geometry` of the poses P (N,4,4) in this frame's hand (None: no
