@@ -166,3 +166,13 @@ def test_calibrate_command_names_a_bad_dataset_in_one_line(capsys, tmp_path, tin
         err = capsys.readouterr().err.strip()
         assert e.value.code == 2 and len(err.splitlines()) == 1 and "none" in err, err
     assert (run / "tracking.json").read_bytes() == (pretrained("vonly-cpu") / "tracking.json").read_bytes()
+
+
+def test_measure_command_names_a_bad_dataset_in_one_line(capsys, tmp_path):
+    from kinefuse.track.measure import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["vonly-cpu", "--data", str(tmp_path / "none"), "--json", str(tmp_path / "m.json")])
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 2 and len(err.splitlines()) == 1 and "none" in err, err
+    assert not (tmp_path / "m.json").exists()

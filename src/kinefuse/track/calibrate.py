@@ -35,7 +35,6 @@ resolves it by comparing the pose with its flip (`kinefuse.track.register`).
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from itertools import islice
 from pathlib import Path
@@ -419,9 +418,9 @@ def main(argv=None) -> None:
     )
     ap.add_argument("--diverged-episodes", type=int, default=40)
     a = ap.parse_args(argv)
-    from kinefuse.errors import InputError
+    from kinefuse.errors import exit_on_input_error
 
-    try:
+    with exit_on_input_error(ap.prog):
         calibrate(
             a.run,
             a.data,
@@ -433,9 +432,6 @@ def main(argv=None) -> None:
             diverged_episodes=a.diverged_episodes,
             progress=True,
         )
-    except InputError as e:  # one line naming the input, exit code 2 (as the kinefuse CLI)
-        print(f"python -m kinefuse.track.calibrate: error: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

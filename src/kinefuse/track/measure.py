@@ -188,10 +188,14 @@ def main(argv=None) -> None:
     ap.add_argument("--occlusion", type=float, nargs="+", default=[0.0, 0.5])
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
+    from kinefuse.errors import exit_on_input_error
+    from kinefuse.fileio import atomic_write_json
+
     torch.set_num_threads(1)
-    out = measure(a.run, a.data, a.split, a.episodes, a.frames, a.occlusion)
+    with exit_on_input_error(ap.prog):
+        out = measure(a.run, a.data, a.split, a.episodes, a.frames, a.occlusion)
     if a.json:
-        a.json.write_text(json.dumps(out, indent=2))
+        atomic_write_json(a.json, out)
 
 
 if __name__ == "__main__":
