@@ -21,10 +21,12 @@ from kinefuse.geometry.metrics import (
     position_error_cm,
     roll_error_deg,
 )
+from kinefuse.track.confidence import DIVERGED_AXIS_DEG, DIVERGED_POS_CM
 
-# Divergence thresholds of the report: an episode diverges once either error passes its limit.
-DIVERGE_POS_CM = 5.0  # (cm)
-DIVERGE_ANG_DEG = 45.0  # (deg)
+# Divergence thresholds of the report: an episode diverges once either error passes its limit; the same
+# 5 cm / 45 deg as the tracker's status "lost" reports (kinefuse.track.confidence).
+DIVERGE_POS_CM = DIVERGED_POS_CM  # (cm)
+DIVERGE_ANG_DEG = DIVERGED_AXIS_DEG  # (deg)
 
 # step(frame, T_hyp) -> T_est: frame is a dict with rgb, depth, K, haptics, ... (occlusion already applied)
 StepFn = Callable[[dict, np.ndarray], np.ndarray]

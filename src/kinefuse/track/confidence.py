@@ -214,8 +214,7 @@ class Calibration:
         silhouette (an all-zero depth frame, a window off the image, a fully hidden tool) is no evidence that
         the tool is there: score 0, whatever the weights."""
         f = np.asarray(feats, dtype=np.float64)
-        z = f @ np.asarray(self.weights) + self.bias
-        s = 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
+        s = _sigmoid(f @ np.asarray(self.weights) + self.bias)
         return np.where(f[..., FEATURES.index("sil_fit")] > 0, s, 0.0)
 
     def status(

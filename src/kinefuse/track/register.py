@@ -34,13 +34,21 @@ KEEP = 6
 FLIP_SCORE_MARGIN = 0.1  # the flip is taken on better colour agreement unless it scores this much lower
 
 
-def fingertip_prior(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(centre (3,), unit axis (3,)) in the camera frame: the fingertips' centroid and principal direction."""
+def fingertips_cam(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray) -> np.ndarray:
+    """Every fingertip's centre (K,3) in the camera frame (the hand's kinematics through T_cam_palm)."""
     tips = np.asarray(hand.tip_positions(np.asarray(joint_pos, np.float64)), np.float64)
-    tips = tips @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3]
+    return tips @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3]
+
+
+def _centroid_axis(tips: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     c = tips.mean(0)
     _, _, vt = np.linalg.svd(tips - c)
     return c, vt[0] / np.linalg.norm(vt[0])
+
+
+def fingertip_prior(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(centre (3,), unit axis (3,)) in the camera frame: the fingertips' centroid and principal direction."""
+    return _centroid_axis(fingertips_cam(hand, joint_pos, T_cam_palm))
 
 
 def _frame_from_axis(axis: np.ndarray, tool_axis: np.ndarray, roll: float) -> np.ndarray:
@@ -175,9 +183,11 @@ class HandFrame:
 
 
 def hand_frame(hand, joint_pos, contact, T_cam_palm: np.ndarray) -> HandFrame:
-    """`HandFrame` of one haptic record (joint positions and contact flags) through the hand-eye transform."""
-    centre, axis = fingertip_prior(hand, joint_pos, T_cam_palm)
-    return HandFrame(centre, axis, contact_tips(hand, joint_pos, contact, T_cam_palm))
+    """`HandFrame` of one haptic record (joint positions and contact flags) through the hand-eye transform
+    (the hand's kinematics once)."""
+    tips = fingertips_cam(hand, joint_pos, T_cam_palm)
+    centre, axis = _centroid_axis(tips)
+    return HandFrame(centre, axis, contact_tips(hand, joint_pos, contact, T_cam_palm, tips))
 
 
 def hand_geometry(frame: HandFrame, surface, tool_axis, P: np.ndarray):
@@ -207,9 +217,10 @@ def centre_distance_cm(centre: np.ndarray, T_cam_obj: np.ndarray) -> float:
     return float(np.linalg.norm(np.asarray(T_cam_obj)[:3, 3] - centre) * 100.0)
 
 
-def contact_tips(hand, joint_pos: np.ndarray, contact: np.ndarray, T_cam_palm: np.ndarray):
+def contact_tips(hand, joint_pos: np.ndarray, contact: np.ndarray, T_cam_palm: np.ndarray, tips=None):
     """(centres (K,3) in the camera frame, sphere radii (K,) m) of the fingertips whose contact sensor fires
-    (`contact`: the record's (J,) flags on `hand.contact_mask`'s joints); None when none does."""
+    (`contact`: the record's (J,) flags on `hand.contact_mask`'s joints); None when none does. `tips`: every
+    fingertip in the camera frame (`fingertips_cam`), where already computed."""
     flags = np.asarray(contact, np.float64) > 0.5
     on = [
         i
@@ -222,9 +233,9 @@ def contact_tips(hand, joint_pos: np.ndarray, contact: np.ndarray, T_cam_palm: n
     ]
     if not on:
         return None
-    tips = np.asarray(hand.tip_positions(np.asarray(joint_pos, np.float64)), np.float64)[on]
+    tips = fingertips_cam(hand, joint_pos, T_cam_palm) if tips is None else tips
     radii = np.array([hand.fingers[i].tip_radius for i in on], np.float64)
-    return tips @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3], radii
+    return tips[on], radii
 
 
 def contact_gap_cm(surface, tips, T_cam_obj: np.ndarray) -> float:
