@@ -121,6 +121,29 @@ def test_a_recovery_may_not_jump_farther_than_the_tool_can_move(sim, monkeypatch
     assert got[1.0].note == "recovered"  # 4 cm in a second: within reach
 
 
+def test_an_update_reported_lost_is_re_registered(sim, monkeypatch):
+    """Recovery re-registers an update whose status is "lost" (issue 14, item 3) even where the score and
+    the hand rules do not make it suspect (a likely divergence by the divergence model); open loop never."""
+    frames, T_cam_palm, run, cal = sim
+    status, suspect, lost = Calibration.status, Calibration.suspect, []
+    monkeypatch.setattr(Calibration, "status", lambda self, *a: "lost" if lost else status(self, *a))
+    monkeypatch.setattr(Calibration, "suspect", lambda self, *a: not lost and suspect(self, *a))
+    fr = frames[1]
+    notes = {}
+    for recovery in (True, False):
+        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, calibration=cal, recovery=recovery)
+        trk.reset(frames[0]["T_cam_obj"])
+        lost.clear()
+        trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
+        lost.append(1)  # from here every update is "lost" and none is suspect
+        calls = []
+        registered = (fr["T_cam_obj"].copy(), 1.0, np.ones(len(FEATURES)), "registered")
+        monkeypatch.setattr(trk, "_register", lambda *a, r=registered, c=calls, **k: c.append(1) or r)
+        notes[recovery] = (trk.update(fr["rgb"], fr["depth"], record_of(fr), 1 / 30).note, len(calls))
+    assert notes[True] == ("recovered", 1)
+    assert notes[False][1] == 0 and "recover" not in notes[False][0]
+
+
 def test_status_with_the_contact_bound():
     """A fingertip that reports contact off the estimate's surface contradicts it: "lost" whatever the
     score, and worth re-registering; within the bound, or without one, the other rules decide."""
