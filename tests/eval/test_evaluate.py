@@ -108,6 +108,8 @@ def test_sequential_with_registration_and_recovery(tiny_data, tiny_run, capsys):
     assert 0.0 <= m["diverged_frames_share"] <= 1.0 and abs(sum(m["status_share"].values()) - 1) < 1e-9
     for k in ("lost_precision", "lost_recall"):
         assert m[k] is None or 0.0 <= m[k] <= 1.0
+    assert m["diverged_frames"] == round(m["diverged_frames_share"] * m["n"])
+    assert sum(m["diverged_by_status"].values()) == m["diverged_frames"] >= m["diverged_no_evidence"]
     assert "reg ok" in cap.err and "lost R" in cap.err
     assert (
         main(
@@ -116,6 +118,26 @@ def test_sequential_with_registration_and_recovery(tiny_data, tiny_run, capsys):
         == 2
     )
     assert "--recovery: only with --mode sequential" in capsys.readouterr().err
+
+
+def test_loss_summary_counts_where_the_diverged_frames_are():
+    """Status "lost" against divergence (5 cm / 45 deg), and the diverged frames per reported status: an
+    "ok" flip, a blind drift (score 0, "uncertain") and a caught divergence each land in their column."""
+    from kinefuse.eval.sequential import SequenceResult
+    from kinefuse.track.tracker import TrackResult
+
+    pos = np.array([0.5, 6.0, 7.0, 1.0, 0.5, 0.2])
+    axis = np.array([2.0, 10.0, 10.0, 60.0, 3.0, 170.0])
+    status = ["ok", "uncertain", "lost", "uncertain", "lost", "ok"]
+    score = [0.9, 0.0, 0.3, 0.2, 0.4, 0.95]
+    T = np.broadcast_to(np.eye(4), (6, 4, 4))
+    z = np.zeros(6)
+    seq = SequenceResult(T, T, pos, z, z, z, 1, axis_deg=axis, roll_deg=z)
+    log = [TrackResult(np.eye(4), [], {}, st, None, sc) for st, sc in zip(status, score, strict=True)]
+    m = ev._loss_summary([seq], [log], get_tool("pencil"), "truth")
+    assert m["diverged_frames"] == 4 and m["lost_frames"] == 2
+    assert m["diverged_by_status"] == {"ok": 1, "uncertain": 2, "lost": 1} and m["diverged_no_evidence"] == 1
+    assert m["lost_precision"] == 0.5 and m["lost_recall"] == 0.25
 
 
 def test_evaluate_cli_on_a_trained_run(tiny_data, tiny_run, capsys):

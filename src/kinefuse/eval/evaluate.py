@@ -273,8 +273,15 @@ def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str)
     diverged = np.concatenate([(r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG) for r in seqs])
     status = np.array([o.status for log in logs for o in log])
     lost = status == "lost"
+    blind = np.array([o.score <= 0.0 for log in logs for o in log])
     tp = int(np.sum(lost & diverged))
     out = {
+        "diverged_frames": int(diverged.sum()),
+        "lost_frames": int(lost.sum()),
+        # where the diverged frames are: what the tracker reported for them, and how many had no visual
+        # evidence at all (score 0, e.g. the tool hidden): no status rule can tell those from good ones
+        "diverged_by_status": {s: int(np.sum(diverged & (status == s))) for s in ("ok", "uncertain", "lost")},
+        "diverged_no_evidence": int(np.sum(diverged & blind)),
         "diverged_frames_share": float(diverged.mean()),
         "diverged_share_axis": float(
             np.mean([np.any((r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG)) for r in seqs])
@@ -337,8 +344,10 @@ def sequential(
         {ratio: {iterations, pos_cm, ang_deg, axis_deg, roll_deg, add_cm, adds_cm, adds_auc, n, diverged_share
         (episodes whose position passed 5 cm or geodesic angle 45 deg), diverged_at (list, None = never),
         diverged_share_axis (the same with the long-axis angle), diverged_frames_share (frames with position
-        > 5 cm or long-axis angle > 45 deg), lost_precision, lost_recall (status "lost" against those
-        frames; None without any), status_share, score_mean, recovered, recovery_failed, kept_previous
+        > 5 cm or long-axis angle > 45 deg), diverged_frames and lost_frames (counts), diverged_by_status
+        (diverged frames per reported status), diverged_no_evidence (diverged frames scored 0),
+        lost_precision, lost_recall (status "lost" against those frames; None without any), status_share,
+        score_mean, recovered, recovery_failed, kept_previous
         (refinements refused by the keep-previous rule or the jump guard), registrations,
         registration_ms_mean (every registration, first and recoveries), register_success (init "register":
         share of episodes whose first pose is within 10 % of the tool's diameter in ADD-S; else None),
