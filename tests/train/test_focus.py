@@ -45,3 +45,21 @@ def test_shipped_focus_segments_held_out_frames_well_above_chance(held_out, name
     # chance: calling every pixel "tool" scores the tool's share of the crop (a few percent)
     chance = float(np.mean([float(m.mean()) for m in batch["mask"]]))
     assert iou > 0.5 and iou > 5 * chance, (iou, chance)
+
+
+def test_hidden_pairs_cover_the_whole_tool_and_the_default_draws_the_same_pairs(held_out):
+    """`hidden_share`: those pairs show none of the tool (its focus label is empty, the observed crop has no
+    depth where the tool was); hidden_share 0 leaves every other pair exactly as it was."""
+    tool, hand, frames = get_tool("pencil"), load_hand(), FrameDataset(held_out)
+
+    def batch(cfg):
+        pairs = PairDataset(frames, tool, hand, 64, 1.2, cfg)
+        return collate([pairs[(i, 200 + i)] for i in range(len(pairs))])
+
+    seen, same = batch(PairConfig()), batch(PairConfig(hidden_share=0.0))
+    hidden = batch(PairConfig(hidden_share=1.0))
+    assert all(torch.equal(seen[k], same[k]) for k in seen)
+    assert float(seen["mask"].sum()) > 0 and float(hidden["mask"].sum()) == 0
+    assert not torch.equal(hidden["B"], seen["B"])
+    with pytest.raises(ValueError, match="hidden_share"):
+        PairConfig(hidden_share=1.5)

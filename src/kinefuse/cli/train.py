@@ -62,6 +62,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="share of pairs with second-iteration-sized hypothesis errors (0-3 deg, 0-3 mm; default 0)",
     )
     p.add_argument(
+        "--hidden-share",
+        type=float,
+        default=0.0,
+        help="share of pairs whose whole tool region is covered (the tool hidden; default 0)",
+    )
+    p.add_argument(
         "--focus",
         default="seg",
         choices=("seg", "none"),
@@ -77,11 +83,13 @@ def _pair_config(args: argparse.Namespace):
     from kinefuse.errors import InputError
     from kinefuse.train.pairs import PairConfig
 
-    for name in ("occluded_share", "fine_share"):
+    for name in ("occluded_share", "fine_share", "hidden_share"):
         v = getattr(args, name)
         if not 0.0 <= v <= 1.0:  # also refuses NaN
             raise InputError(f"--{name.replace('_', '-')} {v}: must be in [0, 1]")
-    return PairConfig(occluded_share=args.occluded_share, fine_share=args.fine_share)
+    return PairConfig(
+        occluded_share=args.occluded_share, fine_share=args.fine_share, hidden_share=args.hidden_share
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -41,6 +41,10 @@ class PairConfig:
         fine_share: share of pairs whose hypothesis error is drawn from the fine ranges instead, the size
             of the error left after a first refinement iteration (what the second iteration sees).
         fine_rot_deg, fine_trans_m: those ranges (deg, m).
+        hidden_share: share of pairs whose whole tool region is covered (occlusion ratio 1: the tool
+            hidden, as in the tracker's updates with no visual evidence), drawn before the occlusion above;
+            the haptic pathway alone can then correct the hypothesis. 0 (the default) draws nothing, so the
+            pairs are those of a run without it.
     """
 
     rot_deg: tuple[float, float] = (1.0, 10.0)
@@ -54,13 +58,14 @@ class PairConfig:
     fine_share: float = 0.0
     fine_rot_deg: tuple[float, float] = (0.0, 3.0)
     fine_trans_m: tuple[float, float] = (0.0, 0.003)
+    hidden_share: float = 0.0
 
     def __post_init__(self) -> None:
         if not (0 <= self.rot_deg[0] <= self.rot_deg[1]) or not (0 <= self.trans_m[0] <= self.trans_m[1]):
             raise ValueError("PairConfig: rot_deg and trans_m must be ranges lo <= hi, lo >= 0")
         if not 0 <= self.occlusion_max < 1:
             raise ValueError("PairConfig.occlusion_max must be in [0, 1)")
-        for name in ("occluded_share", "fine_share"):
+        for name in ("occluded_share", "fine_share", "hidden_share"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"PairConfig.{name} must be in [0, 1]")
 
@@ -72,6 +77,8 @@ class PairConfig:
 
     def occlusion_ratio(self, rng: np.random.Generator) -> float:
         """One pair's synthetic occlusion ratio."""
+        if self.hidden_share > 0 and rng.uniform() < self.hidden_share:
+            return 1.0
         if self.occluded_share < 1 and rng.uniform() >= self.occluded_share:
             return 0.0
         return float(rng.uniform(0.0, self.occlusion_max))
