@@ -122,12 +122,11 @@ def test_a_recovery_may_not_jump_farther_than_the_tool_can_move(sim, monkeypatch
 
 
 def test_an_update_reported_lost_is_re_registered(sim, monkeypatch):
-    """Recovery re-registers an update whose status is "lost" (issue 14, item 3) even where the score and
-    the hand rules do not make it suspect (a likely divergence by the divergence model); open loop never."""
+    """Recovery re-registers an update whose status is "lost" (issue 14, item 3) whatever its score (a likely
+    divergence by the divergence model is suspect too); open loop never."""
     frames, T_cam_palm, run, cal = sim
-    status, suspect, lost = Calibration.status, Calibration.suspect, []
+    status, lost = Calibration.status, []
     monkeypatch.setattr(Calibration, "status", lambda self, *a: "lost" if lost else status(self, *a))
-    monkeypatch.setattr(Calibration, "suspect", lambda self, *a: not lost and suspect(self, *a))
     fr = frames[1]
     notes = {}
     for recovery in (True, False):
@@ -135,7 +134,7 @@ def test_an_update_reported_lost_is_re_registered(sim, monkeypatch):
         trk.reset(frames[0]["T_cam_obj"])
         lost.clear()
         trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
-        lost.append(1)  # from here every update is "lost" and none is suspect
+        lost.append(1)  # from here every update is "lost"
         calls = []
         registered = (fr["T_cam_obj"].copy(), 1.0, np.ones(len(FEATURES)), "registered")
         monkeypatch.setattr(trk, "_register", lambda *a, r=registered, c=calls, **k: c.append(1) or r)
@@ -247,6 +246,7 @@ def test_status_with_the_divergence_model():
     assert cal.status(0.9, 2.0, None, 0.9) == "ok"
     assert cal.status(0.2, 2.0, None, 0.3) == "uncertain" and cal.suspect(0.2, 2.0)
     assert cal.status(0.45, 2.0, None, 0.6) == "lost" and not cal.suspect(0.45, 2.0)
+    assert cal.suspect(0.45, 2.0, None, 0.6) and not cal.suspect(0.45, 2.0, None, 0.3)  # recovery on "lost"
     assert cal.status(0.2, 2.0) == "lost"  # no P(diverged): the score's thresholds
     assert cal.status(0.0, 2.0, None, 0.9) == "uncertain"  # no visual evidence: the hand holds it there
     assert cal.status(0.9, 7.0, None, 0.1) == "lost"  # left the hand: lost whatever the score

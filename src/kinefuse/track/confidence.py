@@ -42,8 +42,8 @@ features and four hand features together (`hand_features`: the distance from the
 gap to the contacting fingertips, whether one touches, the angle between the tool's long axis and the
 fingertips' principal direction) estimates P(diverged): off by more than 5 cm or 45 deg, issue 14's loss of
 track. There "lost" is that likely divergence or the hand's contradiction; a low score without either is
-"uncertain" (an estimate a few centimetres off, which the tracker still re-registers: `suspect` is the
-score's, unchanged).
+"uncertain" (an estimate a few centimetres off, which the tracker still re-registers: `suspect` keeps the
+score's rule and adds every "lost").
 """
 
 from __future__ import annotations
@@ -244,11 +244,20 @@ class Calibration:
             return "lost" if diverged >= self.diverged.threshold else "uncertain"
         return "lost" if score < self.lost else "uncertain"
 
-    def suspect(self, score: float, hand_cm: float | None = None, contact_cm: float | None = None) -> bool:
-        """Whether an update is worth re-registering (the tracker's recovery): its score is below `lost` or
-        the hand contradicts it. Includes the score-0 updates that `status` calls "uncertain": a
+    def suspect(
+        self,
+        score: float,
+        hand_cm: float | None = None,
+        contact_cm: float | None = None,
+        diverged: float | None = None,
+    ) -> bool:
+        """Whether an update is worth re-registering (the tracker's recovery): its score is below `lost`, the
+        hand contradicts it, or its status is "lost" (with P(diverged): a likely divergence whose score lies
+        between `lost` and `ok`). Includes the score-0 updates that `status` calls "uncertain": a
         registration is the only way to find a tool that the estimate no longer covers."""
-        return self.contradicted(hand_cm, contact_cm) or score < self.lost
+        if self.contradicted(hand_cm, contact_cm) or score < self.lost:
+            return True
+        return self.status(score, hand_cm, contact_cm, diverged) == "lost"
 
     def contradicted(self, hand_cm: float | None, contact_cm: float | None = None) -> bool:
         """Whether the hand contradicts an estimate: it left the hand (`off_hand`) or a contacting fingertip

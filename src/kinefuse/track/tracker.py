@@ -9,11 +9,10 @@ Every update is scored (`kinefuse.track.confidence`): `score` in [0, 1] estimate
 estimate is within 2 cm and 20 deg (long axis) of the truth, and `status` is "ok", "uncertain" or "lost" by
 the thresholds calibrated for the checkpoint (its tracking.json). `reset(None)` registers the first pose from
 the next frame (`kinefuse.track.register`: hypotheses around the fingertips, refined and scored); with
-`recovery=True` (the default) a suspect update (score below the "lost" threshold, or off the hand:
-`Calibration.suspect`) or one reported "lost" re-registers from the same frame, seeded with the last "ok"
-pose. Where the tracker
-knows the hand (T_cam_palm and a haptic record) and the calibration has a divergence model, the status
-reads the estimate against the fingertips too: "lost" is then a likely divergence
+`recovery=True` (the default) a suspect update (score below the "lost" threshold, off the hand, or reported
+"lost": `Calibration.suspect`) re-registers from the same frame, seeded with the last "ok" pose. Where the
+tracker knows the hand (T_cam_palm and a haptic record) and the calibration has a divergence model, the
+status reads the estimate against the fingertips too: "lost" is then a likely divergence
 (`kinefuse.track.confidence.DivergedModel`) or the hand's contradiction.
 Every step goes through `kinefuse.track.step.refine_step`, as the evaluation's (`kinefuse evaluate --mode
 sequential` tracks with this class, open loop by default: the paper's protocol).
@@ -111,8 +110,8 @@ class Tracker:
             docs/benchmarks.md).
         T_cam_palm: the palm in the camera frame (4x4, m; a wrist camera's hand-eye calibration); needed by
             `reset(None)` (the fingertip prior of the registration), used by recovery where given.
-        recovery: re-register a suspect update (`Calibration.suspect`) or one reported "lost" (default);
-            False = open loop, as the paper's protocol.
+        recovery: re-register a suspect update (`Calibration.suspect`, which includes one reported "lost";
+            default); False = open loop, as the paper's protocol.
         calibration: a `kinefuse.track.confidence.Calibration`, or a run folder to read its tracking.json
             from; None = the documented default (with a CalibrationWarning). `from_run` reads the run's.
         zero_modalities: haptic modalities zeroed at inference (the ablations of `kinefuse evaluate
@@ -345,7 +344,7 @@ class Tracker:
         t2 = time.perf_counter()
         cal = self.calibration
         status = cal.status(score, *hand, diverged)
-        if (cal.suspect(score, *hand) or status == "lost") and self.recovery and note != "registered":
+        if cal.suspect(score, *hand, diverged) and self.recovery and note != "registered":
             if self._lost_since_try % RECOVERY_EVERY == 0:
                 t_r = time.perf_counter()
                 T_r, s_r, f_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
@@ -359,8 +358,7 @@ class Tracker:
                     status = cal.status(score, *hand, diverged)
                 else:
                     note = (note + "; " if note else "") + "recovery failed"
-            again = cal.suspect(score, *hand) or status == "lost"
-            self._lost_since_try = self._lost_since_try + 1 if again else 0
+            self._lost_since_try = self._lost_since_try + 1 if cal.suspect(score, *hand, diverged) else 0
         else:
             self._lost_since_try = 0
         if status == "ok":
