@@ -311,3 +311,46 @@ def test_the_shipped_divergence_model_reads_the_pose_against_the_fingertips(sim)
     f = np.full((1, len(FEATURES)), 0.8)
     (s_true, d_true, _), (s_off, d_off, _) = (trk._assess(T[None], f) for T in (fr["T_cam_obj"], off))
     assert s_off == s_true and d_off > d_true
+
+
+def test_hand_motion_is_the_fingertips_rigid_motion():
+    from kinefuse.geometry.rot3 import rotvec_to_matrix
+    from kinefuse.track.tracker import hand_motion
+
+    rng = np.random.default_rng(0)
+    tips = rng.normal(size=(4, 3)) * 0.05
+    M = np.eye(4)
+    M[:3, :3], M[:3, 3] = rotvec_to_matrix(np.array([0.1, -0.2, 0.05])), [0.01, 0.0, -0.02]
+    np.testing.assert_allclose(hand_motion(tips, tips @ M[:3, :3].T + M[:3, 3]), M, atol=1e-12)
+    np.testing.assert_allclose(hand_motion(tips, tips), np.eye(4), atol=1e-12)
+
+
+def test_each_update_starts_where_the_hand_carried_the_estimate(sim, monkeypatch):
+    """With hand_motion (the default) an update refines from the last estimate moved by the fingertips'
+    rigid motion since the last update; without it, or without a haptic record, from the last estimate."""
+    import kinefuse.track.tracker as tracker_module
+    from kinefuse.track.register import fingertips_cam
+    from kinefuse.track.tracker import hand_motion
+
+    frames, T_cam_palm, run, cal = sim
+    starts, step = [], tracker_module.refine_step
+    monkeypatch.setattr(
+        tracker_module,
+        "refine_step",
+        lambda m, r, d, K, T, *a, **k: starts.append(T) or step(m, r, d, K, T, *a, **k),
+    )
+    r0, r1 = record_of(frames[0]), record_of(frames[1])
+    r1 = dataclasses.replace(r1, joint_pos=r1.joint_pos + 0.05)  # the fingers moved
+    for motion, second in ((True, r1), (False, r1), (True, None)):
+        trk = Tracker.from_run(
+            run, K=frames[0]["K"], T_cam_palm=T_cam_palm, calibration=cal, hand_motion=motion
+        )
+        assert trk.hand_motion is motion
+        trk.reset(frames[0]["T_cam_obj"])
+        T0 = trk.update(frames[0]["rgb"], frames[0]["depth"], r0, 0.0).T_cam_obj
+        starts.clear()
+        trk.update(frames[1]["rgb"], frames[1]["depth"], second, 1 / 30)
+        tips = [fingertips_cam(trk.hand, r.joint_pos, T_cam_palm) for r in (r0, r1)]
+        carried = hand_motion(*tips) @ T0
+        assert np.abs(carried - T0).max() > 1e-3  # the test moves the hand measurably
+        np.testing.assert_allclose(starts[0], carried if motion and second is not None else T0, atol=1e-12)

@@ -73,6 +73,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="sequential mode: re-register after a 'lost' update (default off: open loop, as the paper)",
     )
     p.add_argument(
+        "--hand-motion",
+        action="store_true",
+        help="sequential mode: start each update from the estimate carried by the fingertips' motion since "
+        "the last frame (Tracker(hand_motion=True); default off: from the last estimate, as the paper)",
+    )
+    p.add_argument(
         "--iterations",
         type=int,
         default=None,
@@ -122,8 +128,8 @@ def run(args: argparse.Namespace) -> int:
     from kinefuse.objects import config_tool_names, is_tool_family
 
     ratios = _ratios(args.occlusion)
-    if args.mode != "sequential" and (args.init != "truth" or args.recovery):
-        flag = "--recovery" if args.recovery else "--init"
+    if args.mode != "sequential" and (args.init != "truth" or args.recovery or args.hand_motion):
+        flag = "--recovery" if args.recovery else "--hand-motion" if args.hand_motion else "--init"
         raise InputError(f"{flag}: only with --mode sequential")
     if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations {args.iterations}: expected an integer >= 1")
@@ -151,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
             progress=True,
             init=args.init,
             recovery=args.recovery,
+            hand_motion=args.hand_motion,
             calibration=run_dir,
             hand=hand,
             iterations=args.iterations,
@@ -166,7 +173,11 @@ def run(args: argparse.Namespace) -> int:
         "trained_tool": config["tool"],
         "trained_tools": config_tool_names(config),
         "hand": hand.name,
-        **({"init": args.init, "recovery": args.recovery} if args.mode == "sequential" else {}),
+        **(
+            {"init": args.init, "recovery": args.recovery, "hand_motion": args.hand_motion}
+            if args.mode == "sequential"
+            else {}
+        ),
         "results": res,
     }
     if args.json:
@@ -176,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
     how = ""
     if seq:
         how = f", init {args.init}, recovery {'on' if args.recovery else 'off'}"
+        how += f", hand motion {'on' if args.hand_motion else 'off'}"
         how += f", {next(iter(res.values()))['iterations']} iteration(s) per update"
         how += f", calibration {next(iter(res.values()))['calibration']}"
     print(

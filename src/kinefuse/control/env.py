@@ -57,7 +57,7 @@ from gymnasium import spaces
 from kinefuse.errors import InputError
 from kinefuse.geometry import small
 from kinefuse.geometry.rot3 import angle_between_deg as _angle_deg
-from kinefuse.geometry.rot3 import rotvec_to_matrix
+from kinefuse.geometry.rot3 import rigid_fit, rotvec_to_matrix
 from kinefuse.geometry.rot3 import unit as _unit
 from kinefuse.sim import constants as C
 
@@ -371,13 +371,7 @@ class ToolTipReorientEnv(gym.Env):
         are on the tool now) to the fingertip centres B, and its RMS residual (m)."""
         d, b = self.data, self.scene.tool_body
         R, p = d.xmat[b].reshape(3, 3), d.xpos[b]
-        A = self._anchors @ R.T + p
-        ca, cb = A.mean(axis=0), B.mean(axis=0)
-        U, _, Vt = small.svd((A - ca).T @ (B - cb))
-        D = np.diag([1.0, 1.0, np.sign(small.det(Vt.T @ U.T))])
-        dR = Vt.T @ D @ U.T  # A -> B
-        resid = float(np.sqrt(np.mean(np.sum(((A - ca) @ dR.T + cb - B) ** 2, axis=1))))
-        return dR, cb - dR @ ca, resid
+        return rigid_fit(self._anchors @ R.T + p, B)  # anchors now -> B
 
     def _finger_ik(self, kin, tips_goal: np.ndarray) -> None:
         """Damped least-squares IK of every finger on the scratch data `kin` toward the fingertip centres

@@ -225,6 +225,7 @@ def track_episode(
     bf16: bool = False,
     hand=None,
     iterations: int | None = None,
+    hand_motion: bool = False,
 ) -> tuple[SequenceResult, list]:
     """Track one episode's frames with a `kinefuse.Tracker` (the exact, unfolded network): (errors, the
     TrackResult of every frame).
@@ -234,6 +235,8 @@ def track_episode(
             `reset(None)` (needs T_cam_palm).
         recovery: re-register after a "lost" update (False: open loop, the paper's protocol).
         calibration: the `Calibration` (or run folder) of the score and status.
+        hand_motion: start each update from the estimate carried by the fingertips' motion
+            (`Tracker(hand_motion=True)`; False: from the last estimate, the paper's protocol).
         hand: the HandSpec of the episode (its fingertips give the registration's priors and the status's
             hand bound); the caller takes it from where it is recorded (`sequential`: the dataset's).
         iterations: refinement passes per update; None = the Tracker's default (the calibration's, else the
@@ -258,6 +261,7 @@ def track_episode(
         T_cam_palm=T_cam_palm,
         bf16=bf16,
         recovery=recovery,
+        hand_motion=hand_motion,
         calibration=calibration,
         zero_modalities=zero_modalities,
         fold_batchnorm=False,
@@ -322,6 +326,7 @@ def sequential(
     calibration=None,
     hand=None,
     iterations: int | None = None,
+    hand_motion: bool = False,
 ) -> dict:
     """Tracking of every episode per occlusion ratio with `kinefuse.Tracker` (`track_episode`); errors
     averaged over frames and episodes. The defaults are the paper's protocol: open loop from the true first
@@ -339,6 +344,7 @@ def sequential(
             (`kinefuse.data.io.episodes_hand`).
         iterations: refinement passes per tracker update; None = the calibration's (the passes its thresholds
             were fitted for: 1 for the shipped checkpoints), else the paper's 2.
+        hand_motion: carry the estimate with the fingertips' motion between updates (`Tracker`).
 
     Returns:
         {ratio: {iterations, pos_cm, ang_deg, axis_deg, roll_deg, add_cm, adds_cm, adds_auc, n, diverged_share
@@ -389,6 +395,7 @@ def sequential(
                     T_cam_palm,
                     init,
                     recovery,
+                    hand_motion,
                     calibration,
                     zero_modalities,
                     bf16,
@@ -420,11 +427,33 @@ def sequential(
 
 
 def _track(
-    model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16, iterations, hand
+    model,
+    frames,
+    tool,
+    T_cam_palm,
+    init,
+    recovery,
+    hand_motion,
+    calibration,
+    zero_modalities,
+    bf16,
+    iterations,
+    hand,
 ):
     """`track_episode` (a seam for tests; the hand is the last argument)."""
     return track_episode(
-        model, frames, tool, T_cam_palm, init, recovery, calibration, zero_modalities, bf16, hand, iterations
+        model,
+        frames,
+        tool,
+        T_cam_palm,
+        init,
+        recovery,
+        calibration,
+        zero_modalities,
+        bf16,
+        hand,
+        iterations,
+        hand_motion,
     )
 
 

@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from kinefuse.errors import InputError
+from kinefuse.geometry import small
 
 __all__ = [
     "angle_between_deg",
@@ -105,3 +106,14 @@ def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
     """Angle (deg) between two non-zero 3-vectors."""
     c = float(np.dot(unit(a), unit(b)))
     return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+
+
+def rigid_fit(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """The least-squares rigid motion (R, t) taking points A (N,3) to B (N,3) (Kabsch: a proper rotation,
+    no scale), and its RMS residual (same unit as the points)."""
+    ca, cb = A.mean(axis=0), B.mean(axis=0)
+    U, _, Vt = small.svd((A - ca).T @ (B - cb))
+    D = np.diag([1.0, 1.0, np.sign(small.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    resid = float(np.sqrt(np.mean(np.sum(((A - ca) @ R.T + cb - B) ** 2, axis=1))))
+    return R, cb - R @ ca, resid

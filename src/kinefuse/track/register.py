@@ -182,10 +182,10 @@ class HandFrame:
     touching: tuple[np.ndarray, np.ndarray] | None
 
 
-def hand_frame(hand, joint_pos, contact, T_cam_palm: np.ndarray) -> HandFrame:
+def hand_frame(hand, joint_pos, contact, T_cam_palm: np.ndarray, tips=None) -> HandFrame:
     """`HandFrame` of one haptic record (joint positions and contact flags) through the hand-eye transform
-    (the hand's kinematics once)."""
-    tips = fingertips_cam(hand, joint_pos, T_cam_palm)
+    (the hand's kinematics once; `tips`: its `fingertips_cam`, where already computed)."""
+    tips = fingertips_cam(hand, joint_pos, T_cam_palm) if tips is None else tips
     centre, axis = _centroid_axis(tips)
     return HandFrame(centre, axis, contact_tips(hand, joint_pos, contact, T_cam_palm, tips))
 

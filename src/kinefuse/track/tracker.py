@@ -66,6 +66,19 @@ BF16_MIN_DIM = (
 )
 
 
+def hand_motion(tips_before: np.ndarray, tips_now: np.ndarray) -> np.ndarray:
+    """The rigid motion (4x4, camera frame) that best takes the fingertips `tips_before` (K,3) to `tips_now`:
+    where a tool the grasp holds has moved meanwhile (`Tracker(hand_motion=True)`). On the validation
+    episodes it carries the long axis 40 frames with half the error of holding the estimate still
+    (docs/tracking.md, "Carried by the hand")."""
+    from kinefuse.geometry.rot3 import rigid_fit
+
+    R, t, _ = rigid_fit(tips_before, tips_now)
+    M = np.eye(4)
+    M[:3, :3], M[:3, 3] = R, t
+    return M
+
+
 @dataclass
 class TrackResult:
     """One update's output.
@@ -112,6 +125,9 @@ class Tracker:
             `reset(None)` (the fingertip prior of the registration), used by recovery where given.
         recovery: re-register a suspect update (`Calibration.suspect`, which includes one reported "lost";
             default); False = open loop, as the paper's protocol.
+        hand_motion: start each update's refinement from the estimate carried by the fingertips' rigid
+            motion since the last update (`hand_motion`: the grasp holds the tool; needs T_cam_palm and
+            haptic records; default); False = from the last estimate, as the paper's protocol.
         calibration: a `kinefuse.track.confidence.Calibration`, or a run folder to read its tracking.json
             from; None = the documented default (with a CalibrationWarning). `from_run` reads the run's.
         zero_modalities: haptic modalities zeroed at inference (the ablations of `kinefuse evaluate
@@ -133,6 +149,7 @@ class Tracker:
         bf16: bool = False,
         T_cam_palm: np.ndarray | None = None,
         recovery: bool = True,
+        hand_motion: bool = True,
         calibration=None,
         zero_modalities=(),
         fold_batchnorm: bool = True,
@@ -176,6 +193,8 @@ class Tracker:
         self.tap = SignalTap(self.model)
         self.T_cam_palm = None if T_cam_palm is None else check_pose("T_cam_palm", T_cam_palm).copy()
         self.recovery = bool(recovery)
+        self.hand_motion = bool(hand_motion)
+        self._tips = None  # the last update's fingertips in the camera frame (K,3); None: not known
         self._register_next = False
         self._last_ok: np.ndarray | None = None
         self._last_ok_t: float | None = None
@@ -250,6 +269,7 @@ class Tracker:
         self._last_ok = None if self.T is None else self.T.copy()
         self._last_ok_t = None  # None: the reset pose, as of the next update
         self._lost_since_try = 0
+        self._tips = None
         self.history.reset()
         self.clock.reset()
         self._last_haptic_t = None
@@ -309,7 +329,8 @@ class Tracker:
         t1 = time.perf_counter()
         parts: dict[str, list[float]] = {}
         t_register = 0.0
-        self._frame = self._hand_frame(haptics)  # once per update: the fingertips depend on the joints only
+        tips = self._fingertips(haptics)  # once per update: the fingertips depend on the joints only
+        self._frame = self._hand_frame(haptics, tips)
         t_score = time.perf_counter() - t1
         feats = None  # the crop features of the estimate's last pass (None: a diverged refinement)
         if self._register_next:
@@ -319,6 +340,8 @@ class Tracker:
             poses = [T_new]
             t_register = time.perf_counter() - t1 - t_score
         else:
+            if self.hand_motion and tips is not None and self._tips is not None:
+                self.T = hand_motion(self._tips, tips) @ self.T
             step = refine_step(
                 self.model,
                 rgb,
@@ -363,6 +386,7 @@ class Tracker:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok, self._last_ok_t = self.T.copy(), t
+        self._tips = tips
         self._features = feats  # of the reported pose (None: a diverged refinement): calibrate's samples
         hand_cm, contact_cm = hand
         if cal.off_hand(hand_cm):
@@ -391,17 +415,27 @@ class Tracker:
             note,
         )
 
-    def _hand_frame(self, haptics: HapticRecord | None):
-        """This frame's `HandFrame` (fingertips in the camera frame) where the calibration uses the hand
-        (a hand or contact bound, or a divergence model) and the tracker knows T_cam_palm and the haptic
-        record; else None."""
+    def _fingertips(self, haptics: HapticRecord | None) -> np.ndarray | None:
+        """This frame's fingertips in the camera frame (K,3) where the tracker knows T_cam_palm and the haptic
+        record and uses them (the hand motion, the calibration's hand rules); else None."""
         cal = self.calibration
         uses = cal.hand_max_cm is not None or cal.contact_max_cm is not None or cal.diverged is not None
-        if not uses or self.T_cam_palm is None or haptics is None:
+        if not (uses or self.hand_motion) or self.T_cam_palm is None or haptics is None:
+            return None
+        from kinefuse.track.register import fingertips_cam
+
+        return fingertips_cam(self.hand, haptics.joint_pos, self.T_cam_palm)
+
+    def _hand_frame(self, haptics: HapticRecord | None, tips: np.ndarray | None):
+        """This frame's `HandFrame` where the calibration uses the hand (a hand or contact bound, or a
+        divergence model) and the fingertips `tips` are known; else None."""
+        cal = self.calibration
+        uses = cal.hand_max_cm is not None or cal.contact_max_cm is not None or cal.diverged is not None
+        if not uses or tips is None:
             return None
         from kinefuse.track.register import hand_frame
 
-        return hand_frame(self.hand, haptics.joint_pos, haptics.contact, self.T_cam_palm)
+        return hand_frame(self.hand, haptics.joint_pos, haptics.contact, self.T_cam_palm, tips)
 
     def _geometry(self, P: np.ndarray):
         """`kinefuse.track.register.hand_geometry` of the poses P (N,4,4) in this frame's hand (None: no
