@@ -341,7 +341,10 @@ class Tracker:
             t_register = time.perf_counter() - t1 - t_score
         else:
             if self.hand_motion and tips is not None and self._tips is not None:
-                self.T = hand_motion(self._tips, tips) @ self.T
+                M = hand_motion(self._tips, tips)
+                self.T = M @ self.T
+                if self._last_ok is not None:  # the recovery's seed moves with the grasp too
+                    self._last_ok = M @ self._last_ok
             step = refine_step(
                 self.model,
                 rgb,
