@@ -305,7 +305,8 @@ def test_the_shipped_divergence_model_reads_the_pose_against_the_fingertips(sim)
     fr = frames[1]
     trk = Tracker.from_run(pretrained("kinefuse-cpu"), K=fr["K"], T_cam_palm=T_cam_palm)
     assert trk.calibration.diverged is not None
-    trk._frame = trk._hand_frame(record_of(fr))
+    rec = record_of(fr)
+    trk._frame = trk._hand_frame(rec, trk._fingertips(rec))
     off = fr["T_cam_obj"].copy()
     off[:3, 3] += T_cam_palm[:3, :3] @ np.array([0.0, 0.0, 0.04])
     f = np.full((1, len(FEATURES)), 0.8)
@@ -354,3 +355,25 @@ def test_each_update_starts_where_the_hand_carried_the_estimate(sim, monkeypatch
         carried = hand_motion(*tips) @ T0
         assert np.abs(carried - T0).max() > 1e-3  # the test moves the hand measurably
         np.testing.assert_allclose(starts[0], carried if motion and second is not None else T0, atol=1e-12)
+
+
+def test_carry_measures_the_true_pose_carried_by_the_fingertips_and_held(tiny_data, monkeypatch):
+    """`python -m kinefuse.track.measure --carry`: per horizon, the held pose's errors are the tool's true
+    motion over the horizon; horizons longer than the episodes are left out."""
+    from kinefuse.data.dataset import FrameDataset
+    from kinefuse.data.io import EpisodeReader
+    from kinefuse.geometry.metrics import position_error_cm
+    from kinefuse.track import measure
+
+    monkeypatch.setattr(measure, "CARRY_HORIZONS", (3, 50))
+    out = measure.carry("kinefuse-cpu", tiny_data, "val", log=lambda *a: None)
+    assert out["episodes"] == 1 and list(out["horizons"]) == ["3"]
+    row = out["horizons"]["3"]
+    ep = FrameDataset(tiny_data, split="val").episodes[0]
+    with EpisodeReader(ep["path"]) as r:
+        G = r.lowdim()["T_cam_obj"]
+    starts = range(0, len(G) - 3, measure.CARRY_EVERY)
+    assert row["held"]["n"] == row["carried"]["n"] == len(starts)
+    want = np.mean([position_error_cm(G[t], G[t + 3]) for t in starts])
+    assert row["held"]["pos_cm"] == pytest.approx(want)
+    assert np.isfinite(row["carried"]["pos_cm"]) and np.isfinite(row["carried"]["axis_deg"])

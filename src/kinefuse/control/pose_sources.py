@@ -10,9 +10,9 @@
   rendered wrist-camera RGB-D (the data simulator's depth sensor model) with `occlusion` of the tool's image
   region covered by the evaluation's seeded rectangle, and the hand's haptic stream (F/T with the data
   simulator's noise). It starts from the true pose at reset and then tracks on its own, re-registering when
-  its status is "lost" (the Tracker's default).
-- "tracker-open:CHECKPOINT": the same tracker open loop (no recovery), as in the sequential benchmark and the
-  paper's Table II protocol (`kinefuse experiment --with-manipulation` uses it).
+  its status is "lost" and carrying the estimate with the fingertips between frames (the Tracker's defaults).
+- "tracker-open:CHECKPOINT": the same tracker open loop (no recovery, no hand motion), as in the sequential
+  benchmark and the paper's Table II protocol (`kinefuse experiment --with-manipulation` uses it).
 
 Every source returns a 4x4 tool pose in the palm frame.
 """
@@ -152,7 +152,13 @@ class TrackerSource(PoseSource):
                 raise InputError(f"pose source {self.spec}: {diff}")
         if self._tracker is None or not np.allclose(K, self._K):
             self._tracker = Tracker.from_run(
-                self.checkpoint, K=K, tool=env.tool, hand=env.hand, image_hw=(h, w), recovery=self.recovery
+                self.checkpoint,
+                K=K,
+                tool=env.tool,
+                hand=env.hand,
+                image_hw=(h, w),
+                recovery=self.recovery,
+                hand_motion=self.recovery,  # open: the paper's protocol, from the last estimate
             )
             self._K = K
         self._seed = int(seed)

@@ -13,6 +13,14 @@
 - recovery: tracked from the truth, at frame `INJECT_AT` the estimate is set 5 cm / 45 deg (and 10 cm / 90
   deg) off; with and without recovery: share of episodes whose loss was flagged ("lost", or "recovered") on
   that frame, share back within 2 cm / 20 deg within 5 frames, mean errors afterwards.
+
+    python -m kinefuse.track.measure RUN --data DATASET --split val --carry [--episodes 40]
+
+- carry (alone): what the Tracker's `hand_motion` assumes, on the true poses. From every 5th frame's true
+  pose, the tool carried H frames on (H in `CARRY_HORIZONS`) by the fingertips' rigid motion between
+  consecutive frames (`kinefuse.track.tracker.hand_motion`), and held still instead; per horizon the mean
+  and 90th-percentile position and long-axis errors against the true pose H frames later, and the share
+  past the divergence bound (5 cm or 45 deg). No network runs: the run gives the tool.
 """
 
 from __future__ import annotations
@@ -31,6 +39,8 @@ INJECT_EVERY = 5
 INJECT_AT = 10
 BACK_WITHIN = 5  # frames
 LOSSES = ((45.0, 0.05), (90.0, 0.10))  # injected losses (deg, m)
+CARRY_HORIZONS = (5, 10, 20, 40)  # frames
+CARRY_EVERY = 5  # frames between start poses
 
 
 def _frames(ep: dict, k: int, ratio: float, n: int) -> list[dict]:
@@ -178,6 +188,69 @@ def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5)
     return out
 
 
+def carry(run, data, split="val", episodes=40, log=print) -> dict:
+    """The true pose carried by the fingertips' motion against held still (module docstring: carry).
+
+    Returns:
+        {"episodes", "horizons": {H: {"carried"|"held": {pos_cm, pos_cm_p90, axis_deg, axis_deg_p90,
+        diverged_share, n}}}}.
+    """
+    from kinefuse.data.dataset import FrameDataset
+    from kinefuse.data.io import EpisodeReader, episodes_hand
+    from kinefuse.geometry.metrics import axis_error_deg, position_error_cm
+    from kinefuse.models.checkpoint import load_run
+    from kinefuse.objects import config_tool
+    from kinefuse.track.pretrained import pretrained
+    from kinefuse.track.register import fingertips_cam
+    from kinefuse.track.tracker import hand_motion
+
+    run_dir = pretrained(str(run))
+    _, config = load_run(run_dir)
+    tool = config_tool(config, f"{run_dir}/config.json")
+    eps = FrameDataset(data, split=split).episodes[:episodes]
+    hand = episodes_hand(eps)
+    errs: dict[int, dict[str, list]] = {h: {"carried": [], "held": []} for h in CARRY_HORIZONS}
+    for ep in eps:
+        with EpisodeReader(Path(ep["path"])) as r:
+            low, T_cam_palm = r.lowdim(), r.T_cam_palm
+        G, q = low["T_cam_obj"], low["joint_pos"]
+        tips = [fingertips_cam(hand, qi, T_cam_palm) for qi in q]
+        steps = [hand_motion(a, b) for a, b in zip(tips[:-1], tips[1:], strict=True)]
+        for h in CARRY_HORIZONS:
+            for t0 in range(0, len(G) - h, CARRY_EVERY):
+                T = G[t0]
+                for M in steps[t0 : t0 + h]:
+                    T = M @ T
+                errs[h]["carried"].append(T)
+                errs[h]["held"].append(G[t0])
+                errs[h].setdefault("truth", []).append(G[t0 + h])
+    out = {"episodes": len(eps), "horizons": {}}
+    for h, e in errs.items():
+        if "truth" not in e:  # episodes shorter than the horizon
+            continue
+        truth = np.stack(e.pop("truth"))
+        row = {}
+        for k, T in e.items():
+            pos = position_error_cm(np.stack(T), truth)
+            ax = axis_error_deg(np.stack(T), truth, tool.axis)
+            row[k] = {
+                "pos_cm": float(pos.mean()),
+                "pos_cm_p90": float(np.percentile(pos, 90)),
+                "axis_deg": float(ax.mean()),
+                "axis_deg_p90": float(np.percentile(ax, 90)),
+                "diverged_share": float(np.mean((pos > 5.0) | (ax > 45.0))),
+                "n": int(len(pos)),
+            }
+            m = row[k]
+            log(
+                f"{h:3d} frames, {k:7s}: position {m['pos_cm']:.2f} cm (p90 {m['pos_cm_p90']:.2f}), "
+                f"long axis {m['axis_deg']:.1f} deg (p90 {m['axis_deg_p90']:.1f}), "
+                f"past 5 cm / 45 deg {m['diverged_share']:.3f} (n {m['n']})"
+            )
+        out["horizons"][str(h)] = row
+    return out
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(prog="python -m kinefuse.track.measure", description=__doc__.split("\n")[0])
     ap.add_argument("run")
@@ -187,13 +260,19 @@ def main(argv=None) -> None:
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--occlusion", type=float, nargs="+", default=[0.0, 0.5])
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--carry", action="store_true", help="only the hand-motion check on the true poses (no network)"
+    )
     a = ap.parse_args(argv)
     from kinefuse.errors import exit_on_input_error
     from kinefuse.fileio import atomic_write_json
 
     torch.set_num_threads(1)
     with exit_on_input_error(ap.prog):
-        out = measure(a.run, a.data, a.split, a.episodes, a.frames, a.occlusion)
+        if a.carry:
+            out = carry(a.run, a.data, a.split, a.episodes)
+        else:
+            out = measure(a.run, a.data, a.split, a.episodes, a.frames, a.occlusion)
     if a.json:
         atomic_write_json(a.json, out)
 

@@ -10,7 +10,10 @@ estimate is within 2 cm and 20 deg (long axis) of the truth, and `status` is "ok
 the thresholds calibrated for the checkpoint (its tracking.json). `reset(None)` registers the first pose from
 the next frame (`kinefuse.track.register`: hypotheses around the fingertips, refined and scored); with
 `recovery=True` (the default) a suspect update (score below the "lost" threshold, off the hand, or reported
-"lost": `Calibration.suspect`) re-registers from the same frame, seeded with the last "ok" pose. Where the
+"lost": `Calibration.suspect`) re-registers from the same frame, seeded with the last "ok" pose. With
+`hand_motion=True` (the default) each update starts from the estimate carried by the fingertips' rigid motion
+since the last one (the grasp holds the tool; the last "ok" pose is carried too), which keeps a hidden tool
+closer than the last estimate does. Where the
 tracker knows the hand (T_cam_palm and a haptic record) and the calibration has a divergence model, the
 status reads the estimate against the fingertips too: "lost" is then a likely divergence
 (`kinefuse.track.confidence.DivergedModel`) or the hand's contradiction.
