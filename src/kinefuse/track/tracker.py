@@ -12,8 +12,8 @@ the next frame (`kinefuse.track.register`: hypotheses around the fingertips, ref
 `recovery=True` (the default) a suspect update (score below the "lost" threshold, off the hand, or reported
 "lost": `Calibration.suspect`) re-registers from the same frame, seeded with the last "ok" pose. With
 `hand_motion=True` (the default) each update starts from the estimate carried by the fingertips' rigid motion
-since the last one (the grasp holds the tool; the last "ok" pose is carried too), which keeps a hidden tool
-closer than the last estimate does. Where the
+since the last one (the grasp holds the tool), which keeps a hidden tool closer than the last estimate
+does. Where the
 tracker knows the hand (T_cam_palm and a haptic record) and the calibration has a divergence model, the
 status reads the estimate against the fingertips too: "lost" is then a likely divergence
 (`kinefuse.track.confidence.DivergedModel`) or the hand's contradiction.
@@ -344,10 +344,7 @@ class Tracker:
             t_register = time.perf_counter() - t1 - t_score
         else:
             if self.hand_motion and tips is not None and self._tips is not None:
-                M = hand_motion(self._tips, tips)
-                self.T = M @ self.T
-                if self._last_ok is not None:  # the recovery's seed moves with the grasp too
-                    self._last_ok = M @ self._last_ok
+                self.T = hand_motion(self._tips, tips) @ self.T
             step = refine_step(
                 self.model,
                 rgb,
