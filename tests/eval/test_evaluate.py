@@ -95,6 +95,7 @@ def test_sequential_with_registration_and_recovery(tiny_data, tiny_run, capsys):
             "--init",
             "register",
             "--recovery",
+            "--hand-motion",
             "--json",
         ]
     )
@@ -102,7 +103,7 @@ def test_sequential_with_registration_and_recovery(tiny_data, tiny_run, capsys):
     cap = capsys.readouterr()
     out = json.loads(cap.out)
     m = out["results"]["0.5"]
-    assert out["init"] == "register" and out["recovery"] is True
+    assert out["init"] == "register" and out["recovery"] is True and out["hand_motion"] is True
     assert 0.0 <= m["register_success"] <= 1.0 and m["register_ms"] > 0 and m["registrations"] >= 1
     assert len(m["register_adds_cm"]) == 1 and m["n"] == 8
     assert 0.0 <= m["diverged_frames_share"] <= 1.0 and abs(sum(m["status_share"].values()) - 1) < 1e-9
@@ -118,6 +119,31 @@ def test_sequential_with_registration_and_recovery(tiny_data, tiny_run, capsys):
         == 2
     )
     assert "--recovery: only with --mode sequential" in capsys.readouterr().err
+    perframe = ["evaluate", "--run", str(tiny_run), "--data", str(tiny_data), "--mode", "perframe"]
+    assert main([*perframe, "--hand-motion"]) == 2
+    assert "--hand-motion: only with --mode sequential" in capsys.readouterr().err
+
+
+def test_sequential_hands_the_hand_motion_to_the_tracker(tiny_data, monkeypatch):
+    """`sequential(hand_motion=...)` reaches the Tracker of every episode; off by default (the paper's)."""
+    from kinefuse.track import tracker as tracker_module
+
+    seen = []
+    init = tracker_module.Tracker.__init__
+
+    def spy(self, *a, hand_motion=True, **k):
+        seen.append(hand_motion)
+        init(self, *a, hand_motion=hand_motion, **k)
+
+    monkeypatch.setattr(tracker_module.Tracker, "__init__", spy)
+    from kinefuse.models.factory import make_model
+
+    model = make_model("vonly", "smoke")
+    episodes = FrameDataset(tiny_data, split="test").episodes
+    for motion in (False, True):
+        kw = {"hand_motion": True} if motion else {}
+        ev.sequential(model, episodes, get_tool("pencil"), ratios=(0.0,), max_frames=2, **kw)
+    assert seen == [False, True]
 
 
 def test_loss_summary_counts_where_the_diverged_frames_are():

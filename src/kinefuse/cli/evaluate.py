@@ -3,10 +3,12 @@
 Scores one trained model on the held-out split: per-frame refinement from perturbed hypotheses, or sequential
 tracking with `kinefuse.Tracker`, at each synthetic occlusion ratio (the same masks and hypotheses for every
 model). Sequential tracking is by default the paper's protocol, open loop from the true first pose;
-`--init register` starts from the pose registered from the first frame and `--recovery` re-registers after a
-"lost" update. Its table adds the loss-of-track figures: status "lost" against true divergence (position > 5
-cm or long-axis angle > 45 deg) per frame, and with `--init register` the share of episodes registered within
-10 % of the tool's diameter (ADD-S) and the time per registration (docs/tracking.md).
+`--init register` starts from the pose registered from the first frame, `--recovery` re-registers after a
+"lost" update and `--hand-motion` starts each update from the estimate carried by the fingertips (the three
+together: the Tracker as shipped). Its table adds the loss-of-track figures: status "lost" against true
+divergence (position > 5 cm or long-axis angle > 45 deg) per frame, and with `--init register` the share of
+episodes registered within 10 % of the tool's diameter (ADD-S) and the time per registration
+(docs/tracking.md).
 
 The tool is the dataset's (its manifest's record), and the output says which it is and whether the model saw
 it in training. A run trained on a family of tools (a dataset of several, docs/training.md) evaluates on any
