@@ -18,7 +18,7 @@ def test_occlusion_reaches_the_model_and_is_identical_across_models(tiny_data, m
 
     seen = []
 
-    def spy_track(model, frames, tool, *args):
+    def spy_track(model, frames, tool, hand, **options):
         def step(frame, T_hyp):
             seen.append(frame["depth"].copy())
             return frame["T_cam_obj"]  # an oracle

@@ -24,8 +24,8 @@ def _spy(monkeypatch) -> list:
 
     hands = []
 
-    def spy_track(model, frames, tool, *args):
-        hands.append(args[-1])
+    def spy_track(model, frames, tool, hand, **options):
+        hands.append(hand)
         oracle = lambda fr, T: fr["T_cam_obj"]  # noqa: E731
         res = track_sequence(oracle, frames, tool.model_points, tool.symmetry, tool.axis)
         return res, [TrackResult(T, [T], {}, "ok") for T in res.T_est]

@@ -392,15 +392,15 @@ def sequential(
                     model,
                     occluded,
                     tool,
-                    T_cam_palm,
-                    init,
-                    recovery,
-                    hand_motion,
-                    calibration,
-                    zero_modalities,
-                    bf16,
-                    iterations,
                     hand,
+                    T_cam_palm=T_cam_palm,
+                    init=init,
+                    recovery=recovery,
+                    hand_motion=hand_motion,
+                    calibration=calibration,
+                    zero_modalities=zero_modalities,
+                    bf16=bf16,
+                    iterations=iterations,
                 )
             )
     out = {}
@@ -426,35 +426,9 @@ def sequential(
     return out
 
 
-def _track(
-    model,
-    frames,
-    tool,
-    T_cam_palm,
-    init,
-    recovery,
-    hand_motion,
-    calibration,
-    zero_modalities,
-    bf16,
-    iterations,
-    hand,
-):
-    """`track_episode` (a seam for tests; the hand is the last argument)."""
-    return track_episode(
-        model,
-        frames,
-        tool,
-        T_cam_palm,
-        init,
-        recovery,
-        calibration,
-        zero_modalities,
-        bf16,
-        hand,
-        iterations,
-        hand_motion,
-    )
+def _track(model, frames, tool, hand, **options):
+    """`track_episode` (a seam for tests: the hand, then the options as keywords)."""
+    return track_episode(model, frames, tool, hand=hand, **options)
 
 
 def run_hand(model, config: dict, data, run: str = "run", flag: str = "--data"):
