@@ -259,6 +259,11 @@ class Calibration:
             return True
         return self.status(score, hand_cm, contact_cm, diverged) == "lost"
 
+    @property
+    def uses_hand(self) -> bool:
+        """Whether the status reads the hand: a hand or contact bound, or a divergence model."""
+        return self.hand_max_cm is not None or self.contact_max_cm is not None or self.diverged is not None
+
     def contradicted(self, hand_cm: float | None, contact_cm: float | None = None) -> bool:
         """Whether the hand contradicts an estimate: it left the hand (`off_hand`) or a contacting fingertip
         is off its surface (`contact_off`)."""

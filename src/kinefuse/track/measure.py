@@ -209,7 +209,7 @@ def carry(run, data, split="val", episodes=40, log=print) -> dict:
     tool = config_tool(config, f"{run_dir}/config.json")
     eps = FrameDataset(data, split=split).episodes[:episodes]
     hand = episodes_hand(eps)
-    errs: dict[int, dict[str, list]] = {h: {"carried": [], "held": []} for h in CARRY_HORIZONS}
+    errs: dict[int, dict[str, list]] = {h: {"carried": [], "held": [], "truth": []} for h in CARRY_HORIZONS}
     for ep in eps:
         with EpisodeReader(Path(ep["path"])) as r:
             low, T_cam_palm = r.lowdim(), r.T_cam_palm
@@ -223,12 +223,13 @@ def carry(run, data, split="val", episodes=40, log=print) -> dict:
                     T = M @ T
                 errs[h]["carried"].append(T)
                 errs[h]["held"].append(G[t0])
-                errs[h].setdefault("truth", []).append(G[t0 + h])
+                errs[h]["truth"].append(G[t0 + h])
     out = {"episodes": len(eps), "horizons": {}}
     for h, e in errs.items():
-        if "truth" not in e:  # episodes shorter than the horizon
+        truth = e.pop("truth")
+        if not truth:  # episodes shorter than the horizon
             continue
-        truth = np.stack(e.pop("truth"))
+        truth = np.stack(truth)
         row = {}
         for k, T in e.items():
             pos = position_error_cm(np.stack(T), truth)

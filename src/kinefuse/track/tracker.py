@@ -421,9 +421,7 @@ class Tracker:
     def _fingertips(self, haptics: HapticRecord | None) -> np.ndarray | None:
         """This frame's fingertips in the camera frame (K,3) where the tracker knows T_cam_palm and the haptic
         record and uses them (the hand motion, the calibration's hand rules); else None."""
-        cal = self.calibration
-        uses = cal.hand_max_cm is not None or cal.contact_max_cm is not None or cal.diverged is not None
-        if not (uses or self.hand_motion) or self.T_cam_palm is None or haptics is None:
+        if not (self.calibration.uses_hand or self.hand_motion) or self.T_cam_palm is None or haptics is None:
             return None
         from kinefuse.track.register import fingertips_cam
 
@@ -432,9 +430,7 @@ class Tracker:
     def _hand_frame(self, haptics: HapticRecord | None, tips: np.ndarray | None):
         """This frame's `HandFrame` where the calibration uses the hand (a hand or contact bound, or a
         divergence model) and the fingertips `tips` are known; else None."""
-        cal = self.calibration
-        uses = cal.hand_max_cm is not None or cal.contact_max_cm is not None or cal.diverged is not None
-        if not uses or tips is None:
+        if not self.calibration.uses_hand or tips is None:
             return None
         from kinefuse.track.register import hand_frame
 
