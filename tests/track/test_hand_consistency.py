@@ -377,3 +377,90 @@ def test_carry_measures_the_true_pose_carried_by_the_fingertips_and_held(tiny_da
     want = np.mean([position_error_cm(G[t], G[t + 3]) for t in starts])
     assert row["held"]["pos_cm"] == pytest.approx(want)
     assert np.isfinite(row["carried"]["pos_cm"]) and np.isfinite(row["carried"]["axis_deg"])
+
+
+def test_status_with_the_carry_bound():
+    """Without a confident score, an estimate that turned farther than `carry_max_deg` from the last "ok" pose
+    carried by the hand is "lost", blind or not, and worth re-registering; a confident score, a smaller
+    turn, an unknown drift or no bound leave the other rules to decide."""
+    cal = dataclasses.replace(DEFAULT_CALIBRATION, diverged=_diverged(), hand_max_cm=5.7, carry_max_deg=30.0)
+    assert cal.uses_hand and dataclasses.replace(DEFAULT_CALIBRATION, carry_max_deg=30.0).uses_hand
+    assert cal.status(0.0, 2.0, None, 0.1, 40.0) == "lost" and cal.suspect(0.0, 2.0, None, 0.1, 40.0)
+    assert cal.status(0.45, 2.0, None, 0.1, 40.0) == "lost"  # uncertain by the divergence model alone
+    assert cal.status(0.0, 2.0, None, 0.1, 20.0) == "uncertain"  # within the bound: no visual evidence
+    assert cal.status(0.0, 2.0, None, 0.1, None) == "uncertain"  # no carried "ok" pose to compare with
+    assert cal.status(0.9, 2.0, None, 0.1, 90.0) == "ok"  # the image is confident: the tool turned in hand
+    assert DEFAULT_CALIBRATION.status(0.45, None, None, None, 90.0) == "uncertain"  # no bound: not consulted
+
+
+def test_carry_bound_round_trip_and_validation(tmp_path):
+    save_calibration(tmp_path, dataclasses.replace(DEFAULT_CALIBRATION, carry_max_deg=30.0))
+    assert load_calibration(tmp_path).carry_max_deg == 30.0
+    for bad in (0.0, -1.0, 200.0, float("nan")):
+        with pytest.raises(InputError, match="carry_max_deg"):
+            Calibration(weights=[0.0] * 6, bias=0.0, carry_max_deg=bad)
+
+
+def test_drift_is_the_estimate_against_the_last_ok_pose_carried_by_the_hand(sim):
+    """`TrackResult.drift`: (0, 0) on an "ok" update; after it, the estimate against the last ok pose moved by
+    the fingertips' motion since; None without a haptic record (the carry breaks until the next "ok")."""
+    from kinefuse.geometry.metrics import axis_error_deg
+    from kinefuse.track.register import fingertips_cam
+    from kinefuse.track.tracker import hand_motion
+
+    frames, T_cam_palm, run, cal = sim
+    r0, r1 = record_of(frames[0]), record_of(frames[1])
+    r1 = dataclasses.replace(r1, joint_pos=r1.joint_pos + 0.05)  # the fingers moved
+    trk = Tracker.from_run(run, K=frames[0]["K"], T_cam_palm=T_cam_palm, calibration=cal, recovery=False)
+    trk.reset(frames[0]["T_cam_obj"])
+    first = trk.update(frames[0]["rgb"], frames[0]["depth"], r0, 0.0)
+    assert first.status == "ok" and first.drift == (0.0, 0.0)
+    blind = np.zeros_like(frames[1]["depth"])  # no visual evidence: not "ok", and the drift is measured
+    out = trk.update(frames[1]["rgb"], blind, r1, 1 / 30)
+    tips = [fingertips_cam(trk.hand, r.joint_pos, T_cam_palm) for r in (r0, r1)]
+    carried = hand_motion(*tips) @ first.T_cam_obj
+    assert out.status != "ok"
+    assert out.drift[0] == pytest.approx(np.linalg.norm(out.T_cam_obj[:3, 3] - carried[:3, 3]) * 100.0)
+    assert out.drift[1] == pytest.approx(axis_error_deg(out.T_cam_obj, carried, trk.tool.axis))
+    from kinefuse.track.inputs import HapticStreamWarning
+
+    with pytest.warns(HapticStreamWarning, match="no haptic record"):
+        assert trk.update(frames[2]["rgb"], blind, None, 2 / 30).drift is None
+
+
+def test_fitted_carry_bound_adds_the_drifted_diverged_updates():
+    """`fit_carry`: the bound that best adds drifted updates without a confident score to the status's
+    "lost"; none where no bound helps."""
+    from kinefuse.track.calibrate import fit_carry
+
+    rng = np.random.default_rng(0)
+    drift = rng.uniform(0.0, 90.0, 400)
+    diverged = drift > 42.0  # the drifted estimates are the diverged ones
+    S = {"diverged": diverged, "drift_deg": drift, "score": np.full(400, 0.2)}
+    S["drift_deg"][:10] = np.nan  # unknown drift: never flagged by the bound
+    bound, info = fit_carry(S, ok=0.9, lost=np.zeros(400, bool))
+    assert bound == 40.0 and info["lost_recall"] > 0.95 and info["lost_precision"] > 0.9
+    assert info["without"]["lost_recall"] == 0.0
+    S["score"] = np.full(400, 0.95)  # every update confident: the bound cannot add anything
+    assert fit_carry(S, ok=0.9, lost=diverged)[0] is None
+
+
+def test_carry_calibration_keeps_the_rest_and_needs_a_calibrated_run(tiny_data, tmp_path, capsys):
+    import shutil
+
+    from kinefuse.track.calibrate import calibrate_carry, main
+    from kinefuse.track.pretrained import pretrained
+
+    run = tmp_path / "kinefuse"
+    shutil.copytree(pretrained("kinefuse-cpu"), run)
+    before = load_calibration(run)
+    cal = calibrate_carry(run, tiny_data, episodes=1, max_frames=3, log=lambda *a: None)
+    after = load_calibration(run)
+    assert after.carry_max_deg == cal.carry_max_deg and after.info["carry"]["updates"] == 3 * 2
+    assert after.weights == before.weights and after.diverged == before.diverged  # the rest as it was
+    (run / "tracking.json").unlink()
+    with pytest.raises(InputError, match="no tracking.json"):
+        calibrate_carry(run, tiny_data, episodes=1, max_frames=3, log=lambda *a: None)
+    with pytest.raises(SystemExit) as e:
+        main([str(run), "--data", str(tiny_data), "--carry-only"])
+    assert e.value.code == 2 and "--carry-only: needs --carry-data" in capsys.readouterr().err
