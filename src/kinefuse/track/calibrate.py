@@ -1,7 +1,7 @@
 """Calibrate a checkpoint's tracking confidence on validation episodes and store it as RUN/tracking.json.
 
     python -m kinefuse.track.calibrate RUN --data DATASET [--episodes 3] [--every 3] [--iterations 1]
-        [--diverged-data DATASET2 [--diverged-episodes 40]] [--carry-data DATASET3 [--carry-only]]
+        [--diverged-data DATASET2 [--diverged-episodes 40]]
 
 For every `--every`-th frame of the first `--episodes` validation episodes, at a seeded synthetic occlusion of
 0, 0.3 or 0.5 of the tool, hypotheses around the true pose (small, medium, large and very large
@@ -26,11 +26,6 @@ synthetic occlusion, every update's crop and hand features against whether it di
 Its threshold maximises the F1 of the status's "lost" (the hand rules, or a score in (0, ok) with P(diverged)
 at or above it) against divergence on those updates. Samples drawn around the true pose do not do: their
 errors are not the tracker's (docs/tracking.md).
-
-With `--carry-data`, the carry bound (`carry_max_deg`) is fitted after the rest, on the tracker's updates
-over that dataset's validation episodes tracked as shipped with the calibration just fitted: the bound on the
-estimate's turn away from the last "ok" pose carried by the fingertips that maximises the F1 of the status's
-"lost" against divergence (`fit_carry`). `--carry-only` fits only it, on the run's calibration as it is.
 
 A pose flipped end for end is not among the samples: its silhouette and depth are those of the right pose,
 so no per-update score separates the two (measured: AUROC 0.75 with flips, 0.95 without); registration
@@ -68,7 +63,6 @@ OCCLUSIONS = (0.0, 0.3, 0.5)
 DIVERGED_OCCLUSIONS = (0.5, 0.7)  # the tracking runs of the divergence model
 MIN_DIVERGED = 20  # diverged updates needed to fit it
 OK_PRECISION = 0.98
-CARRY_BOUNDS = tuple(range(10, 95, 5))  # (deg) the carry bounds `fit_carry` chooses from
 CONTACT_AGREE = 0.99  # share of true contact frames that must pass the contact rule for it to be on
 
 
@@ -102,18 +96,12 @@ def is_diverged(E: np.ndarray, G: np.ndarray, tool) -> np.ndarray:
 
 
 def tracking_samples(
-    make_tracker,
-    episodes: list[dict],
-    occlusions=DIVERGED_OCCLUSIONS,
-    max_frames=None,
-    progress=False,
-    desc="divergence: tracking",
+    make_tracker, episodes: list[dict], occlusions=DIVERGED_OCCLUSIONS, max_frames=None, progress=False
 ):
     """Every update of the tracker on the episodes at each occlusion (`kinefuse evaluate`'s masks), tracked
     as shipped: `reset(None)`, recovery on. `make_tracker(K, T_cam_palm)`: a fresh Tracker. Returns {"X": the
     reported poses' crop features N,F, "hand": their hand features N,4, "score": N, "contradicted": N bool
-    (a hand rule), "diverged": N bool, "lost": N bool (the status reported), "drift_deg": N (the
-    `TrackResult.drift` angle, NaN where unknown)}. `progress`: a progress bar over the episodes."""
+    (a hand rule), "diverged": N bool}. `progress`: a progress bar over the episodes."""
     from tqdm import tqdm
 
     from kinefuse.data.augment import EVAL_SEED, occluded_frames
@@ -122,9 +110,8 @@ def tracking_samples(
     from kinefuse.track.confidence import FEATURES, hand_features
     from kinefuse.track.step import haptic_record
 
-    keys = ("X", "hand", "score", "contradicted", "diverged", "lost", "drift_deg")
-    out: dict[str, list] = {k: [] for k in keys}
-    for k, ep in enumerate(tqdm(episodes, desc=desc, disable=not progress, leave=False)):
+    out: dict[str, list] = {k: [] for k in ("X", "hand", "score", "contradicted", "diverged")}
+    for k, ep in enumerate(tqdm(episodes, desc="divergence: tracking", disable=not progress, leave=False)):
         frames = list(islice(episode_frames(Path(ep["path"])), max_frames))
         with EpisodeReader(Path(ep["path"])) as r:
             T_cam_palm = r.T_cam_palm
@@ -141,8 +128,6 @@ def tracking_samples(
                 out["score"].append(res.score)
                 out["contradicted"].append(trk.calibration.contradicted(*trk._hand_checks(T, g)))
                 out["diverged"].append(is_diverged(T, fr["T_cam_obj"][None], trk.tool)[0])
-                out["lost"].append(res.status == "lost")
-                out["drift_deg"].append(np.nan if res.drift is None else res.drift[1])
     return {k: np.asarray(v) for k, v in out.items()}
 
 
@@ -323,30 +308,6 @@ def _data_tool(run: Path, data: str | Path):
     return None
 
 
-def fit_carry(S: dict, ok: float, lost: np.ndarray) -> tuple[float | None, dict]:
-    """(carry_max_deg, info) on `tracking_samples` S: the bound that maximises the F1 of the status's "lost"
-    against divergence, where "lost" is `lost` (N bool: the status without the carry rule) or a score below
-    `ok` with a drift angle above the bound; None where no bound adds a true "lost" update."""
-    y = S["diverged"].astype(bool)
-    drift = np.nan_to_num(S["drift_deg"], nan=0.0)
-    open_ = S["score"] < ok
-
-    def f1(flag):
-        tp = int(np.sum(flag & y))
-        prec, rec = tp / max(int(flag.sum()), 1), tp / max(int(y.sum()), 1)
-        return 2 * prec * rec / max(prec + rec, 1e-12), prec, rec
-
-    best = (*f1(lost), None)
-    for bound in CARRY_BOUNDS:
-        f = f1(lost | (open_ & (drift > bound)))
-        if f[0] > best[0]:
-            best = (*f, float(bound))
-    info = {"updates": int(len(y)), "diverged_updates": int(y.sum()), "bounds": list(CARRY_BOUNDS)}
-    info.update(without={"lost_precision": f1(lost)[1], "lost_recall": f1(lost)[2]})
-    info.update(lost_precision=best[1], lost_recall=best[2])
-    return best[3], info
-
-
 def calibrate(
     run: str | Path,
     data: str | Path,
@@ -434,48 +395,6 @@ def calibrate(
     return cal
 
 
-def calibrate_carry(
-    run: str | Path,
-    data: str | Path,
-    episodes: int = 40,
-    max_frames: int | None = None,
-    log=print,
-    progress: bool = False,
-) -> Calibration:
-    """Fit the carry bound (`Calibration.carry_max_deg`) of `run`'s calibration as it is (its tracking.json,
-    everything else kept) on the tracker's updates over the first `episodes` validation episodes of `data`,
-    tracked as shipped (`tracking_samples`: registered, recovery on, hand motion on, the bound off), and
-    save it."""
-    from kinefuse.data.dataset import FrameDataset
-    from kinefuse.data.io import episodes_hand
-    from kinefuse.errors import InputError
-    from kinefuse.track.confidence import CALIBRATION_FILE, load_calibration
-    from kinefuse.track.pretrained import pretrained
-    from kinefuse.track.tracker import Tracker
-
-    run = pretrained(str(run))
-    if not (run / CALIBRATION_FILE).is_file():
-        raise InputError(f"{run}: no {CALIBRATION_FILE} to add a carry bound to (calibrate it first)")
-    cal = load_calibration(run)
-    cal.carry_max_deg = None
-    eps = FrameDataset(data, split="val").episodes[:episodes]
-    tool, hand = _data_tool(run, data), episodes_hand(eps)
-    t0 = time.perf_counter()
-
-    def make_tracker(K_, T_cam_palm):
-        return Tracker.from_run(
-            run, K=K_, tool=tool, hand=hand, calibration=cal, T_cam_palm=T_cam_palm, fold_batchnorm=False
-        )
-
-    S = tracking_samples(make_tracker, eps, max_frames=max_frames, progress=progress, desc="carry: tracking")
-    cal.carry_max_deg, c_info = fit_carry(S, cal.ok, S["lost"])
-    c_info.update(data=str(data), episodes=len(eps), occlusions=list(DIVERGED_OCCLUSIONS))
-    cal.info = {**cal.info, "carry": {**c_info, "seconds": round(time.perf_counter() - t0, 1)}}
-    path = save_calibration(run, cal)
-    log(f"{path}: carry_max_deg {cal.carry_max_deg}; " + ", ".join(f"{k} {v}" for k, v in c_info.items()))
-    return cal
-
-
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(
         prog="python -m kinefuse.track.calibrate", description=__doc__.split("\n")[0]
@@ -498,23 +417,10 @@ def main(argv=None) -> None:
         "(other episodes than --data's; ~12 min for 40 episodes on a 2-core CPU); default: none",
     )
     ap.add_argument("--diverged-episodes", type=int, default=40)
-    ap.add_argument(
-        "--carry-data",
-        default=None,
-        help="dataset whose val episodes the tracker runs on to fit the carry bound of the status, after "
-        "the rest (with --carry-only: on the run's calibration as it is); default: none",
-    )
-    ap.add_argument("--carry-episodes", type=int, default=40)
-    ap.add_argument("--carry-only", action="store_true", help="fit only the carry bound (needs --carry-data)")
     a = ap.parse_args(argv)
-    from kinefuse.errors import InputError, exit_on_input_error
+    from kinefuse.errors import exit_on_input_error
 
     with exit_on_input_error(ap.prog):
-        if a.carry_only and a.carry_data is None:
-            raise InputError("--carry-only: needs --carry-data")
-        if a.carry_only:
-            calibrate_carry(a.run, a.carry_data, a.carry_episodes, a.max_frames, progress=True)
-            return
         calibrate(
             a.run,
             a.data,
@@ -526,8 +432,6 @@ def main(argv=None) -> None:
             diverged_episodes=a.diverged_episodes,
             progress=True,
         )
-        if a.carry_data is not None:
-            calibrate_carry(a.run, a.carry_data, a.carry_episodes, a.max_frames, progress=True)
 
 
 if __name__ == "__main__":

@@ -158,10 +158,6 @@ class Calibration:
         diverged: where the tracker knows the hand, status "lost" is a likely divergence by this model
             (`DivergedModel`: crop and hand features together) instead of score < lost; None = the score's
             thresholds everywhere.
-        carry_max_deg: an update whose score is below `ok` and whose long axis has turned more than this
-            (deg) away from the last "ok" pose carried by the fingertips' motion since (`Tracker`'s
-            `TrackResult.drift`) is "lost": the hand carried the tool one way and the estimate went
-            another, with no confident image to say otherwise; None = off.
         source: where it was read from ("default" for DEFAULT_CALIBRATION); not saved.
     """
 
@@ -176,7 +172,6 @@ class Calibration:
     contact_max_cm: float | None = None
     iterations: int | None = None
     diverged: DivergedModel | None = None
-    carry_max_deg: float | None = None
     source: str = "default"
 
     def __post_init__(self) -> None:
@@ -207,12 +202,6 @@ class Calibration:
             raise InputError(
                 f"calibration contact_max_cm: expected a positive number or null, got {self.contact_max_cm}"
             )
-        if self.carry_max_deg is not None and not (
-            np.isfinite(self.carry_max_deg) and 0 < self.carry_max_deg <= 180
-        ):
-            raise InputError(
-                f"calibration carry_max_deg: expected a number in (0, 180] or null, got {self.carry_max_deg}"
-            )
         if self.iterations is not None and (
             isinstance(self.iterations, bool) or not isinstance(self.iterations, int) or self.iterations < 1
         ):
@@ -234,22 +223,17 @@ class Calibration:
         hand_cm: float | None = None,
         contact_cm: float | None = None,
         diverged: float | None = None,
-        drift_deg: float | None = None,
     ) -> str:
         """ "ok", "uncertain" or "lost" for a score, the estimate's distance from the fingertips' centroid
         and its surface's gap to the contacting fingertips (cm; None = unknown: the score alone decides),
-        its P(diverged) (`DivergedModel`; None = not known) and its long axis's angle from the last "ok"
-        pose carried by the hand (deg; None = not known).
+        and its P(diverged) (`DivergedModel`; None = not known).
         "Lost" needs evidence against the estimate: the hand contradicts it (it left the hand, or a
         contacting fingertip is off its surface), or with P(diverged) the crops and the hand make a
         divergence likely, or without it the image partly disagrees with it (0 < score < lost).
         A score of 0 is no visual evidence either way (the tool hidden, the depth missing); where the hand
         is known, the hand still holds the tool where it is estimated, so that is "uncertain" (module
-        docstring). Without a confident score, an estimate that turned away from where the hand carried the
-        last "ok" pose (`carry_max_deg`) is "lost", blind or not: the hand's motion is then the evidence."""
+        docstring)."""
         if self.contradicted(hand_cm, contact_cm):
-            return "lost"
-        if self.drifted(score, drift_deg):
             return "lost"
         hand_known = diverged is not None or (hand_cm is not None and self.hand_max_cm is not None)
         if hand_known and score <= 0.0:
@@ -266,7 +250,6 @@ class Calibration:
         hand_cm: float | None = None,
         contact_cm: float | None = None,
         diverged: float | None = None,
-        drift_deg: float | None = None,
     ) -> bool:
         """Whether an update is worth re-registering (the tracker's recovery): its score is below `lost`, the
         hand contradicts it, or its status is "lost" (with P(diverged): a likely divergence whose score lies
@@ -274,23 +257,12 @@ class Calibration:
         registration is the only way to find a tool that the estimate no longer covers."""
         if self.contradicted(hand_cm, contact_cm) or score < self.lost:
             return True
-        return self.status(score, hand_cm, contact_cm, diverged, drift_deg) == "lost"
-
-    def drifted(self, score: float, drift_deg: float | None) -> bool:
-        """Whether an estimate without a confident score (< `ok`) has turned farther than `carry_max_deg`
-        from the last "ok" pose carried by the hand (False where the rule does not apply)."""
-        return (
-            self.carry_max_deg is not None
-            and drift_deg is not None
-            and score < self.ok
-            and drift_deg > self.carry_max_deg
-        )
+        return self.status(score, hand_cm, contact_cm, diverged) == "lost"
 
     @property
     def uses_hand(self) -> bool:
-        """Whether the status reads the hand: a hand, contact or carry bound, or a divergence model."""
-        bounds = (self.hand_max_cm, self.contact_max_cm, self.diverged, self.carry_max_deg)
-        return any(b is not None for b in bounds)
+        """Whether the status reads the hand: a hand or contact bound, or a divergence model."""
+        return self.hand_max_cm is not None or self.contact_max_cm is not None or self.diverged is not None
 
     def contradicted(self, hand_cm: float | None, contact_cm: float | None = None) -> bool:
         """Whether the hand contradicts an estimate: it left the hand (`off_hand`) or a contacting fingertip
@@ -349,7 +321,7 @@ def load_calibration(run_dir: str | Path | None) -> Calibration:
         if d.get("format") != "kinefuse-tracking-calibration":
             raise ValueError("not a kinefuse tracking calibration")
         keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis", "hand_max_cm")
-        keys += ("contact_max_cm", "iterations", "diverged", "carry_max_deg")
+        keys += ("contact_max_cm", "iterations", "diverged")
         kw = {k: d[k] for k in keys if k in d}
         kw.setdefault("iterations", kw.get("info", {}).get("iterations"))  # files written before the field
         return Calibration(**kw, source=str(path))

@@ -82,11 +82,6 @@ def hand_motion(tips_before: np.ndarray, tips_now: np.ndarray) -> np.ndarray:
     return M
 
 
-def _deg(drift: tuple[float, float] | None) -> float | None:
-    """The angle (deg) of a `TrackResult.drift`, None where unknown."""
-    return None if drift is None else drift[1]
-
-
 @dataclass
 class TrackResult:
     """One update's output.
@@ -101,10 +96,6 @@ class TrackResult:
             tolerance), from the crops of the last refinement pass.
         note: "" or what else happened: "registered", "recovered", "recovery failed", or why the previous
             estimate was kept (a diverged refinement).
-        drift: (cm, deg) of the estimate from the last "ok" pose carried by the fingertips' motion since:
-            the centres' distance and the long axes' angle (0, 0 on an "ok" update); None where not known
-            (no "ok" pose yet, or no hand: T_cam_palm and haptic records). `Calibration.carry_max_deg`
-            reads it.
     """
 
     T_cam_obj: np.ndarray
@@ -114,7 +105,6 @@ class TrackResult:
     attention: dict | None = field(default=None)
     score: float = 1.0
     note: str = ""
-    drift: tuple[float, float] | None = None
 
 
 class Tracker:
@@ -281,7 +271,6 @@ class Tracker:
         self._register_next = T_cam_obj is None
         self._last_ok = None if self.T is None else self.T.copy()
         self._last_ok_t = None  # None: the reset pose, as of the next update
-        self._ok_carried = self._last_ok  # the last ok pose carried by the fingertips' motion since
         self._lost_since_try = 0
         self._tips = None
         self.history.reset()
@@ -354,14 +343,8 @@ class Tracker:
             poses = [T_new]
             t_register = time.perf_counter() - t1 - t_score
         else:
-            if tips is None:
-                self._ok_carried = None  # not carried through a frame without the hand: unknown until "ok"
-            elif self._tips is not None:
-                M = hand_motion(self._tips, tips)
-                if self.hand_motion:
-                    self.T = M @ self.T
-                if self._ok_carried is not None:
-                    self._ok_carried = M @ self._ok_carried
+            if self.hand_motion and tips is not None and self._tips is not None:
+                self.T = hand_motion(self._tips, tips) @ self.T
             step = refine_step(
                 self.model,
                 rgb,
@@ -386,9 +369,8 @@ class Tracker:
         t_score += time.perf_counter() - t_h
         t2 = time.perf_counter()
         cal = self.calibration
-        drift = self._drift(self.T, tips)
-        status = cal.status(score, *hand, diverged, _deg(drift))
-        if cal.suspect(score, *hand, diverged, _deg(drift)) and self.recovery and note != "registered":
+        status = cal.status(score, *hand, diverged)
+        if cal.suspect(score, *hand, diverged) and self.recovery and note != "registered":
             if self._lost_since_try % RECOVERY_EVERY == 0:
                 t_r = time.perf_counter()
                 T_r, s_r, f_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
@@ -398,18 +380,15 @@ class Tracker:
                 better = s_r > score or cal.contradicted(*hand)
                 if not cal.contradicted(*hand_r) and better and self._near_last_ok(T_r, t):
                     self.T, score, note, hand, diverged = T_r, s_r, "recovered", hand_r, div_r
-                    feats, drift = f_r[None], self._drift(T_r, tips)
-                    status = cal.status(score, *hand, diverged, _deg(drift))
+                    feats = f_r[None]
+                    status = cal.status(score, *hand, diverged)
                 else:
                     note = (note + "; " if note else "") + "recovery failed"
-            suspect = cal.suspect(score, *hand, diverged, _deg(drift))
-            self._lost_since_try = self._lost_since_try + 1 if suspect else 0
+            self._lost_since_try = self._lost_since_try + 1 if cal.suspect(score, *hand, diverged) else 0
         else:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok, self._last_ok_t = self.T.copy(), t
-            if tips is not None:
-                self._ok_carried, drift = self.T.copy(), (0.0, 0.0)
         self._tips = tips
         self._features = feats  # of the reported pose (None: a diverged refinement): calibrate's samples
         hand_cm, contact_cm = hand
@@ -437,18 +416,7 @@ class Tracker:
             attention,
             float(score),
             note,
-            drift,
         )
-
-    def _drift(self, T: np.ndarray, tips: np.ndarray | None) -> tuple[float, float] | None:
-        """`TrackResult.drift` of the estimate T: (cm, deg) from the last "ok" pose carried by the hand (None
-        without this frame's fingertips `tips` or an ok pose carried to it)."""
-        if self._ok_carried is None or tips is None:
-            return None
-        from kinefuse.geometry.metrics import axis_error_deg
-
-        cm = float(np.linalg.norm(T[:3, 3] - self._ok_carried[:3, 3])) * 100.0
-        return cm, float(axis_error_deg(T, self._ok_carried, self.tool.axis))
 
     def _fingertips(self, haptics: HapticRecord | None) -> np.ndarray | None:
         """This frame's fingertips in the camera frame (K,3) where the tracker knows T_cam_palm and the haptic
