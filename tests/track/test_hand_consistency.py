@@ -144,13 +144,19 @@ def test_an_update_reported_lost_is_re_registered(sim, monkeypatch):
 
 
 def test_status_with_the_contact_bound():
-    """A fingertip that reports contact off the estimate's surface contradicts it: "lost" whatever the
-    score, and worth re-registering; within the bound, or without one, the other rules decide."""
+    """A fingertip that reports contact off the estimate's surface contradicts it: worth re-registering, and
+    "lost" whatever the score beyond the divergence tolerance (5 cm), at most "uncertain" within it; within
+    the bound, or without one, the other rules decide."""
     cal = dataclasses.replace(DEFAULT_CALIBRATION, contact_max_cm=2.0)
-    assert cal.status(0.95, None, 3.0) == "lost" and cal.suspect(0.95, None, 3.0)
+    assert cal.status(0.95, None, 6.0) == "lost" and cal.suspect(0.95, None, 6.0)
+    assert cal.status(0.95, None, 3.0) == "uncertain" and cal.suspect(0.95, None, 3.0)  # off, not lost
+    assert cal.status(0.2, None, 3.0) == "lost"  # ... unless the score says so
     assert cal.contradicted(None, 3.0) and not cal.contradicted(None, 1.0) and not cal.contradicted(None)
+    assert cal.hand_lost(None, 6.0) and not cal.hand_lost(None, 3.0)
     assert cal.status(0.95, None, 1.0) == "ok" and not cal.suspect(0.95, None, 1.0)
-    assert cal.status(0.0, 2.0, 3.0) == "lost"  # no visual evidence, but the touch contradicts it
+    assert cal.status(0.0, 2.0, 6.0) == "lost"  # no visual evidence, but the touch contradicts it
+    held = dataclasses.replace(cal, hand_max_cm=5.7)  # the hand known: a score of 0 is no evidence either way
+    assert held.status(0.0, 2.0, 3.0) == "uncertain" and held.suspect(0.0, 2.0, 3.0)
     assert DEFAULT_CALIBRATION.status(0.95, None, 9.0) == "ok"  # no bound calibrated: contacts not consulted
 
 

@@ -101,7 +101,8 @@ def tracking_samples(
     """Every update of the tracker on the episodes at each occlusion (`kinefuse evaluate`'s masks), tracked
     as shipped: `reset(None)`, recovery on. `make_tracker(K, T_cam_palm)`: a fresh Tracker. Returns {"X": the
     reported poses' crop features N,F, "hand": their hand features N,4, "score": N, "contradicted": N bool
-    (a hand rule), "diverged": N bool}. `progress`: a progress bar over the episodes."""
+    (the hand alone makes it "lost": `Calibration.hand_lost`), "diverged": N bool}. `progress`: a progress
+    bar over the episodes."""
     from tqdm import tqdm
 
     from kinefuse.data.augment import EVAL_SEED, occluded_frames
@@ -126,7 +127,7 @@ def tracking_samples(
                 out["X"].append(f[0])
                 out["hand"].append(hand_features(*g)[0])
                 out["score"].append(res.score)
-                out["contradicted"].append(trk.calibration.contradicted(*trk._hand_checks(T, g)))
+                out["contradicted"].append(trk.calibration.hand_lost(*trk._hand_checks(T, g)))
                 out["diverged"].append(is_diverged(T, fr["T_cam_obj"][None], trk.tool)[0])
     return {k: np.asarray(v) for k, v in out.items()}
 

@@ -32,10 +32,11 @@ tracker still re-registers such updates, `Calibration.suspect`). Otherwise the s
 
 Contact consistency (`contact_max_cm`): a fingertip whose binary contact sensor fires touches the tool, so an
 estimate whose surface lies farther than this from every contacting fingertip's sphere is contradicted by
-the hand: "lost" as well (`Calibration.contradicted`). The tracker measures the gap to the tool's model points
-(`contact_gap_cm`); `kinefuse.track.calibrate` sets the bound to the lost tolerance where the true poses of
-the calibration episodes pass it on >= 99 % of their contact frames (a hand whose contact sensors also fire
-on other things leaves it off: None).
+the hand (`Calibration.contradicted`): re-registered, and "lost" where the gap passes the divergence
+tolerance (5 cm), at most "uncertain" below it (an estimate a few centimetres off is not a lost one). The
+tracker measures the gap to the tool's model points (`contact_gap_cm`); `kinefuse.track.calibrate` sets the
+bound to the lost tolerance where the true poses of the calibration episodes pass it on >= 99 % of their
+contact frames (a hand whose contact sensors also fire on other things leaves it off: None).
 
 Divergence (`diverged`, a `DivergedModel`): where the tracker knows the hand, a logistic model of the crop
 features and four hand features together (`hand_features`: the distance from the fingertips' centroid, the
@@ -227,19 +228,21 @@ class Calibration:
         """ "ok", "uncertain" or "lost" for a score, the estimate's distance from the fingertips' centroid
         and its surface's gap to the contacting fingertips (cm; None = unknown: the score alone decides),
         and its P(diverged) (`DivergedModel`; None = not known).
-        "Lost" needs evidence against the estimate: the hand contradicts it (it left the hand, or a
-        contacting fingertip is off its surface), or with P(diverged) the crops and the hand make a
-        divergence likely, or without it the image partly disagrees with it (0 < score < lost).
+        "Lost" needs evidence of a divergence (> 5 cm or 45 deg): the estimate left the hand, or a
+        contacting fingertip is off its surface by more than the divergence tolerance, or with P(diverged)
+        the crops and the hand make a divergence likely, or without it the image partly disagrees with it
+        (0 < score < lost). A contacting fingertip off the surface by less (`contact_max_cm` to 5 cm) makes
+        it at most "uncertain": off, not lost (it is still re-registered: `suspect`).
         A score of 0 is no visual evidence either way (the tool hidden, the depth missing); where the hand
         is known, the hand still holds the tool where it is estimated, so that is "uncertain" (module
         docstring)."""
-        if self.contradicted(hand_cm, contact_cm):
+        if self.hand_lost(hand_cm, contact_cm):
             return "lost"
         hand_known = diverged is not None or (hand_cm is not None and self.hand_max_cm is not None)
         if hand_known and score <= 0.0:
             return "uncertain"
         if score >= self.ok:
-            return "ok"
+            return "uncertain" if self.contact_off(contact_cm) else "ok"
         if diverged is not None and self.diverged is not None:
             return "lost" if diverged >= self.diverged.threshold else "uncertain"
         return "lost" if score < self.lost else "uncertain"
@@ -269,10 +272,19 @@ class Calibration:
         is off its surface (`contact_off`)."""
         return self.off_hand(hand_cm) or self.contact_off(contact_cm)
 
-    def contact_off(self, contact_cm: float | None) -> bool:
+    def hand_lost(self, hand_cm: float | None, contact_cm: float | None = None) -> bool:
+        """Whether the hand alone makes an estimate "lost": it left the hand (`off_hand`), or a contacting
+        fingertip is off its surface by more than the divergence tolerance (`contact_off`)."""
+        return self.off_hand(hand_cm) or self.contact_off(contact_cm, DIVERGED_POS_CM)
+
+    def contact_off(self, contact_cm: float | None, at_least_cm: float = 0.0) -> bool:
         """Whether an estimate whose surface is this far (cm) from the nearest contacting fingertip's sphere
-        is contradicted by the contact sensors (False where the rule does not apply)."""
-        return contact_cm is not None and self.contact_max_cm is not None and contact_cm > self.contact_max_cm
+        is contradicted by the contact sensors (False where the rule does not apply); `at_least_cm`: a
+        larger bound than `contact_max_cm` where one is asked for (the status's "lost": the divergence
+        tolerance)."""
+        if contact_cm is None or self.contact_max_cm is None:
+            return False
+        return contact_cm > max(self.contact_max_cm, at_least_cm)
 
     def off_hand(self, hand_cm: float | None) -> bool:
         """Whether an estimate this far (cm) from the fingertips' centroid has left the hand (False where the
