@@ -278,7 +278,7 @@ def _tracking_like_samples(n=600, seed=0):
     err = rng.uniform(0.0, 10.0, n)
     X = np.clip(1.0 - err[:, None] / 10.0 + 0.1 * rng.normal(size=(n, len(FEATURES))), 0.01, 1.0)
     H = hand_features(2.0 + 0.5 * err + rng.normal(size=n), None, 3.0 * err)
-    S = {"X": X, "hand": H, "score": np.clip(1.0 - err / 8.0, 0.01, 1.0), "contradicted": err > 9.5}
+    S = {"X": X, "hand": H, "score": np.clip(1.0 - err / 8.0, 0.01, 1.0), "hand_lost": err > 9.5}
     return err, {**S, "diverged": err > 5.0}
 
 

@@ -100,7 +100,7 @@ def tracking_samples(
 ):
     """Every update of the tracker on the episodes at each occlusion (`kinefuse evaluate`'s masks), tracked
     as shipped: `reset(None)`, recovery on. `make_tracker(K, T_cam_palm)`: a fresh Tracker. Returns {"X": the
-    reported poses' crop features N,F, "hand": their hand features N,4, "score": N, "contradicted": N bool
+    reported poses' crop features N,F, "hand": their hand features N,4, "score": N, "hand_lost": N bool
     (the hand alone makes it "lost": `Calibration.hand_lost`), "diverged": N bool}. `progress`: a progress
     bar over the episodes."""
     from tqdm import tqdm
@@ -111,7 +111,7 @@ def tracking_samples(
     from kinefuse.track.confidence import FEATURES, hand_features
     from kinefuse.track.step import haptic_record
 
-    out: dict[str, list] = {k: [] for k in ("X", "hand", "score", "contradicted", "diverged")}
+    out: dict[str, list] = {k: [] for k in ("X", "hand", "score", "hand_lost", "diverged")}
     for k, ep in enumerate(tqdm(episodes, desc="divergence: tracking", disable=not progress, leave=False)):
         frames = list(islice(episode_frames(Path(ep["path"])), max_frames))
         with EpisodeReader(Path(ep["path"])) as r:
@@ -127,14 +127,14 @@ def tracking_samples(
                 out["X"].append(f[0])
                 out["hand"].append(hand_features(*g)[0])
                 out["score"].append(res.score)
-                out["contradicted"].append(trk.calibration.hand_lost(*trk._hand_checks(T, g)))
+                out["hand_lost"].append(trk.calibration.hand_lost(*trk._hand_checks(T, g)))
                 out["diverged"].append(is_diverged(T, fr["T_cam_obj"][None], trk.tool)[0])
     return {k: np.asarray(v) for k, v in out.items()}
 
 
 def fit_diverged(S: dict, ok: float):
     """(`DivergedModel`, info) fitted on `tracking_samples`: the logistic model of P(diverged), and the
-    threshold that maximises the F1 of the status's "lost" (contradicted, or 0 < score < ok with P(diverged)
+    threshold that maximises the F1 of the status's "lost" (`hand_lost`, or 0 < score < ok with P(diverged)
     at or above it) against divergence. None (with the reason in info) where fewer than
     `MIN_DIVERGED` updates diverged: nothing to learn a loss of track from (more, or harder, episodes)."""
     from kinefuse.track.confidence import DivergedModel
@@ -149,7 +149,7 @@ def fit_diverged(S: dict, ok: float):
     open_ = (S["score"] > 0) & (S["score"] < ok)
     best = (-1.0, 1.0, 0.0, 0.0)
     for t in np.unique(p[open_ & y]) if (open_ & y).any() else ():
-        flag = S["contradicted"] | (open_ & (p >= t))
+        flag = S["hand_lost"] | (open_ & (p >= t))
         tp = int(np.sum(flag & y))
         prec, rec = tp / max(int(flag.sum()), 1), tp / max(int(y.sum()), 1)
         f1 = 2 * prec * rec / max(prec + rec, 1e-12)

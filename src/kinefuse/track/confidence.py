@@ -275,16 +275,12 @@ class Calibration:
     def hand_lost(self, hand_cm: float | None, contact_cm: float | None = None) -> bool:
         """Whether the hand alone makes an estimate "lost": it left the hand (`off_hand`), or a contacting
         fingertip is off its surface by more than the divergence tolerance (`contact_off`)."""
-        return self.off_hand(hand_cm) or self.contact_off(contact_cm, DIVERGED_POS_CM)
+        return self.off_hand(hand_cm) or (self.contact_off(contact_cm) and contact_cm > DIVERGED_POS_CM)
 
-    def contact_off(self, contact_cm: float | None, at_least_cm: float = 0.0) -> bool:
+    def contact_off(self, contact_cm: float | None) -> bool:
         """Whether an estimate whose surface is this far (cm) from the nearest contacting fingertip's sphere
-        is contradicted by the contact sensors (False where the rule does not apply); `at_least_cm`: a
-        larger bound than `contact_max_cm` where one is asked for (the status's "lost": the divergence
-        tolerance)."""
-        if contact_cm is None or self.contact_max_cm is None:
-            return False
-        return contact_cm > max(self.contact_max_cm, at_least_cm)
+        is contradicted by the contact sensors (False where the rule does not apply)."""
+        return contact_cm is not None and self.contact_max_cm is not None and contact_cm > self.contact_max_cm
 
     def off_hand(self, hand_cm: float | None) -> bool:
         """Whether an estimate this far (cm) from the fingertips' centroid has left the hand (False where the
