@@ -111,6 +111,18 @@ def test_fk_torch_keeps_dtype_and_gradients(hand):
 def test_fk_rejects_bad_q(hand, bad):
     with pytest.raises(InputError, match="q"):
         hand.fk(bad)
+    with pytest.raises(InputError, match="q"):
+        hand.kinematics.fk_numpy(bad)
+
+
+def test_fk_numpy_agrees_with_fk(hand):
+    q = hand.sample_q(6, seed=4).reshape(2, 3, 16)
+    fast = hand.kinematics.fk_numpy(q)
+    assert fast.shape == (2, 3, len(hand.link_names), 4, 4) and fast.dtype == np.float64
+    np.testing.assert_allclose(fast, hand.kinematics.fk(q), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(
+        hand.tip_positions(q[0, 1], fast=True), hand.tip_positions(q[0, 1]), atol=1e-14
+    )
 
 
 def test_pair_features_kinefuse_hand(hand):

@@ -199,6 +199,11 @@ def test_inference_copy_folds_batchnorm_and_gives_the_same_updates():
     assert model.training is False and fused is not model
     assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.visual.modules())
     assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.visual.modules())  # the original untouched
+    convs = [m.weight for m in fused.visual.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert convs and all(w.is_contiguous(memory_format=torch.channels_last) for w in convs)
+    assert all(
+        m.weight.is_contiguous() for m in model.visual.modules() if isinstance(m, torch.nn.Conv2d)
+    )  # the original's stay as saved
     with torch.no_grad():
         a, b = model(A, B, h, T), fused(A, B, h, T)
     for k in ("dt", "dr6d", "mask_logits"):

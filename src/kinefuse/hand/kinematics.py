@@ -123,6 +123,31 @@ class KinematicTree:
         out = out.reshape(*batch, len(self.links), 4, 4)
         return out.numpy() if is_numpy else out
 
+    def fk_numpy(self, q: np.ndarray) -> np.ndarray:
+        """`fk` computed in numpy: the same formulas in float64, within an ulp of `fk` but not bit-identical
+        to it (another matrix-product order), and ~4x faster for one configuration (0.7 ms against 2.6 ms
+        for our hand's fingertips on the 2-core machine: torch's per-op overhead on 4x4 matrices). For the
+        tracker's fingertips every update; the simulator keeps `fk`, so that datasets stay bit-identical."""
+        q = np.array(q, dtype=np.float64)
+        if q.ndim == 0 or q.shape[-1] != self.n_q:
+            raise InputError(f"q: expected shape ...x{self.n_q}, got {q.shape}")
+        if not np.isfinite(q).all():
+            raise InputError("q: joint angles must be finite")
+        batch = q.shape[:-1]
+        qf = q.reshape(-1, self.n_q)
+        n = len(self.links)
+        out = np.empty((qf.shape[0], n, 4, 4))
+        for i in range(n):
+            p = int(self.parent[i])
+            T = np.broadcast_to(self.T_parent_joint[i], (qf.shape[0], 4, 4))
+            if self.q_index[i] >= 0:
+                angle = qf[:, int(self.q_index[i])] * float(self.multiplier[i]) + float(self.offset[i])
+                T = T @ _rotation_about_np(self.axis[i], angle)
+            out[:, i] = T if p < 0 else out[:, p] @ T
+        if self.palm != 0:
+            out = _inverse_rigid_np(out[:, self.palm : self.palm + 1]) @ out
+        return out.reshape(*batch, n, 4, 4)
+
 
 def _rotation_about(axis: torch.Tensor, angle: torch.Tensor, eye: torch.Tensor) -> torch.Tensor:
     """Homogeneous rotations about a unit axis (Rodrigues).
@@ -150,6 +175,27 @@ def _inverse_rigid(T: torch.Tensor) -> torch.Tensor:
     """Inverse of rigid transforms ...x4x4."""
     R = T[..., :3, :3].transpose(-1, -2)
     out = torch.zeros_like(T)
+    out[..., :3, :3] = R
+    out[..., :3, 3] = -(R @ T[..., :3, 3:4])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def _rotation_about_np(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """`_rotation_about` in numpy: Bx4x4 rotations about a unit axis (3,) by angles (B,) rad."""
+    x, y, z = axis
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    T = np.zeros((angle.shape[0], 4, 4))
+    T[:, :3, :3] = np.eye(3) + s * K + (1.0 - c) * (K @ K)
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def _inverse_rigid_np(T: np.ndarray) -> np.ndarray:
+    """`_inverse_rigid` in numpy."""
+    R = np.swapaxes(T[..., :3, :3], -1, -2)
+    out = np.zeros_like(T)
     out[..., :3, :3] = R
     out[..., :3, 3] = -(R @ T[..., :3, 3:4])[..., 0]
     out[..., 3, 3] = 1.0

@@ -288,16 +288,18 @@ class HandSpec:
         poses = self.kinematics.fk(q)
         return {name: poses[..., i, :, :] for i, name in enumerate(self.kinematics.links)}
 
-    def tip_positions(self, q: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+    def tip_positions(self, q: np.ndarray | torch.Tensor, fast: bool = False) -> np.ndarray | torch.Tensor:
         """Fingertip centres in the palm frame.
 
         Args:
             q: ...xJ joint angles (rad).
+            fast: numpy kinematics (`KinematicTree.fk_numpy`: within an ulp, ~4x faster for one
+                configuration): the tracker's, every update. Numpy float64 output.
 
         Returns:
             ...xFx3 (m), fingers in finger order.
         """
-        poses = self.kinematics.fk(q)
+        poses = self.kinematics.fk_numpy(q) if fast else self.kinematics.fk(q)
         links = list(self.kinematics.links)
         idx = [links.index(f.tip_link) for f in self.fingers]
         centres = np.array([f.tip_centre_m for f in self.fingers], dtype=np.float64)

@@ -210,14 +210,17 @@ class Refiner(nn.Module):
     # --- inference ------------------------------------------------------------------------------------------
     def inference_copy(self) -> Refiner:
         """A copy in eval mode with the CNN's BatchNorms folded into their convolutions
-        (`visual.fuse_conv_bn`): the same refinement, faster; for the Tracker. Not for training."""
+        (`visual.fuse_conv_bn`) and its convolution weights in channels-last memory, the layout of the
+        activations (`VisualEncoder.forward`), so no convolution converts its weights every call: the same
+        refinement, faster; for the Tracker. Not for training or saving (safetensors wants contiguous
+        weights)."""
         import copy
 
         from kinefuse.models.visual import fuse_conv_bn
 
-        return fuse_conv_bn(copy.deepcopy(self).eval())
+        return fuse_conv_bn(copy.deepcopy(self).eval()).to(memory_format=torch.channels_last)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def refine(
         self,
         rgb,

@@ -36,7 +36,7 @@ FLIP_SCORE_MARGIN = 0.1  # the flip is taken on better colour agreement unless i
 
 def fingertips_cam(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray) -> np.ndarray:
     """Every fingertip's centre (K,3) in the camera frame (the hand's kinematics through T_cam_palm)."""
-    tips = np.asarray(hand.tip_positions(np.asarray(joint_pos, np.float64)), np.float64)
+    tips = hand.tip_positions(np.asarray(joint_pos, np.float64), fast=True)
     return tips @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3]
 
 
