@@ -61,3 +61,33 @@ def test_update_before_reset_and_stopped_haptics(tracker_and_frames):
     with pytest.warns(HapticStreamWarning):
         out = fresh.update(frames[0]["rgb"], frames[0]["depth"], None, 0.0)
     assert np.all(np.isfinite(out.T_cam_obj))
+
+
+def test_onnx_runtime_tracks_as_pytorch_does(tiny_data, tiny_run):
+    from kinefuse.models.runtime import OnnxModule, onnx_available
+
+    if not onnx_available():
+        pytest.skip("onnx / onnxruntime not installed")
+    ep = FrameDataset(tiny_data, split="test").episodes[0]
+    frames = list(episode_frames(ep["path"]))[:8]
+    kw = {"K": frames[0]["K"], "image_hw": frames[0]["rgb"].shape[:2]}
+    fast, ref = Tracker.from_run(tiny_run, **kw), Tracker.from_run(tiny_run, runtime="torch", **kw)
+    assert fast.runtime == "onnx" and isinstance(fast.model.visual, OnnxModule)  # the default on the CPU
+    assert ref.runtime == "torch" and not any(isinstance(m, OnnxModule) for m in ref.model.modules())
+    exact = Tracker.from_run(tiny_run, fold_batchnorm=False, **kw)
+    assert exact.runtime == "torch"  # the exact copy `kinefuse evaluate` tracks with stays in PyTorch
+    for trk in (fast, ref):
+        trk.reset(frames[0]["T_cam_obj"])
+    for t, fr in enumerate(frames):
+        a, b = (trk.update(fr["rgb"], fr["depth"], _record(fr), timestamp=t / 30) for trk in (fast, ref))
+        np.testing.assert_allclose(a.T_cam_obj, b.T_cam_obj, atol=1e-5)
+        assert a.status == b.status and abs(a.score - b.score) < 1e-3
+
+
+def test_runtime_is_checked(tracker_and_frames):
+    trk, _ = tracker_and_frames
+    with pytest.raises(TrackerInputError, match="runtime: expected"):
+        Tracker(trk.model, trk.tool, K=trk.K, runtime="tensorrt")
+    with pytest.raises(TrackerInputError, match="runtime 'onnx'"):
+        Tracker(trk.model, trk.tool, K=trk.K, runtime="onnx", bf16=True)
+    assert Tracker(trk.model, trk.tool, K=trk.K, bf16=True).runtime == "torch"

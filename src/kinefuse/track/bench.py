@@ -5,8 +5,11 @@ not depend on them) are updated frame after frame, each from the true pose so th
 real view of the tool. They use the shipped kinefuse-cpu calibration and the episode's T_cam_palm, so every
 update is scored and checked against the hand (centroid and contact rules) as the shipped tracker's is.
 Reports the median and 95th percentile latency, Hz, the per-iteration breakdown (render, warp and XYZ maps,
-network), in fp32 and bf16 autocast, and the peak memory. CUDA is used when present. The refinement passes
-per update default to the shipped checkpoints' (their calibration's, what `Tracker.from_run` uses: 1).
+network), in fp32 (the default runtime: ONNX Runtime on the CPU, `kinefuse.models.runtime`), fp32 in PyTorch
+("fp32-torch") and bf16 autocast (PyTorch), and the peak memory. The configurations are updated in turn,
+frame after frame, so that a machine whose speed drifts slows them alike. CUDA is used when present. The
+refinement passes per update default to the shipped checkpoints' (their calibration's, what
+`Tracker.from_run` uses: 1).
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ import warnings
 import numpy as np
 
 WARMUP = 5
+# (tag, bf16, runtime): the default, PyTorch in fp32, bf16 autocast
+CONFIGURATIONS = (("fp32", False, None), ("fp32-torch", False, "torch"), ("bf16", True, None))
 
 
 def shipped_calibration():
@@ -74,9 +79,10 @@ def bench_track(preset: str, args) -> dict:
         "iterations": iterations,
     }
     calibration = shipped_calibration()
+    trackers = {}
     for enc in ("vonly", "kinefuse"):
         model = make_model(enc, preset, hand).to(device)
-        for bf16 in (False, True):
+        for tag, bf16, runtime in CONFIGURATIONS:
             # recovery off: this times the update itself (fresh weights score "lost", and a registration
             # is timed on its own in docs/tracking.md)
             with warnings.catch_warnings():  # --iterations other than the calibration's: timed all the same
@@ -92,25 +98,33 @@ def bench_track(preset: str, args) -> dict:
                     recovery=False,
                     calibration=calibration,
                     iterations=iterations,
+                    runtime=runtime if device == "cpu" else "torch",
                 )
+            if tag == "fp32-torch" and trackers[f"{enc}/fp32"].runtime == "torch":
+                continue  # the default is PyTorch here already (no onnxruntime, or CUDA)
             trk.reset(frames[0]["T_cam_obj"])
-            lat, parts = [], {}
-            for k in range(WARMUP + n):
-                fr = frames[k % len(frames)]
-                trk.T = np.array(fr["T_cam_obj"], dtype=np.float64)  # every update starts on the tool
-                res = trk.update(fr["rgb"], fr["depth"], record_of(fr), timestamp=float(k))
-                if k >= WARMUP:
-                    lat.append(res.timings_ms["total"])
-                    for key, v in res.timings_ms.items():
-                        if key.endswith("_per_iteration"):
-                            parts.setdefault(key, []).append(v)
-            tag = f"{enc}/{'bf16' if bf16 else 'fp32'}"
-            out[f"{tag}/median_ms"] = round(float(np.median(lat)), 2)
-            out[f"{tag}/p95_ms"] = round(float(np.percentile(lat, 95)), 2)
-            out[f"{tag}/hz"] = round(1000.0 / float(np.median(lat)), 1)
-            for key, v in parts.items():
-                out[f"{tag}/{key.replace('_per_iteration', '')}_ms_per_iteration"] = round(
-                    float(np.median(v)), 2
-                )
+            trackers[f"{enc}/{tag}"] = trk
+            out[f"{enc}/{tag}/runtime"] = trk.runtime
+    # every configuration updated in turn, frame after frame: a machine whose speed drifts (a shared or
+    # throttled CPU) slows them alike, so their ratios hold even where the absolute rates move between runs
+    lat: dict[str, list[float]] = {name: [] for name in trackers}
+    parts: dict[str, dict[str, list[float]]] = {name: {} for name in trackers}
+    for k in range(WARMUP + n):
+        fr = frames[k % len(frames)]
+        for name, trk in trackers.items():
+            trk.T = np.array(fr["T_cam_obj"], dtype=np.float64)  # every update starts on the tool
+            res = trk.update(fr["rgb"], fr["depth"], record_of(fr), timestamp=float(k))
+            if k >= WARMUP:
+                lat[name].append(res.timings_ms["total"])
+                for key, v in res.timings_ms.items():
+                    if key.endswith("_per_iteration"):
+                        parts[name].setdefault(key, []).append(v)
+    for name in trackers:
+        out[f"{name}/median_ms"] = round(float(np.median(lat[name])), 2)
+        out[f"{name}/p95_ms"] = round(float(np.percentile(lat[name], 95)), 2)
+        out[f"{name}/hz"] = round(1000.0 / float(np.median(lat[name])), 1)
+        for key, v in parts[name].items():
+            part = key.replace("_per_iteration", "")
+            out[f"{name}/{part}_ms_per_iteration"] = round(float(np.median(v)), 2)
     out["peak_rss_MB"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     return out

@@ -139,6 +139,10 @@ class Tracker:
             refinement with fewer operations; the floats differ in the last bits, which open-loop tracking
             can amplify); False runs an exact copy, as `kinefuse evaluate` does so that its numbers stay
             those of the unfolded network.
+        runtime: what runs the network's encoders: "onnx" (ONNX Runtime, `kinefuse.models.runtime`: the
+            same function to float32 rounding, ~1.6x faster per update on a 2-core AVX2 CPU), "torch", or
+            None = "onnx" where it applies (the folded copy in float32 on the CPU, onnxruntime installed),
+            else "torch". The choice is `Tracker.runtime`.
     """
 
     def __init__(
@@ -156,6 +160,7 @@ class Tracker:
         calibration=None,
         zero_modalities=(),
         fold_batchnorm: bool = True,
+        runtime: str | None = None,
     ):
         from kinefuse.hand import load_hand
         from kinefuse.objects import resolve_tool
@@ -179,6 +184,11 @@ class Tracker:
             on_cuda = next(model.parameters()).is_cuda
             bf16 = on_cuda or (cpu_has_bf16() and model.cfg.dim >= BF16_MIN_DIM)
         self.bf16 = bool(bf16)
+        self.runtime = self._runtime(runtime, fold_batchnorm)
+        if self.runtime == "onnx":
+            from kinefuse.models.runtime import onnx_copy
+
+            self.model = onnx_copy(self.model)
         if model.uses_haptics and model.cfg.n_joints != self.hand.n_joints:
             raise TrackerInputError(
                 f"hand: {self.hand.n_joints} joints, the model was trained for {model.cfg.n_joints}"
@@ -205,6 +215,23 @@ class Tracker:
         self._features = None  # the crop features of the last update's pose (1,F), None: none
         self._frame = None  # this update's HandFrame (None: the hand is not known)
         self._surface = None  # KD-tree of the tool's model points, built at the first contact check
+
+    def _runtime(self, runtime: str | None, fold_batchnorm: bool) -> str:
+        """The network's runtime: `runtime` checked, or the default (see the class docstring)."""
+        from kinefuse.models.runtime import onnx_available
+
+        if runtime not in (None, "onnx", "torch"):
+            raise TrackerInputError(f"runtime: expected 'onnx', 'torch' or None, got {runtime!r}")
+        on_cpu = not next(self.model.parameters()).is_cuda
+        if runtime == "onnx":
+            if not onnx_available():
+                raise TrackerInputError("runtime 'onnx': needs the onnx and onnxruntime packages")
+            if not on_cpu or self.bf16:
+                raise TrackerInputError("runtime 'onnx': for a float32 model on the CPU (no bf16, no CUDA)")
+            return "onnx"
+        if runtime is None and fold_batchnorm and on_cpu and not self.bf16 and onnx_available():
+            return "onnx"
+        return "torch"
 
     def _iterations(self, iterations) -> int:
         """The refinement passes per update: `iterations`, else the calibration's, else the paper's."""
