@@ -57,8 +57,8 @@ def _flat(out) -> list[torch.Tensor | None]:
 class OnnxModule(nn.Module):
     """`module` run by ONNX Runtime: forward(*tensors) returns what the module returns (a tensor, or a tuple
     whose None entries stay None), as float32 CPU tensors; with a keyword option set (need_weights=True) the
-    PyTorch module answers. The first dimension of every input and output
-    may vary (the batch). The original module is kept as `torch_module` for its attributes.
+    PyTorch module answers. The first dimension of every input and output may vary (the batch). The original
+    module is kept as `torch_module`, for its attributes.
 
     Raises:
         RuntimeError: the export failed or its outputs differ from PyTorch's by more than

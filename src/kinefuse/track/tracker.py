@@ -139,10 +139,10 @@ class Tracker:
             refinement with fewer operations; the floats differ in the last bits, which open-loop tracking
             can amplify); False runs an exact copy, as `kinefuse evaluate` does so that its numbers stay
             those of the unfolded network.
-        runtime: what runs the network's encoders: "onnx" (ONNX Runtime, `kinefuse.models.runtime`: the
-            same function to float32 rounding, ~1.6x faster per update on a 2-core AVX2 CPU), "torch", or
-            None = "onnx" where it applies (the folded copy in float32 on the CPU, onnxruntime installed),
-            else "torch". The choice is `Tracker.runtime`.
+        runtime: what runs the network's encoders and heads: "onnx" (ONNX Runtime,
+            `kinefuse.models.runtime`: the same function to float32 rounding; an update ~1.35x faster on a
+            2-core AVX2 CPU), "torch", or None = "onnx" where it applies (the folded copy in float32 on the
+            CPU, onnxruntime installed), else "torch". The choice is `Tracker.runtime`.
     """
 
     def __init__(
