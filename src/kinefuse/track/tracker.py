@@ -184,15 +184,15 @@ class Tracker:
             on_cuda = next(model.parameters()).is_cuda
             bf16 = on_cuda or (cpu_has_bf16() and model.cfg.dim >= BF16_MIN_DIM)
         self.bf16 = bool(bf16)
-        self.runtime = self._runtime(runtime, fold_batchnorm)
-        if self.runtime == "onnx":
-            from kinefuse.models.runtime import onnx_copy
-
-            self.model = onnx_copy(self.model)
         if model.uses_haptics and model.cfg.n_joints != self.hand.n_joints:
             raise TrackerInputError(
                 f"hand: {self.hand.n_joints} joints, the model was trained for {model.cfg.n_joints}"
             )
+        self.runtime = self._runtime(runtime, fold_batchnorm)  # after the checks: exporting takes ~2 s
+        if self.runtime == "onnx":
+            from kinefuse.models.runtime import onnx_copy
+
+            self.model = onnx_copy(self.model)
         self.history = HapticHistory(self.hand.n_joints, tau=model.cfg.tau)
         self.clock = TimestampCheck()
         self.T: np.ndarray | None = None
