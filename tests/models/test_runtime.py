@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from kinefuse.models import make_model
+from kinefuse.models import encoder_names, make_model
 from kinefuse.models import runtime as rt
 from kinefuse.models.runtime import OnnxModule, onnx_copy
 
@@ -15,9 +15,9 @@ from .conftest import make_inputs
 pytestmark = pytest.mark.skipif(not rt.onnx_available(), reason="onnx / onnxruntime not installed")
 
 
-@pytest.mark.parametrize("encoder", ["kinefuse", "vonly"])
+@pytest.mark.parametrize("encoder", encoder_names())
 def test_onnx_copy_gives_the_same_updates_at_any_batch(hand, encoder):
-    model = make_model(encoder, "smoke", hand, seed=1).inference_copy()
+    model = make_model(encoder, "smoke", hand, seed=1, gated=encoder == "joint16").inference_copy()
     fast = onnx_copy(model.inference_copy())
     assert isinstance(fast.visual, OnnxModule) and isinstance(fast.trans_head, OnnxModule)
     assert isinstance(fast.haptic, OnnxModule) == (encoder != "vonly")
