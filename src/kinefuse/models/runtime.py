@@ -42,7 +42,7 @@ def onnx_available() -> bool:
 
 def _digest(module: nn.Module, example: tuple[torch.Tensor, ...]) -> str:
     h = hashlib.sha256(type(module).__qualname__.encode())
-    for name, t in [*module.state_dict().items()]:
+    for name, t in module.state_dict().items():
         h.update(name.encode())
         h.update(t.detach().cpu().contiguous().numpy().tobytes())
     for x in example:

@@ -83,6 +83,8 @@ def bench_track(preset: str, args) -> dict:
     for enc in ("vonly", "kinefuse"):
         model = make_model(enc, preset, hand).to(device)
         for tag, bf16, runtime in CONFIGURATIONS:
+            if tag == "fp32-torch" and trackers[f"{enc}/fp32"].runtime == "torch":
+                continue  # the default is PyTorch here already (no onnxruntime, or CUDA)
             # recovery off: this times the update itself (fresh weights score "lost", and a registration
             # is timed on its own in docs/tracking.md)
             with warnings.catch_warnings():  # --iterations other than the calibration's: timed all the same
@@ -98,10 +100,8 @@ def bench_track(preset: str, args) -> dict:
                     recovery=False,
                     calibration=calibration,
                     iterations=iterations,
-                    runtime=runtime if device == "cpu" else "torch",
+                    runtime=runtime,  # None: the default, which is PyTorch on CUDA
                 )
-            if tag == "fp32-torch" and trackers[f"{enc}/fp32"].runtime == "torch":
-                continue  # the default is PyTorch here already (no onnxruntime, or CUDA)
             trk.reset(frames[0]["T_cam_obj"])
             trackers[f"{enc}/{tag}"] = trk
             out[f"{enc}/{tag}/runtime"] = trk.runtime
