@@ -175,12 +175,16 @@ def make_crops(
         rgb_o[i], depth_o[i] = warp_observed(img, dep, S_src, crop_px)
     Kc = torch.from_numpy(K_crop).float()
     t = torch.from_numpy(T[:, :3, 3]).float()
-    radius_m = float(tool.radius)
-    out = []
-    for c_rgb, c_d in ((rgb_r, depth_r), (rgb_o, depth_o)):
-        col = torch.from_numpy(c_rgb).permute(0, 3, 1, 2).float().div_(255.0)
-        out.append(torch.cat((col, xyz_map(torch.from_numpy(c_d), Kc, t, radius_m)), dim=1))
+    # rendered and observed in one pass (elementwise per pixel: the same values as two, half the op overhead)
+    col = torch.from_numpy(np.concatenate((rgb_r, rgb_o))).permute(0, 3, 1, 2).float().div_(255.0)
+    xyz = xyz_map(
+        torch.from_numpy(np.concatenate((depth_r, depth_o))),
+        Kc.repeat(2, 1, 1),
+        t.repeat(2, 1),
+        float(tool.radius),
+    )
+    A, B_obs = torch.cat((col, xyz), dim=1).split(n)
     if timings is not None:
         timings.setdefault("render", []).append((t1 - t0) * 1e3)
         timings.setdefault("crop", []).append((time.perf_counter() - t1) * 1e3)
-    return out[0], out[1], Kc
+    return A, B_obs, Kc

@@ -338,7 +338,8 @@ def load_calibration(run_dir: str | Path | None) -> Calibration:
 
 
 def _dilate(m: torch.Tensor, px: int) -> torch.Tensor:
-    return torch.nn.functional.max_pool2d(m.float()[:, None], 2 * px + 1, 1, px)[:, 0] > 0
+    """Boolean masks (N,C,S,S) dilated by `px` pixels (a (2px+1)^2 square), channel by channel."""
+    return torch.nn.functional.max_pool2d(m.float(), 2 * px + 1, 1, px) > 0
 
 
 def crop_signals(A: torch.Tensor, B: torch.Tensor, mask_logits: torch.Tensor | None) -> np.ndarray:
@@ -353,17 +354,19 @@ def crop_signals(A: torch.Tensor, B: torch.Tensor, mask_logits: torch.Tensor | N
         pred = close
     else:
         pred = mask_logits.float()[:, 0] > 0.0
-    n_sil = sil.sum((1, 2)).float()
-    n_pred = pred.sum((1, 2)).float()
-    prec = (pred & _dilate(sil, TOL_PX)).sum((1, 2)) / n_pred.clamp(min=1)
-    rec = (sil & _dilate(pred, TOL_PX)).sum((1, 2)) / n_sil.clamp(min=1)
-    vis = (n_pred / n_sil.clamp(min=1)).clamp(max=1.0)
     agreed = pred & sil
-    depth_fit = (close & agreed).sum((1, 2)) / agreed.sum((1, 2)).float().clamp(min=1)
-    sil_fit = close.sum((1, 2)) / n_sil.clamp(min=1)
+    # every pixel count in one reduction (exact integers): the update's scoring is mostly per-op overhead
+    sil_d, pred_d = _dilate(torch.stack((sil, pred), 1), TOL_PX).unbind(1)
+    counts = torch.stack((sil, pred, pred & sil_d, sil & pred_d, agreed, close & agreed, close), 1)
+    n_sil, n_pred, n_prec, n_rec, n_agreed, n_close_agreed, n_close = counts.sum((2, 3)).float().unbind(1)
+    prec = n_prec / n_pred.clamp(min=1)
+    rec = n_rec / n_sil.clamp(min=1)
+    vis = (n_pred / n_sil.clamp(min=1)).clamp(max=1.0)
+    depth_fit = n_close_agreed / n_agreed.clamp(min=1)
+    sil_fit = n_close / n_sil.clamp(min=1)
     diff = (A[:, :3] - B[:, :3]).abs().mean(1)
-    col_fit = 1.0 - (diff * agreed).sum((1, 2)) / agreed.sum((1, 2)).float().clamp(min=1)
-    col_fit = torch.where(agreed.sum((1, 2)) > 0, col_fit, torch.zeros_like(col_fit))
+    col_fit = 1.0 - (diff * agreed).sum((1, 2)) / n_agreed.clamp(min=1)
+    col_fit = torch.where(n_agreed > 0, col_fit, torch.zeros_like(col_fit))
     f = torch.stack((prec, rec, vis, depth_fit, sil_fit, col_fit), dim=1)
     none = (n_pred < MIN_PX) | (n_sil < MIN_PX)
     f[none] = 0.0
