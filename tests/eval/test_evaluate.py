@@ -265,3 +265,28 @@ def test_sequential_tracking_with_one_iteration_per_update(tiny_data, tiny_run, 
     assert "--iterations: only with --mode sequential" in capsys.readouterr().err
     assert main([*args, "--mode", "sequential", "--iterations", "0"]) == 2
     assert "--iterations 0: expected an integer >= 1" in capsys.readouterr().err
+
+
+def test_sequential_runtime_flag(tiny_data, tiny_run, capsys):
+    """`--runtime onnx` tracks with ONNX Runtime (the same poses to float32 rounding, reported in the
+    results); torch, the exact network of the documented figures, stays the default; the per-frame modes
+    refuse it."""
+    from kinefuse.models.runtime import onnx_available
+
+    args = ["evaluate", "--run", str(tiny_run), "--data", str(tiny_data), "--occlusion", "0"]
+    assert main([*args, "--mode", "perframe", "--runtime", "onnx"]) == 2
+    assert "--runtime: only with --mode sequential" in capsys.readouterr().err
+    if not onnx_available():
+        pytest.skip("onnx / onnxruntime not installed")
+    model, config = load_run(tiny_run)
+    tool = get_tool(config["tool"])
+    ep = FrameDataset(tiny_data, split="test").episodes[0]
+    res = {
+        rt: ev.sequential(model, [ep], tool, (0.0,), hand=load_hand(), max_frames=4, **kw)["0.0"]
+        for rt, kw in (("torch", {}), ("onnx", {"runtime": "onnx"}))
+    }
+    assert res["torch"]["runtime"] == "torch" and res["onnx"]["runtime"] == "onnx"
+    np.testing.assert_allclose(res["onnx"]["curve_pos_cm"], res["torch"]["curve_pos_cm"], atol=1e-3)
+    assert main([*args, "--mode", "sequential", "--runtime", "onnx", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["runtime"] == "onnx" and out["results"]["0.0"]["runtime"] == "onnx"

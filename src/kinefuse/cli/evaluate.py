@@ -88,6 +88,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "calibration's, 1 for the shipped checkpoints, camera rate; else 2, the paper's)",
     )
     p.add_argument(
+        "--runtime",
+        default="torch",
+        choices=("torch", "onnx"),
+        help="sequential mode: what runs the network; torch (default: the exact PyTorch network every "
+        "documented figure comes from) or onnx (ONNX Runtime, the tracker's default on the CPU: the same "
+        "network to float32 rounding, shorter evaluations)",
+    )
+    p.add_argument(
         "--any-tool",
         "--new-tool",
         dest="new_tool",
@@ -135,6 +143,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{flag}: only with --mode sequential")
     if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations {args.iterations}: expected an integer >= 1")
+    if args.mode != "sequential" and args.runtime != "torch":
+        raise InputError("--runtime: only with --mode sequential (the per-frame modes run PyTorch)")
     if args.mode != "sequential" and args.iterations is not None:
         raise InputError("--iterations: only with --mode sequential (the per-frame modes use the paper's 2)")
     zero = tuple(m for m in args.zero_haptics.split(",") if m)
@@ -163,6 +173,7 @@ def run(args: argparse.Namespace) -> int:
             calibration=run_dir,
             hand=hand,
             iterations=args.iterations,
+            runtime=args.runtime,
         )
     out = {
         "run": args.run,
@@ -176,7 +187,12 @@ def run(args: argparse.Namespace) -> int:
         "trained_tools": config_tool_names(config),
         "hand": hand.name,
         **(
-            {"init": args.init, "recovery": args.recovery, "hand_motion": args.hand_motion}
+            {
+                "init": args.init,
+                "recovery": args.recovery,
+                "hand_motion": args.hand_motion,
+                "runtime": args.runtime,
+            }
             if args.mode == "sequential"
             else {}
         ),
@@ -190,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
     if seq:
         how = f", init {args.init}, recovery {'on' if args.recovery else 'off'}"
         how += f", hand motion {'on' if args.hand_motion else 'off'}"
-        how += f", {next(iter(res.values()))['iterations']} iteration(s) per update"
+        how += f", {next(iter(res.values()))['iterations']} iteration(s) per update, {args.runtime} runtime"
         how += f", calibration {next(iter(res.values()))['calibration']}"
     print(
         f"{args.mode} evaluation of {args.run} ({out['encoder']}) on {args.data} [{args.split}]{how}",

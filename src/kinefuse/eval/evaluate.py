@@ -226,6 +226,7 @@ def track_episode(
     hand=None,
     iterations: int | None = None,
     hand_motion: bool = False,
+    runtime: str = "torch",
 ) -> tuple[SequenceResult, list]:
     """Track one episode's frames with a `kinefuse.Tracker` (the exact, unfolded network): (errors, the
     TrackResult of every frame).
@@ -241,6 +242,9 @@ def track_episode(
             hand bound); the caller takes it from where it is recorded (`sequential`: the dataset's).
         iterations: refinement passes per update; None = the Tracker's default (the calibration's, else the
             paper's 2; 1 reaches camera rate, docs/tracking.md).
+        runtime: what runs the network (`Tracker(runtime=...)`): "torch" (default: the exact PyTorch copy that
+            every documented figure comes from) or "onnx" (ONNX Runtime, the tracker's default on the CPU: the
+            same network to float32 rounding, shorter evaluations).
     """
     from kinefuse.track.tracker import Tracker
 
@@ -266,6 +270,7 @@ def track_episode(
         zero_modalities=zero_modalities,
         fold_batchnorm=False,
         iterations=iterations,
+        runtime=runtime,
     )
     step, results = _tracker_step(tracker, init)
     seq = track_sequence(step, frames, tool.model_points, tool.symmetry, tool.axis)
@@ -327,6 +332,7 @@ def sequential(
     hand=None,
     iterations: int | None = None,
     hand_motion: bool = False,
+    runtime: str = "torch",
 ) -> dict:
     """Tracking of every episode per occlusion ratio with `kinefuse.Tracker` (`track_episode`); errors
     averaged over frames and episodes. The defaults are the paper's protocol: open loop from the true first
@@ -345,6 +351,7 @@ def sequential(
         iterations: refinement passes per tracker update; None = the calibration's (the passes its thresholds
             were fitted for: 1 for the shipped checkpoints), else the paper's 2.
         hand_motion: carry the estimate with the fingertips' motion between updates (`Tracker`).
+        runtime: what runs the network, "torch" (default) or "onnx" (`track_episode`).
 
     Returns:
         {ratio: {iterations, pos_cm, ang_deg, axis_deg, roll_deg, add_cm, adds_cm, adds_auc, n, diverged_share
@@ -353,7 +360,7 @@ def sequential(
         > 5 cm or long-axis angle > 45 deg), diverged_frames and lost_frames (counts), diverged_by_status
         (diverged frames per reported status), diverged_no_evidence (diverged frames scored 0),
         lost_precision, lost_recall (status "lost" against those frames; None without any), status_share,
-        score_mean, recovered, recovery_failed, kept_previous
+        score_mean, runtime, recovered, recovery_failed, kept_previous
         (refinements refused by the keep-previous rule or the jump guard), registrations,
         registration_ms_mean (every registration, first and recoveries), register_success (init "register":
         share of episodes whose first pose is within 10 % of the tool's diameter in ADD-S; else None),
@@ -401,6 +408,7 @@ def sequential(
                     zero_modalities=zero_modalities,
                     bf16=bf16,
                     iterations=iterations,
+                    runtime=runtime,
                 )
             )
     out = {}
@@ -418,6 +426,7 @@ def sequential(
             diverged_at=diverged,
             **_loss_summary(results, [p[1] for p in pairs], tool, init),
             calibration=calibration.source,
+            runtime=runtime,
             curve_pos_cm=np.mean([r.pos_cm[:T] for r in results], axis=0).round(4).tolist(),
             curve_ang_deg=np.mean([r.ang_deg[:T] for r in results], axis=0).round(3).tolist(),
             curve_axis_deg=np.mean([r.axis_deg[:T] for r in results], axis=0).round(3).tolist(),
