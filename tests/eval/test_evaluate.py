@@ -111,7 +111,8 @@ def test_sequential_with_registration_and_recovery(tiny_data, tiny_run, capsys):
         assert m[k] is None or 0.0 <= m[k] <= 1.0
     assert m["diverged_frames"] == round(m["diverged_frames_share"] * m["n"])
     assert sum(m["diverged_by_status"].values()) == m["diverged_frames"] >= m["diverged_no_evidence"]
-    assert "reg ok" in cap.err and "lost R" in cap.err
+    assert 0 <= m["diverged_events_flagged"] <= m["diverged_events"] <= m["diverged_frames"]
+    assert "reg ok" in cap.err and "lost R" in cap.err and "caught" in cap.err
     assert (
         main(
             ["evaluate", "--run", str(tiny_run), "--data", str(tiny_data), "--mode", "perframe", "--recovery"]
@@ -164,6 +165,8 @@ def test_loss_summary_counts_where_the_diverged_frames_are():
     assert m["diverged_frames"] == 4 and m["lost_frames"] == 2
     assert m["diverged_by_status"] == {"ok": 1, "uncertain": 2, "lost": 1} and m["diverged_no_evidence"] == 1
     assert m["lost_precision"] == 0.5 and m["lost_recall"] == 0.25
+    assert m["diverged_events"] == 2 and m["diverged_events_flagged"] == 1  # frames 1-3 (caught) and 5
+    assert ev._runs(np.array([1, 1, 0, 1, 0, 0, 1], bool)) == [(0, 2), (3, 4), (6, 7)] and ev._runs([]) == []
 
 
 def test_evaluate_cli_on_a_trained_run(tiny_data, tiny_run, capsys):

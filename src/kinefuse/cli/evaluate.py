@@ -221,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{'occl.':>6} {'pos cm':>8} {'ang deg':>8} {'axis deg':>8} {'roll deg':>8} {'ADD cm':>8} "
         f"{'ADD-S cm':>9} {'AUC %':>6}"
-        + (f" {'diverged':>8} {'div fr.':>7} {'lost P':>6} {'lost R':>6}" if seq else "")
+        + (f" {'diverged':>8} {'div fr.':>7} {'lost P':>6} {'lost R':>6} {'caught':>7}" if seq else "")
         + (f" {'reg ok':>6} {'reg s':>6}" if reg else ""),
         file=sys.stderr,
     )
@@ -233,6 +233,7 @@ def run(args: argparse.Namespace) -> int:
         if seq:
             cells += f" {m['diverged_share']:>8.0%} {m['diverged_frames_share']:>7.0%}"
             cells += f" {_pct(m['lost_precision']):>6} {_pct(m['lost_recall']):>6}"
+            cells += f" {m['diverged_events_flagged']:>3}/{m['diverged_events']:<3}"  # losses with a "lost"
         if reg:
             cells += f" {_pct(m['register_success']):>6} {m['register_ms'] / 1e3:>6.2f}"
         label = "unref." if r == "hypothesis" else r if args.mode == "components" else f"{float(r):.0%}"

@@ -277,6 +277,12 @@ def track_episode(
     return seq, results
 
 
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, end) of every maximal run of True in a 1-D boolean array, end exclusive."""
+    edges = np.flatnonzero(np.diff(np.r_[0, np.asarray(mask, np.int8), 0]))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
 def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str) -> dict:
     """The Tracker's status against true divergence, registration and recovery figures of one ratio."""
     diverged = np.concatenate([(r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG) for r in seqs])
@@ -284,6 +290,13 @@ def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str)
     lost = status == "lost"
     blind = np.array([o.score <= 0.0 for log in logs for o in log])
     tp = int(np.sum(lost & diverged))
+    # losses as events: a run of consecutive diverged frames of one episode, caught where "lost" is reported
+    # on any of its frames (the per-frame figures weigh one long blind stretch as much as many short losses)
+    events = [
+        any(o.status == "lost" for o in log[a:b])
+        for r, log in zip(seqs, logs, strict=True)
+        for a, b in _runs((r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG))
+    ]
     out = {
         "diverged_frames": int(diverged.sum()),
         "lost_frames": int(lost.sum()),
@@ -297,6 +310,8 @@ def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str)
         ),
         "lost_precision": tp / int(lost.sum()) if lost.any() else None,
         "lost_recall": tp / int(diverged.sum()) if diverged.any() else None,
+        "diverged_events": len(events),
+        "diverged_events_flagged": int(sum(events)),
         "status_share": {s: float(np.mean(status == s)) for s in ("ok", "uncertain", "lost")},
         "score_mean": float(np.mean([o.score for log in logs for o in log])),
         "recovered": int(sum(o.note == "recovered" for log in logs for o in log)),
@@ -359,7 +374,9 @@ def sequential(
         diverged_share_axis (the same with the long-axis angle), diverged_frames_share (frames with position
         > 5 cm or long-axis angle > 45 deg), diverged_frames and lost_frames (counts), diverged_by_status
         (diverged frames per reported status), diverged_no_evidence (diverged frames scored 0),
-        lost_precision, lost_recall (status "lost" against those frames; None without any), status_share,
+        lost_precision, lost_recall (status "lost" against those frames; None without any), diverged_events
+        (runs of consecutive diverged frames within an episode) and diverged_events_flagged (those with
+        "lost" on at least one of their frames), status_share,
         score_mean, runtime, recovered, recovery_failed, kept_previous
         (refinements refused by the keep-previous rule or the jump guard), registrations,
         registration_ms_mean (every registration, first and recoveries), register_success (init "register":
