@@ -383,3 +383,69 @@ def test_carry_measures_the_true_pose_carried_by_the_fingertips_and_held(tiny_da
     want = np.mean([position_error_cm(G[t], G[t + 3]) for t in starts])
     assert row["held"]["pos_cm"] == pytest.approx(want)
     assert np.isfinite(row["carried"]["pos_cm"]) and np.isfinite(row["carried"]["axis_deg"])
+
+
+def test_status_with_the_flip_bound():
+    """An estimate turned end for end against the grasp (its long axis more than `flip_min_deg` from the
+    grasp prior) is "lost" whatever its score and worth re-registering; within the bound, or without one, the
+    other rules decide."""
+    cal = dataclasses.replace(DEFAULT_CALIBRATION, palm_axis=[0.0, 1.0, 0.0], flip_min_deg=135.0)
+    assert cal.flipped(150.0) and not cal.flipped(120.0) and not cal.flipped(None)
+    assert cal.status(0.95, None, None, None, 150.0) == "lost" and cal.suspect(0.95, None, None, None, 150.0)
+    assert cal.status(0.0, 2.0, None, None, 150.0) == "lost"  # no visual evidence, but the grasp says so
+    assert cal.status(0.95, None, None, None, 120.0) == "ok" and not cal.suspect(
+        0.95, None, None, None, 120.0
+    )
+    assert cal.contradicted(None, None, 150.0) and cal.hand_lost(None, None, 150.0)
+    assert DEFAULT_CALIBRATION.status(0.95, None, None, None, 179.0) == "ok"  # no bound: not consulted
+
+
+def test_flip_bound_round_trip_and_validation(tmp_path):
+    cal = dataclasses.replace(DEFAULT_CALIBRATION, palm_axis=[0.0, 1.0, 0.0], flip_min_deg=135.0)
+    save_calibration(tmp_path, cal)
+    assert load_calibration(tmp_path).flip_min_deg == 135.0
+    for bad in (45.0, 200.0, float("nan")):
+        with pytest.raises(InputError, match="flip_min_deg"):
+            Calibration(weights=[0.0] * 6, bias=0.0, palm_axis=[0.0, 1.0, 0.0], flip_min_deg=bad)
+    with pytest.raises(InputError, match="flip_min_deg: needs the grasp prior"):
+        Calibration(weights=[0.0] * 6, bias=0.0, flip_min_deg=135.0)
+
+
+def test_calibration_turns_the_flip_rule_on_only_where_true_poses_pass_it(tiny_data):
+    from kinefuse.data.dataset import FrameDataset
+    from kinefuse.track.calibrate import FLIP_MIN_DEG, flip_bound, palm_axis_prior
+
+    eps = FrameDataset(tiny_data, split="val").episodes
+    prior, _ = palm_axis_prior(eps)
+    bound, worst = flip_bound(eps, prior)
+    assert bound == FLIP_MIN_DEG == 135.0 and worst < 90.0
+    bound, worst = flip_bound(eps, -np.asarray(prior))  # a prior the wrong way round: the truth fails it
+    assert bound is None and worst > 135.0
+    assert flip_bound(eps, None) == (None, None)
+
+
+def test_an_estimate_turned_end_for_end_is_lost_and_recovered(sim):
+    """The true pose turned end for end about its centre: the same silhouette, so the score may say "ok";
+    the grasp says "lost" (the note names the angle), and recovery brings the right way round back."""
+    frames, T_cam_palm, run, cal = sim
+    fr = frames[1]
+    cal = dataclasses.replace(cal, flip_min_deg=135.0)
+    assert cal.palm_axis is not None
+    out = {}
+    for recovery in (False, True):
+        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, recovery=recovery, calibration=cal)
+        trk.reset(frames[0]["T_cam_obj"])
+        trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
+        axis = fr["T_cam_obj"][:3, :3] @ np.asarray(trk.tool.axis)
+        normal = np.cross(axis, [0.0, 0.0, 1.0])
+        normal /= np.linalg.norm(normal)
+        flip = np.eye(4)
+        flip[:3, :3] = 2.0 * np.outer(normal, normal) - np.eye(3)  # 180 deg about a normal to the axis
+        T = flip @ fr["T_cam_obj"]
+        T[:3, 3] = fr["T_cam_obj"][:3, 3]
+        trk.T = T
+        out[recovery] = trk.update(fr["rgb"], fr["depth"], record_of(fr), 1 / 30)
+    assert out[False].status == "lost" and "from the grasp" in out[False].note, out[False].note
+    assert out[True].note == "recovered" and out[True].status != "lost", out[True].note
+    est = out[True].T_cam_obj[:3, :3] @ np.asarray(trk.tool.axis)
+    assert est @ (fr["T_cam_obj"][:3, :3] @ np.asarray(trk.tool.axis)) > np.cos(np.radians(20.0))

@@ -17,7 +17,9 @@ tool's long axis in the palm frame, where the episodes agree on its sign; and th
 (`hand_bound`): an estimate farther from the fingertips' centroid than the true centre ever was, plus the
 lost tolerance, is "lost" (`kinefuse.track.confidence`); and the contact bound (`contact_max_cm`): the lost
 tolerance, where the true poses' surfaces are within it of a contacting fingertip on >= 99 % of the
-episodes' contact frames.
+episodes' contact frames; and the flip bound (`flip_bound`): an estimate more than 135 deg from the grasp
+prior, i.e. within the 45 deg divergence tolerance of the tool turned end for end, is "lost", where the true
+long axis stays within that of the prior on >= 99 % of the episodes' frames.
 
 With `--diverged-data`, the divergence model of the status (`kinefuse.track.confidence.DivergedModel`) is
 fitted on the tracker's own updates: the validation episodes of that dataset (other episodes than the
@@ -64,6 +66,8 @@ DIVERGED_OCCLUSIONS = (0.5, 0.7)  # the tracking runs of the divergence model
 MIN_DIVERGED = 20  # diverged updates needed to fit it
 OK_PRECISION = 0.98
 CONTACT_AGREE = 0.99  # share of true contact frames that must pass the contact rule for it to be on
+FLIP_MIN_DEG = 180.0 - DIVERGED_AXIS_DEG  # the reversed grasp axis within the divergence tolerance
+FLIP_AGREE = 0.99  # share of true frames that must pass the flip rule for it to be on
 
 
 def is_good(E: np.ndarray, G: np.ndarray, tool) -> np.ndarray:
@@ -186,10 +190,8 @@ def collect(tracker, episodes: list[dict], every: int = 3, max_frames: int | Non
     return np.concatenate(X), np.concatenate(y), np.concatenate(kind)
 
 
-def palm_axis_prior(episodes: list[dict], agree: float = 0.95) -> tuple[list[float] | None, float]:
-    """(grasp prior, agreement): the mean long axis of the tool in the palm frame over every frame of the
-    episodes (unit), and the share of frames whose axis agrees with it in sign; the prior is None when that
-    share is below `agree` (no consistent grasp)."""
+def _palm_axes(episodes: list[dict]) -> np.ndarray:
+    """The tool's true long axis in the palm frame (N,3) over every frame of the episodes."""
     from kinefuse import schema as S
     from kinefuse.data.io import EpisodeReader, episode_tool
 
@@ -200,11 +202,30 @@ def palm_axis_prior(episodes: list[dict], agree: float = 0.95) -> tuple[list[flo
             tool = episode_tool(r.attrs) if "object_name" in r.attrs else None
         a = np.asarray(tool.axis if tool is not None else (0.0, 0.0, 1.0), np.float64)
         axes.append(T[:, :3, :3] @ a)
-    A = np.concatenate(axes)
+    return np.concatenate(axes)
+
+
+def palm_axis_prior(episodes: list[dict], agree: float = 0.95) -> tuple[list[float] | None, float]:
+    """(grasp prior, agreement): the mean long axis of the tool in the palm frame over every frame of the
+    episodes (unit), and the share of frames whose axis agrees with it in sign; the prior is None when that
+    share is below `agree` (no consistent grasp)."""
+    A = _palm_axes(episodes)
     m = A.mean(0)
     m /= np.linalg.norm(m)
     share = float(np.mean(A @ m > 0))
     return (m.tolist() if share >= agree else None), share
+
+
+def flip_bound(episodes: list[dict], palm_axis) -> tuple[float | None, float | None]:
+    """(flip_min_deg, the largest true angle): `FLIP_MIN_DEG` where the tool's true long axis lies within it
+    of the grasp prior `palm_axis` on >= `FLIP_AGREE` of the episodes' frames, else None (also without a
+    prior); an estimate farther from the prior is turned end for end against the grasp
+    (`Calibration.flip_min_deg`)."""
+    if palm_axis is None:
+        return None, None
+    prior = np.asarray(palm_axis, np.float64) / np.linalg.norm(palm_axis)
+    A = np.degrees(np.arccos(np.clip(_palm_axes(episodes) @ prior, -1.0, 1.0)))
+    return (FLIP_MIN_DEG if np.mean(A <= FLIP_MIN_DEG) >= FLIP_AGREE else None), float(A.max())
 
 
 def hand_bound(episodes: list[dict], hand=None) -> tuple[float, float]:
@@ -309,6 +330,17 @@ def _data_tool(run: Path, data: str | Path):
     return None
 
 
+def truth_bounds(cal: Calibration, episodes: list[dict], hand, tool) -> dict:
+    """Set the bounds of `cal` that come from the episodes' true poses alone (the grasp prior, the hand, the
+    contact and the flip bound); returns what `info` keeps of them."""
+    info = {}
+    cal.palm_axis, info["palm_axis_agreement"] = palm_axis_prior(episodes)
+    cal.hand_max_cm, info["hand_true_max_cm"] = hand_bound(episodes, hand)
+    cal.contact_max_cm, contact_info = contact_bound(episodes, hand, tool)
+    cal.flip_min_deg, info["flip_true_max_deg"] = flip_bound(episodes, cal.palm_axis)
+    return {**info, **contact_info}
+
+
 def calibrate(
     run: str | Path,
     data: str | Path,
@@ -374,10 +406,7 @@ def calibrate(
             "seconds": round(time.perf_counter() - t0, 1),
         }
     )
-    cal.palm_axis, info["palm_axis_agreement"] = palm_axis_prior(eps)
-    cal.hand_max_cm, info["hand_true_max_cm"] = hand_bound(eps, trk.hand)
-    cal.contact_max_cm, contact_info = contact_bound(eps, trk.hand, trk.tool)
-    info.update(contact_info)
+    info.update(truth_bounds(cal, eps, trk.hand, trk.tool))
     if d_eps is not None:
         t1 = time.perf_counter()
 

@@ -153,6 +153,10 @@ class Calibration:
             "lost" whatever its score (see the module docstring); None = off.
         contact_max_cm: an estimate whose surface is farther than this (cm) from every fingertip that
             reports contact is "lost" whatever its score (module docstring); None = off.
+        flip_min_deg: an estimate whose long axis lies more than this (deg) from the grasp prior
+            (`palm_axis` through T_cam_palm) is turned end for end against the grasp: "lost" whatever its
+            score, re-registered, and refused as a recovered pose (the hand holds the tool one way round);
+            None = off.
         iterations: the refinement passes per update of the tracks it was fitted on (the features of a
             one-pass update are not those of a two-pass one); the Tracker's default; None = not fitted
             (the default calibration: the Tracker then uses the paper's 2).
@@ -171,6 +175,7 @@ class Calibration:
     palm_axis: list[float] | None = None
     hand_max_cm: float | None = None
     contact_max_cm: float | None = None
+    flip_min_deg: float | None = None
     iterations: int | None = None
     diverged: DivergedModel | None = None
     source: str = "default"
@@ -203,6 +208,14 @@ class Calibration:
             raise InputError(
                 f"calibration contact_max_cm: expected a positive number or null, got {self.contact_max_cm}"
             )
+        if self.flip_min_deg is not None and not (
+            np.isfinite(self.flip_min_deg) and 90.0 <= self.flip_min_deg <= 180.0
+        ):
+            raise InputError(
+                f"calibration flip_min_deg: expected 90-180 deg or null, got {self.flip_min_deg}"
+            )
+        if self.flip_min_deg is not None and self.palm_axis is None:
+            raise InputError("calibration flip_min_deg: needs the grasp prior palm_axis")
         if self.iterations is not None and (
             isinstance(self.iterations, bool) or not isinstance(self.iterations, int) or self.iterations < 1
         ):
@@ -224,19 +237,22 @@ class Calibration:
         hand_cm: float | None = None,
         contact_cm: float | None = None,
         diverged: float | None = None,
+        flip_deg: float | None = None,
     ) -> str:
         """ "ok", "uncertain" or "lost" for a score, the estimate's distance from the fingertips' centroid
         and its surface's gap to the contacting fingertips (cm; None = unknown: the score alone decides),
-        and its P(diverged) (`DivergedModel`; None = not known).
+        its P(diverged) (`DivergedModel`; None = not known) and its long axis's angle from the grasp prior
+        (deg; None = not known).
         "Lost" needs evidence of a divergence (> 5 cm or 45 deg): the estimate left the hand, or a
-        contacting fingertip is off its surface by more than the divergence tolerance, or with P(diverged)
+        contacting fingertip is off its surface by more than the divergence tolerance, or it is turned end
+        for end against the grasp (`flipped`), or with P(diverged)
         the crops and the hand make a divergence likely, or without it the image partly disagrees with it
         (0 < score < lost). A contacting fingertip off the surface by less (`contact_max_cm` to 5 cm) makes
         it at most "uncertain": off, not lost (it is still re-registered: `suspect`).
         A score of 0 is no visual evidence either way (the tool hidden, the depth missing); where the hand
         is known, the hand still holds the tool where it is estimated, so that is "uncertain" (module
         docstring)."""
-        if self.hand_lost(hand_cm, contact_cm):
+        if self.hand_lost(hand_cm, contact_cm, flip_deg):
             return "lost"
         hand_known = diverged is not None or (hand_cm is not None and self.hand_max_cm is not None)
         if hand_known and score <= 0.0:
@@ -253,29 +269,42 @@ class Calibration:
         hand_cm: float | None = None,
         contact_cm: float | None = None,
         diverged: float | None = None,
+        flip_deg: float | None = None,
     ) -> bool:
         """Whether an update is worth re-registering (the tracker's recovery): its score is below `lost`, the
         hand contradicts it, or its status is "lost" (with P(diverged): a likely divergence whose score lies
         between `lost` and `ok`). Includes the score-0 updates that `status` calls "uncertain": a
         registration is the only way to find a tool that the estimate no longer covers."""
-        if self.contradicted(hand_cm, contact_cm) or score < self.lost:
+        if self.contradicted(hand_cm, contact_cm, flip_deg) or score < self.lost:
             return True
-        return self.status(score, hand_cm, contact_cm, diverged) == "lost"
+        return self.status(score, hand_cm, contact_cm, diverged, flip_deg) == "lost"
 
     @property
     def uses_hand(self) -> bool:
         """Whether the status reads the hand: a hand or contact bound, or a divergence model."""
         return self.hand_max_cm is not None or self.contact_max_cm is not None or self.diverged is not None
 
-    def contradicted(self, hand_cm: float | None, contact_cm: float | None = None) -> bool:
-        """Whether the hand contradicts an estimate: it left the hand (`off_hand`) or a contacting fingertip
-        is off its surface (`contact_off`)."""
-        return self.off_hand(hand_cm) or self.contact_off(contact_cm)
+    def contradicted(
+        self, hand_cm: float | None, contact_cm: float | None = None, flip_deg: float | None = None
+    ) -> bool:
+        """Whether the hand contradicts an estimate: it left the hand (`off_hand`), a contacting fingertip
+        is off its surface (`contact_off`), or it is turned end for end against the grasp (`flipped`)."""
+        return self.off_hand(hand_cm) or self.contact_off(contact_cm) or self.flipped(flip_deg)
 
-    def hand_lost(self, hand_cm: float | None, contact_cm: float | None = None) -> bool:
-        """Whether the hand alone makes an estimate "lost": it left the hand (`off_hand`), or a contacting
-        fingertip is off its surface by more than the divergence tolerance (`contact_off`)."""
-        return self.off_hand(hand_cm) or (self.contact_off(contact_cm) and contact_cm > DIVERGED_POS_CM)
+    def hand_lost(
+        self, hand_cm: float | None, contact_cm: float | None = None, flip_deg: float | None = None
+    ) -> bool:
+        """Whether the hand alone makes an estimate "lost": it left the hand (`off_hand`), a contacting
+        fingertip is off its surface by more than the divergence tolerance (`contact_off`), or it is turned
+        end for end against the grasp (`flipped`)."""
+        if self.off_hand(hand_cm) or self.flipped(flip_deg):
+            return True
+        return self.contact_off(contact_cm) and contact_cm > DIVERGED_POS_CM
+
+    def flipped(self, flip_deg: float | None) -> bool:
+        """Whether an estimate whose long axis lies this far (deg) from the grasp prior is turned end for end
+        against the grasp (False where the rule does not apply: no angle, or no `flip_min_deg`)."""
+        return flip_deg is not None and self.flip_min_deg is not None and flip_deg > self.flip_min_deg
 
     def contact_off(self, contact_cm: float | None) -> bool:
         """Whether an estimate whose surface is this far (cm) from the nearest contacting fingertip's sphere
@@ -329,7 +358,7 @@ def load_calibration(run_dir: str | Path | None) -> Calibration:
         if d.get("format") != "kinefuse-tracking-calibration":
             raise ValueError("not a kinefuse tracking calibration")
         keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis", "hand_max_cm")
-        keys += ("contact_max_cm", "iterations", "diverged")
+        keys += ("contact_max_cm", "flip_min_deg", "iterations", "diverged")
         kw = {k: d[k] for k in keys if k in d}
         kw.setdefault("iterations", kw.get("info", {}).get("iterations"))  # files written before the field
         return Calibration(**kw, source=str(path))

@@ -396,8 +396,8 @@ class Tracker:
         t_score += time.perf_counter() - t_h
         t2 = time.perf_counter()
         cal = self.calibration
-        status = cal.status(score, *hand, diverged)
-        if cal.suspect(score, *hand, diverged) and self.recovery and note != "registered":
+        status = cal.status(score, *hand[:2], diverged, hand[2])
+        if cal.suspect(score, *hand[:2], diverged, hand[2]) and self.recovery and note != "registered":
             if self._lost_since_try % RECOVERY_EVERY == 0:
                 t_r = time.perf_counter()
                 T_r, s_r, f_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
@@ -408,17 +408,20 @@ class Tracker:
                 if not cal.contradicted(*hand_r) and better and self._near_last_ok(T_r, t):
                     self.T, score, note, hand, diverged = T_r, s_r, "recovered", hand_r, div_r
                     feats = f_r[None]
-                    status = cal.status(score, *hand, diverged)
+                    status = cal.status(score, *hand[:2], diverged, hand[2])
                 else:
                     note = (note + "; " if note else "") + "recovery failed"
-            self._lost_since_try = self._lost_since_try + 1 if cal.suspect(score, *hand, diverged) else 0
+            suspect = cal.suspect(score, *hand[:2], diverged, hand[2])
+            self._lost_since_try = self._lost_since_try + 1 if suspect else 0
         else:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok, self._last_ok_t = self.T.copy(), t
         self._tips = tips
         self._features = feats  # of the reported pose (None: a diverged refinement): calibrate's samples
-        hand_cm, contact_cm = hand
+        hand_cm, contact_cm, flip_deg = hand
+        if cal.flipped(flip_deg):
+            note = (note + "; " if note else "") + f"turned {flip_deg:.0f} deg from the grasp"
         if cal.off_hand(hand_cm):
             note = (note + "; " if note else "") + f"{hand_cm:.1f} cm from the fingertips"
         if cal.contact_off(contact_cm):
@@ -476,18 +479,25 @@ class Tracker:
             self._surface = cKDTree(np.asarray(self.tool.model_points, np.float64))
         return hand_geometry(self._frame, self._surface, self.tool.axis, P)
 
-    def _hand_checks(self, P: np.ndarray, g=None) -> tuple[float | None, float | None]:
-        """(hand_cm, contact_cm) of one pose P (1,4,4) for the status's hand rules (None: not known); `g`: its
-        `_geometry`, where already computed."""
+    def _hand_checks(self, P: np.ndarray, g=None) -> tuple[float | None, float | None, float | None]:
+        """(hand_cm, contact_cm, flip_deg) of one pose P (1,4,4) for the status's hand rules (None: not
+        known); `g`: its `_geometry`, where already computed. flip_deg, the long axis's angle from the grasp
+        prior, needs only T_cam_palm (the grasp prior is in the palm frame), not the frame's haptics."""
+        flip = None
+        if self.calibration.flip_min_deg is not None and self.T_cam_palm is not None:
+            prior = self.T_cam_palm[:3, :3] @ np.asarray(self.calibration.palm_axis, np.float64)
+            axis = np.asarray(P, np.float64)[0, :3, :3] @ np.asarray(self.tool.axis, np.float64)
+            cos = axis @ prior / (np.linalg.norm(axis) * np.linalg.norm(prior))
+            flip = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
         g = self._geometry(P) if g is None else g
         if g is None:
-            return None, None
-        return float(g[0][0]), None if g[1] is None else float(g[1][0])
+            return None, None, flip
+        return float(g[0][0]), None if g[1] is None else float(g[1][0]), flip
 
     def _assess(self, P: np.ndarray, feats: np.ndarray):
-        """(score, P(diverged) or None, (hand_cm, contact_cm)) of one pose P (1,4,4) whose last pass had the
-        crop features `feats` (1,F); P(diverged) where the calibration has a divergence model and the hand
-        is known (`kinefuse.track.confidence`)."""
+        """(score, P(diverged) or None, (hand_cm, contact_cm, flip_deg)) of one pose P (1,4,4) whose last
+        pass had the crop features `feats` (1,F); P(diverged) where the calibration has a divergence model
+        and the hand is known (`kinefuse.track.confidence`)."""
         g = self._geometry(P)
         checks = self._hand_checks(P, g)
         score = float(self.calibration.score(feats)[0])
