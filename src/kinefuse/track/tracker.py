@@ -396,8 +396,8 @@ class Tracker:
         t_score += time.perf_counter() - t_h
         t2 = time.perf_counter()
         cal = self.calibration
-        status = cal.status(score, *hand[:2], diverged, hand[2])
-        if cal.suspect(score, *hand[:2], diverged, hand[2]) and self.recovery and note != "registered":
+        status = self._status(score, hand, diverged)
+        if self._suspect(score, hand, diverged) and self.recovery and note != "registered":
             if self._lost_since_try % RECOVERY_EVERY == 0:
                 t_r = time.perf_counter()
                 T_r, s_r, f_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
@@ -408,11 +408,10 @@ class Tracker:
                 if not cal.contradicted(*hand_r) and better and self._near_last_ok(T_r, t):
                     self.T, score, note, hand, diverged = T_r, s_r, "recovered", hand_r, div_r
                     feats = f_r[None]
-                    status = cal.status(score, *hand[:2], diverged, hand[2])
+                    status = self._status(score, hand, diverged)
                 else:
                     note = (note + "; " if note else "") + "recovery failed"
-            suspect = cal.suspect(score, *hand[:2], diverged, hand[2])
-            self._lost_since_try = self._lost_since_try + 1 if suspect else 0
+            self._lost_since_try = self._lost_since_try + 1 if self._suspect(score, hand, diverged) else 0
         else:
             self._lost_since_try = 0
         if status == "ok":
@@ -493,6 +492,16 @@ class Tracker:
         if g is None:
             return None, None, flip
         return float(g[0][0]), None if g[1] is None else float(g[1][0]), flip
+
+    def _status(self, score: float, hand: tuple, diverged: float | None) -> str:
+        """`Calibration.status` of an update with the score, `_hand_checks` and P(diverged) of its pose."""
+        hand_cm, contact_cm, flip_deg = hand
+        return self.calibration.status(score, hand_cm, contact_cm, diverged, flip_deg)
+
+    def _suspect(self, score: float, hand: tuple, diverged: float | None) -> bool:
+        """`Calibration.suspect` of an update, as `_status`."""
+        hand_cm, contact_cm, flip_deg = hand
+        return self.calibration.suspect(score, hand_cm, contact_cm, diverged, flip_deg)
 
     def _assess(self, P: np.ndarray, feats: np.ndarray):
         """(score, P(diverged) or None, (hand_cm, contact_cm, flip_deg)) of one pose P (1,4,4) whose last
