@@ -285,7 +285,8 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str) -> dict:
     """The Tracker's status against true divergence, registration and recovery figures of one ratio."""
-    diverged = np.concatenate([(r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG) for r in seqs])
+    per_episode = [(r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG) for r in seqs]
+    diverged = np.concatenate(per_episode)
     status = np.array([o.status for log in logs for o in log])
     lost = status == "lost"
     blind = np.array([o.score <= 0.0 for log in logs for o in log])
@@ -294,8 +295,8 @@ def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str)
     # on any of its frames (the per-frame figures weigh one long blind stretch as much as many short losses)
     events = [
         any(o.status == "lost" for o in log[a:b])
-        for r, log in zip(seqs, logs, strict=True)
-        for a, b in _runs((r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG))
+        for d, log in zip(per_episode, logs, strict=True)
+        for a, b in _runs(d)
     ]
     out = {
         "diverged_frames": int(diverged.sum()),
@@ -305,9 +306,7 @@ def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str)
         "diverged_by_status": {s: int(np.sum(diverged & (status == s))) for s in ("ok", "uncertain", "lost")},
         "diverged_no_evidence": int(np.sum(diverged & blind)),
         "diverged_frames_share": float(diverged.mean()),
-        "diverged_share_axis": float(
-            np.mean([np.any((r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG)) for r in seqs])
-        ),
+        "diverged_share_axis": float(np.mean([d.any() for d in per_episode])),
         "lost_precision": tp / int(lost.sum()) if lost.any() else None,
         "lost_recall": tp / int(diverged.sum()) if diverged.any() else None,
         "diverged_events": len(events),

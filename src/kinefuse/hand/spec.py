@@ -293,7 +293,7 @@ class HandSpec:
 
         Args:
             q: ...xJ joint angles (rad).
-            fast: numpy kinematics (`KinematicTree.fk_numpy`: within an ulp, ~4x faster for one
+            fast: numpy kinematics (`KinematicTree.fk_numpy`: within an ulp, ~15x faster for one
                 configuration): the tracker's, every update. Numpy float64 output.
 
         Returns:

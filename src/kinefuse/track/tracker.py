@@ -482,16 +482,22 @@ class Tracker:
         """(hand_cm, contact_cm, flip_deg) of one pose P (1,4,4) for the status's hand rules (None: not
         known); `g`: its `_geometry`, where already computed. flip_deg, the long axis's angle from the grasp
         prior, needs only T_cam_palm (the grasp prior is in the palm frame), not the frame's haptics."""
-        flip = None
-        if self.calibration.flip_min_deg is not None and self.T_cam_palm is not None:
-            prior = self.T_cam_palm[:3, :3] @ np.asarray(self.calibration.palm_axis, np.float64)
-            axis = np.asarray(P, np.float64)[0, :3, :3] @ np.asarray(self.tool.axis, np.float64)
-            cos = axis @ prior / (np.linalg.norm(axis) * np.linalg.norm(prior))
-            flip = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        flip, prior = None, self._grasp_axis()
+        if self.calibration.flip_min_deg is not None and prior is not None:
+            from kinefuse.geometry.rot3 import angle_between_deg
+
+            flip = angle_between_deg(np.asarray(P, np.float64)[0, :3, :3] @ np.asarray(self.tool.axis), prior)
         g = self._geometry(P) if g is None else g
         if g is None:
             return None, None, flip
         return float(g[0][0]), None if g[1] is None else float(g[1][0]), flip
+
+    def _grasp_axis(self) -> np.ndarray | None:
+        """The grasp prior (the calibration's `palm_axis`) in the camera frame; None without it or
+        T_cam_palm."""
+        if self.calibration.palm_axis is None or self.T_cam_palm is None:
+            return None
+        return self.T_cam_palm[:3, :3] @ np.asarray(self.calibration.palm_axis, np.float64)
 
     def _status(self, score: float, hand: tuple, diverged: float | None) -> str:
         """`Calibration.status` of an update with the score, `_hand_checks` and P(diverged) of its pose."""
@@ -547,11 +553,11 @@ class Tracker:
         if not priors:
             note = "recovery failed: no prior (T_cam_palm or an ok pose)"
             return self.T.copy(), 0.0, np.zeros(len(FEATURES)), note
-        hint = None  # the axis sign: the last ok pose's, else the grasp prior's (calibration.palm_axis)
+        # the axis sign: the last ok pose's, else the grasp prior's (calibration.palm_axis), else none
         if seeded and self._last_ok is not None:
             hint = self._last_ok[:3, :3] @ np.asarray(self.tool.axis, np.float64)
-        elif self.calibration.palm_axis is not None and self.T_cam_palm is not None:
-            hint = self.T_cam_palm[:3, :3] @ np.asarray(self.calibration.palm_axis, np.float64)
+        else:
+            hint = self._grasp_axis()
         window = window if self.model.uses_haptics else None
         T, score, f, _ = register(self, rgb, depth_m, window, priors, axis_hint=hint)
         return T, score, f, "registered"
