@@ -16,6 +16,8 @@ from kinefuse.data import generate as G
 from kinefuse.data import io
 from kinefuse.data.dataset import FrameDataset
 from kinefuse.data.haptics import haptic_tensors
+from kinefuse.sim import constants as C
+from kinefuse.sim.motions import GUIDE_FORCE_MAX_N
 
 TINY = dict(
     episodes=2, frames=3, test_episodes=1, occluders="mixed", occluded_fraction=0.5, width=64, height=48
@@ -127,6 +129,10 @@ def test_readers_on_generated_data(tiny, tmp_path, capsys):
     assert main(["data", "stats", str(root), "--json"]) == 0
     stats = json.loads(capsys.readouterr().out)
     assert stats["all"]["frames"] == 9 and stats["all"]["occluded_frames"] == 3
+    sup = stats["all"]["tool_support"]  # the guided motion: the simulator carries part of the weight
+    lo, hi = C.TOOL_GRAVCOMP_RANGE
+    assert sup["motions"] == {"guided": 3} and lo <= sup["weight_compensated"]["min"] <= hi
+    assert sup["guide_force_max_N"] == GUIDE_FORCE_MAX_N
     png = tmp_path / "sheet.png"
     assert main(["data", "show", str(root), "--episode", "1", "--out", str(png)]) == 0
     assert png.stat().st_size > 10_000

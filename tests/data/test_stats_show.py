@@ -42,6 +42,23 @@ def test_stats_figures(fake_dataset):
     assert a["force_norm_N"]["max"] > 0 and a["dropped_episodes"] == 0
 
 
+def test_stats_grasp_figures(fake_dataset):
+    """The share of frames with 0, 1, >= 2 fingers in contact, recomputed from the files; the fake episodes
+    carry no simulator attributes, so the tool's support is reported as unknown, not invented."""
+    a = dataset_stats(fake_dataset)["all"]
+    n = []
+    for p in sorted(fake_dataset.glob("*.h5")):
+        arrays, _ = io.read_episode(p)
+        n.append(arrays[S.CONTACT].reshape(len(arrays[S.CONTACT]), 4, 4).any(axis=2).sum(axis=1))
+    n = np.concatenate(n)
+    tips = a["fingertips_in_contact_share"]
+    assert tips["0"] == pytest.approx(np.mean(n == 0)) and tips["2+"] == pytest.approx(np.mean(n >= 2))
+    assert sum(tips.values()) == pytest.approx(1.0) and a["dropped_share"] == 0.0
+    sup = a["tool_support"]
+    assert sup["motions"] == {"unknown": 5} and sup["weight_compensated"]["mean"] is None
+    assert sup["guide_force_max_N"] is None
+
+
 def test_cli_stats_json(fake_dataset, capsys):
     assert main(["data", "stats", str(fake_dataset), "--json"]) == 0
     cap = capsys.readouterr()

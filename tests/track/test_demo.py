@@ -28,12 +28,17 @@ def test_smoke_demo_writes_every_output(tiny_run, tmp_path, capsys):
     assert rc == 0
     table = capsys.readouterr().out
     assert "pos err (cm)" in table and "vonly" in table and "kinefuse" in table
+    assert "long axis (deg)" in table and "roll (deg)" in table and "geodesic (deg)" in table
     for name in ("tracking.mp4", "tracking.png", "errors.png", "tracking.rrd", "summary.json"):
         assert (out / name).stat().st_size > 500, name
     s = json.loads((out / "summary.json").read_text())
     assert (
         s["frames"] == 6 and set(s["models"]) == {"vonly", "kinefuse"} and s["models"]["kinefuse"]["hz"] > 0
     )
+    # the long axis' angle and the roll are the two parts of the geodesic angle: neither exceeds it
+    for m in s["models"].values():
+        assert 0 <= m["axis_deg_mean"] <= m["ang_deg_mean"] + 1e-9
+        assert 0 <= m["roll_deg_mean"] <= m["ang_deg_mean"] + 1e-9
     # the trackers know the simulated hand-eye transform: the hand's checks and recovery's priors are on
     assert all(m["hand_checks"] and m["iterations"] >= 1 for m in s["models"].values())
 

@@ -69,6 +69,9 @@ class _Acc:
         self.force_max = np.full(3, -np.inf)
         self.pen_max = 0.0
         self.objects: dict[str, int] = {}
+        self.tips_hist = np.zeros(3, dtype=np.int64)  # frames with 0, 1, >= 2 fingertips in contact
+        self.motions: dict[str, int] = {}
+        self.gravcomp: list[float] = []
 
     def add(self, attrs: dict, low: dict[str, np.ndarray]) -> None:
         T = low[S.JOINT_POS].shape[0]
@@ -87,10 +90,19 @@ class _Acc:
         self.vis += np.histogram(np.clip(low[S.VISIBLE_FRACTION], 0, 1), bins=VIS_BINS)[0]
         names, jf = _finger_groups(attrs, low[S.JOINT_POS].shape[1])
         contact = low[S.CONTACT].astype(bool)
+        n_tips = np.zeros(T, dtype=np.int64)
         for i, name in enumerate(names):
             in_contact = contact[:, jf == i].any(axis=1)
+            n_tips += in_contact
             self.contact_frames[name] = self.contact_frames.get(name, 0) + int(in_contact.sum())
             self.finger_frames[name] = self.finger_frames.get(name, 0) + T
+        self.tips_hist += np.bincount(np.minimum(n_tips, 2), minlength=3)
+        sim = _sim_attrs(attrs)
+        motion = str(sim.get("motion", {}).get("name", "unknown"))
+        self.motions[motion] = self.motions.get(motion, 0) + 1
+        gc = sim.get("randomisation", {}).get("tool_gravcomp")
+        if gc is not None:
+            self.gravcomp.append(float(gc))
         ft = low[S.FT_AVAILABLE].astype(bool)
         f = low[S.FORCE][ft]  # (n, 3) readings of joints with F/T
         if f.size:
@@ -126,8 +138,34 @@ class _Acc:
                 "max": self.force_max.tolist() if has_f else None,
             },
             "dropped_episodes": self.dropped,
+            "dropped_share": self.dropped / max(self.episodes, 1),
+            "fingertips_in_contact_share": dict(
+                zip(("0", "1", "2+"), (self.tips_hist / max(self.frames, 1)).tolist(), strict=True)
+            ),
+            "tool_support": self._support(),
             "max_penetration_mm": self.pen_max * 1000.0,
         }
+
+    def _support(self) -> dict:
+        """What holds the tool besides the fingers: the motion sources, the share of the tool's weight the
+        simulator carries (body gravity compensation) and the bound of the guide's wrench on the tool."""
+        from kinefuse.sim.motions import GUIDE_FORCE_MAX_N, GUIDE_TORQUE_MAX_NM
+
+        return {
+            "motions": dict(sorted(self.motions.items())),
+            "weight_compensated": _summary(self.gravcomp),
+            "guide_force_max_N": GUIDE_FORCE_MAX_N if "guided" in self.motions else None,
+            "guide_torque_max_Nm": GUIDE_TORQUE_MAX_NM if "guided" in self.motions else None,
+        }
+
+
+def _sim_attrs(attrs: dict) -> dict:
+    """The simulator's episode attributes (motion, randomisation, ...), {} when absent or unreadable."""
+    try:
+        sim = json.loads(attrs.get(S.ATTR_SIM_ATTRS) or "{}")
+    except (TypeError, ValueError):
+        return {}
+    return sim if isinstance(sim, dict) else {}
 
 
 def dataset_stats(root: str | os.PathLike, verify: bool = True) -> dict:
@@ -143,8 +181,11 @@ def dataset_stats(root: str | os.PathLike, verify: bool = True) -> dict:
         rotation_range_deg and translation_range_cm ({mean, min, max} over episodes of the largest
         displacement from frame 0), visible_fraction_hist (10 bins over [0, 1], frame counts), contact_rate
         (per finger: share of frames with a fingertip contact), force_norm_N ({mean, p99, max} of |f| over
-        F/T joints and frames), force_axis_range_N (per-axis min and max), dropped_episodes,
-        max_penetration_mm.
+        F/T joints and frames), force_axis_range_N (per-axis min and max), dropped_episodes, dropped_share,
+        fingertips_in_contact_share ({"0", "1", "2+"}: share of frames with that many fingers' contact
+        sensors on), tool_support (motions: episodes per motion source; weight_compensated: {mean, min, max}
+        share of the tool's weight the simulator carries; guide_force_max_N / guide_torque_max_Nm: the
+        bound of the guide's wrench on the tool when a motion uses it, else None), max_penetration_mm.
 
     Raises:
         InputError: naming the file when the manifest or an episode is missing or invalid.
@@ -184,7 +225,26 @@ def format_stats(stats: dict) -> str:
         f = s["force_norm_N"]
         if f["max"] is not None:
             lines.append(f"  force |f|: mean {f['mean']:.3f} N, p99 {f['p99']:.3f} N, max {f['max']:.3f} N")
+        tips, sup = s["fingertips_in_contact_share"], s["tool_support"]
         lines.append(
-            f"  dropped episodes: {s['dropped_episodes']}; max penetration {s['max_penetration_mm']:.2f} mm"
+            f"  fingertips in contact: none {tips['0']:.0%}, one {tips['1']:.0%}, "
+            f"two or more {tips['2+']:.0%} of frames"
+        )
+        wc = sup["weight_compensated"]
+        held = f"motion {sup['motions']}"
+        if wc["mean"] is not None:
+            held += (
+                f"; tool weight carried by the simulator: mean {wc['mean']:.0%} "
+                f"({wc['min']:.0%}-{wc['max']:.0%})"
+            )
+        if sup["guide_force_max_N"] is not None:
+            held += (
+                f"; guide wrench on the tool up to {sup['guide_force_max_N']:g} N, "
+                f"{sup['guide_torque_max_Nm']:g} N m"
+            )
+        lines.append("  " + held)
+        lines.append(
+            f"  dropped episodes: {s['dropped_episodes']} ({s['dropped_share']:.0%}); "
+            f"max penetration {s['max_penetration_mm']:.2f} mm"
         )
     return "\n".join(lines)

@@ -104,6 +104,8 @@ def track_and_report(
                 "checkpoint": str(checkpoints[name]),
                 "pos_cm_mean": _mean_or_none(r["pos_cm"]),
                 "ang_deg_mean": _mean_or_none(r["ang_deg"]),
+                "axis_deg_mean": _mean_or_none(r["axis_deg"]),
+                "roll_deg_mean": _mean_or_none(r["roll_deg"]),
                 "update_ms_median": float(np.median(r["ms"])),
                 "hz": float(1000.0 / np.median(r["ms"])),
                 "kept_previous": int(sum("kept" in n for n in r.get("note", ()))),

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from kinefuse.data.show import COLOURS, draw_pose
-from kinefuse.geometry.metrics import angular_error_deg, position_error_cm
+from kinefuse.geometry.metrics import angular_error_deg, axis_error_deg, position_error_cm, roll_error_deg
 from kinefuse.haptic_layout import CH_FORCE
 from kinefuse.track.inputs import HapticRecord
 from kinefuse.track.step import haptic_record
@@ -45,8 +45,10 @@ def track_frames(
 
     A frame's "timestamp" (s) is used when present, else t / fps. Without ground truth the errors are NaN.
 
-    Returns {name: {"T": T,4,4, "pos_cm": T, "ang_deg": T, "ms": T, "status": [str], "score": T,
-    "note": [str]}} (status, score and note of every `TrackResult`).
+    Returns {name: {"T": T,4,4, "pos_cm": T, "ang_deg": T, "axis_deg": T, "roll_deg": T, "ms": T,
+    "status": [str], "score": T, "note": [str]}}: the geodesic angle, the long axis' angle and the roll about
+    it (NaN for a tool symmetric about its axis, whose roll is not defined), and the status, score and note of
+    every `TrackResult`.
     """
     out = {}
     truth = has_truth(frames)
@@ -70,10 +72,13 @@ def track_frames(
         T = np.stack(T)
         nan = np.full(len(T), np.nan)
         G = np.stack([f["T_cam_obj"] for f in frames]) if truth else None
+        axis = trk.tool.axis
         out[name] = {
             "T": T,
             "pos_cm": position_error_cm(T, G) if truth else nan,
-            "ang_deg": angular_error_deg(T, G, trk.tool.symmetry, trk.tool.axis) if truth else nan,
+            "ang_deg": angular_error_deg(T, G, trk.tool.symmetry, axis) if truth else nan,
+            "axis_deg": axis_error_deg(T, G, axis) if truth else nan,
+            "roll_deg": roll_error_deg(T, G, axis) if truth and trk.tool.symmetry == "none" else nan,
             "ms": np.array(ms),
             "status": status,
             "score": np.array(score),
@@ -83,22 +88,28 @@ def track_frames(
 
 
 def summary_table(results: dict, jump_mm: float | None = None) -> str:
-    """A short text table per model: mean position and angular error (n/a without ground truth), update rate,
-    and the proxy metrics: temporal jitter (mm) and tracking failures (jumps > FAILURE_JUMP_MM)."""
+    """A short text table per model: mean position error, long-axis angle, roll about the axis and geodesic
+    angle (n/a without ground truth; roll n/a for an axis-symmetric tool), update rate, and the proxy
+    metrics: temporal jitter (mm) and tracking failures (jumps > FAILURE_JUMP_MM)."""
     from kinefuse.track.proxy import FAILURE_JUMP_MM, proxy_metrics
 
     jump_mm = FAILURE_JUMP_MM if jump_mm is None else jump_mm
     lines = [
-        f"{'model':<12} {'pos err (cm)':>12} {'ang err (deg)':>13} {'Hz':>7} {'jitter (mm)':>11} "
-        f"{f'fails >{jump_mm:g}mm':>12}"
+        f"{'model':<12} {'pos err (cm)':>12} {'long axis (deg)':>15} {'roll (deg)':>10} "
+        f"{'geodesic (deg)':>14} {'Hz':>7} {'jitter (mm)':>11} {f'fails >{jump_mm:g}mm':>12}"
     ]
+
+    def mean(a: np.ndarray, fmt: str) -> str:
+        return format(float(np.mean(a)), fmt) if len(a) and np.all(np.isfinite(a)) else "n/a"
+
     for name, r in results.items():
         hz = 1000.0 / float(np.median(r["ms"]))
         px = proxy_metrics(r["T"], jump_mm=jump_mm)
-        pos = f"{r['pos_cm'].mean():.2f}" if np.all(np.isfinite(r["pos_cm"])) else "n/a"
-        ang = f"{r['ang_deg'].mean():.1f}" if np.all(np.isfinite(r["ang_deg"])) else "n/a"
+        pos, ang = mean(r["pos_cm"], ".2f"), mean(r["ang_deg"], ".1f")
+        axis, roll = mean(r["axis_deg"], ".1f"), mean(r["roll_deg"], ".1f")
         lines.append(
-            f"{name:<12} {pos:>12} {ang:>13} {hz:>7.1f} {px['jitter_mm']:>11.2f} {px['failures']:>12d}"
+            f"{name:<12} {pos:>12} {axis:>15} {roll:>10} {ang:>14} {hz:>7.1f} {px['jitter_mm']:>11.2f} "
+            f"{px['failures']:>12d}"
         )
     return "\n".join(lines)
 
