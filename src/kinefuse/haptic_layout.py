@@ -11,6 +11,15 @@ Training builds h_t from an episode's arrays (`kinefuse.data.haptics`), the stre
 `HapticRecord` per step (`kinefuse.track.inputs.HapticHistory`); both put the channels together with
 `stack_channels`, and the normaliser, the modality ablations and the force augmentation index them through the
 constants here.
+
+Touch channels (`TOUCH_CHANNELS`, a model with `RefinerConfig.touch`): appended after the raw channels, they
+tie the hand to the hypothesis being refined, so they are computed per hypothesis (`kinefuse.data.touch`), not
+per frame. On the joint that carries a finger's contact sensor, for each history step: a 1 ("site"), the
+fingertip centre in the hypothesis' object frame divided by the tool radius (px, py, pz: normalised like the
+XYZ crops), its signed distance to the tool surface at the hypothesis in cm (sd, positive outside) and the
+outward surface normal there (nx, ny, nz, object frame); zeros on every other joint, and everywhere when
+the tracker does not know where the hand is (no T_cam_palm). They come normalised by construction: the
+normaliser leaves them as they are.
 """
 
 from __future__ import annotations
@@ -30,7 +39,9 @@ __all__ = [
     "CH_QDOT",
     "MODALITIES",
     "N_CHANNELS",
+    "N_TOUCH",
     "TAU",
+    "TOUCH_CHANNELS",
     "stack_channels",
 ]
 
@@ -41,12 +52,18 @@ CH_Q, CH_QDOT, CH_CONTACT, CH_FX, CH_FY, CH_FZ, CH_FT_AVAILABLE = range(N_CHANNE
 CH_FORCE = slice(CH_FX, CH_FZ + 1)  # the 3-axis force, N
 TAU = 4  # past steps per haptic sample, at the camera rate
 
-#: Modality name -> the channel indices it covers (the haptic ablations zero them).
+#: Touch channels, after the raw ones in a model with `RefinerConfig.touch` (module docstring).
+TOUCH_CHANNELS = ("site", "px", "py", "pz", "sd", "nx", "ny", "nz")
+N_TOUCH = len(TOUCH_CHANNELS)
+
+#: Modality name -> the channel indices it covers (the haptic ablations zero them; indices past a tensor's
+#: channels, the touch ones of a raw tensor, are skipped).
 MODALITIES: dict[str, tuple[int, ...]] = {
     "proprio": (CH_Q, CH_QDOT),
     "contact": (CH_CONTACT,),
     "ft": (CH_FX, CH_FY, CH_FZ, CH_FT_AVAILABLE),
-    "all": tuple(range(N_CHANNELS)),
+    "touch": tuple(range(N_CHANNELS, N_CHANNELS + N_TOUCH)),
+    "all": tuple(range(N_CHANNELS + N_TOUCH)),
 }
 #: 0/1 channels: the normaliser leaves them unscaled.
 BINARY_CHANNELS = (CH_CONTACT, CH_FT_AVAILABLE)

@@ -156,9 +156,9 @@ def run(args: argparse.Namespace) -> int:
     hand = run_hand(model, config, args.data, args.run)
     frames = FrameDataset(args.data, split=args.split)
     if args.mode == "perframe":
-        res = perframe(model, frames, tool, ratios, args.frames, zero, progress=True)
+        res = perframe(model, frames, tool, ratios, args.frames, zero, progress=True, hand=hand)
     elif args.mode == "components":
-        res = perframe_components(model, frames, tool, args.frames, zero, progress=True)
+        res = perframe_components(model, frames, tool, args.frames, zero, progress=True, hand=hand)
     else:
         res = sequential(
             model,

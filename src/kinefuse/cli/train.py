@@ -73,6 +73,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         choices=("seg", "none"),
         help="object focus: seg (a learned tool mask gates the observed crop; default) or none",
     )
+    p.add_argument(
+        "--haptic-features",
+        default="raw",
+        choices=("raw", "touch"),
+        help="haptic input: raw (the paper's joint, contact and force channels; default) or touch (those and "
+        "each fingertip against the tool's surface at the hypothesis: docs/training.md)",
+    )
     p.add_argument("--no-bf16", action="store_true", help="train in fp32 even where bf16 is available")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
     p.add_argument("--json", action="store_true", help="print the training summary as JSON on stdout")
@@ -121,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
         frozen_epochs=args.frozen_epochs,
         patience=args.patience,
         focus=args.focus,
+        touch=args.haptic_features == "touch",
         pairs=_pair_config(args),
     )
     if args.resume:

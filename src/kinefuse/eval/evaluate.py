@@ -24,6 +24,7 @@ import torch
 
 from kinefuse.data.augment import EVAL_SEED, eval_occlusion_rng, occlude_frame, occluded_frames
 from kinefuse.data.dataset import episode_frames
+from kinefuse.data.touch import touch_reader
 from kinefuse.errors import InputError
 from kinefuse.eval.sequential import (
     DIVERGE_ANG_DEG,
@@ -77,10 +78,12 @@ def _score(E: np.ndarray, G: np.ndarray, tool) -> dict:
     )
 
 
-def _step_fn(model, tool, zero_modalities=(), bf16: bool = False):
+def _step_fn(model, tool, zero_modalities=(), bf16: bool = False, hand=None):
     """One refinement step from T_hyp: the Tracker's (`kinefuse.track.step.refine_step`: two iterations, T_hyp
     kept when the refinement is non-finite, behind the camera or moved more than 5 cm)."""
     from kinefuse.track.step import refine_step
+
+    touch = touch_reader(model.uses_haptics and model.cfg.touch, tool, hand)
 
     def step(frame: dict, T_hyp: np.ndarray) -> np.ndarray:
         return refine_step(
@@ -94,6 +97,7 @@ def _step_fn(model, tool, zero_modalities=(), bf16: bool = False):
             iterations=2,
             autocast=bf16,
             zero_modalities=zero_modalities,
+            touch=touch(frame),
         ).T
 
     return step
@@ -111,7 +115,9 @@ def _perframe_hypotheses(frames, n_frames: int):
         yield fr, T_gt, T0
 
 
-def perframe_components(model, frames, tool, n_frames: int = 64, zero_modalities=(), progress=False) -> dict:
+def perframe_components(
+    model, frames, tool, n_frames: int = 64, zero_modalities=(), progress=False, hand=None
+) -> dict:
     """Which part of one refinement iteration helps: the per-frame hypotheses (no occlusion) scored unrefined,
     refined once, refined with the predicted rotation inverted or applied in the object frame instead of the
     camera frame, and with the predicted translation only (the hypothesis rotation kept).
@@ -122,6 +128,7 @@ def perframe_components(model, frames, tool, n_frames: int = 64, zero_modalities
     from tqdm import tqdm
 
     keys = ("hypothesis", "refined", "rotation_inverted", "rotation_object_frame", "translation_only")
+    touch = touch_reader(model.uses_haptics and model.cfg.touch, tool, hand)
     est = {k: [] for k in keys}
     gt = []
     for fr, T_gt, T0 in tqdm(
@@ -133,7 +140,15 @@ def perframe_components(model, frames, tool, n_frames: int = 64, zero_modalities
     ):
         haptics = fr["haptics"] if model.uses_haptics else None
         T1 = model.refine(
-            fr["rgb"], fr["depth"], fr["K"], T0, haptics, tool, iterations=1, zero_modalities=zero_modalities
+            fr["rgb"],
+            fr["depth"],
+            fr["K"],
+            T0,
+            haptics,
+            tool,
+            iterations=1,
+            zero_modalities=zero_modalities,
+            touch=touch(fr),
         )[0]
         dR = T1[:3, :3] @ T0[:3, :3].T  # the update as applied: camera axes, about the object centre
         for k, R in (
@@ -161,16 +176,18 @@ def perframe(
     zero_modalities=(),
     bf16: bool = False,
     progress: bool = False,
+    hand=None,
 ) -> dict:
     """Per-frame refinement errors per occlusion ratio on up to `n_frames` frames of a FrameDataset.
 
     Frame i's hypothesis comes from a generator seeded by (EVAL_SEED, i): the same at every ratio and for
     every model. Each frame is read once for all ratios. The entry "hypothesis" scores the unrefined
-    hypotheses: the bar a refiner has to beat.
+    hypotheses: the bar a refiner has to beat. `hand`: the episodes' HandSpec, needed by a model with touch
+    channels (its fingertips against the hypothesis).
     """
     from tqdm import tqdm
 
-    step = _step_fn(model, tool, zero_modalities, bf16)
+    step = _step_fn(model, tool, zero_modalities, bf16, hand)
     est = {r: [] for r in ratios}
     gt, hyp = [], []
     for fr, T_gt, T0 in tqdm(

@@ -16,7 +16,7 @@ import numpy as np
 from kinefuse.config import get_preset
 from kinefuse.errors import InputError
 from kinefuse.haptic_layout import CHANNELS as HAPTIC_CHANNELS
-from kinefuse.haptic_layout import MODALITIES
+from kinefuse.haptic_layout import MODALITIES, N_TOUCH
 from kinefuse.haptic_layout import TAU as TAU_DEFAULT
 
 __all__ = ["RefinerConfig", "HAPTIC_CHANNELS", "TAU_DEFAULT", "FOCUS_MODES"]
@@ -50,7 +50,8 @@ class RefinerConfig:
         pair_features: (F, F, P) finger-pair graph features (hop distance, opposition, adjacency, ...).
         pair_feature_names: names of the P features.
         tau: haptic history steps.
-        n_channels: haptic channels C (7, `HAPTIC_CHANNELS`).
+        n_channels: haptic channels C: the 7 of `HAPTIC_CHANNELS`, and the 8 touch channels after them with
+            `touch` (15).
         n_translation_cm: per-axis bound n of the translation update, cm (dt = tanh(.) * n).
         crop_ratio: crop half-side = diameter * crop_ratio / 2, at the hypothesis depth.
         visual_widths: CNN widths (stem, stage 1 shared A/B, stage 2 after the stride-8 conv); () = derived
@@ -98,6 +99,7 @@ class RefinerConfig:
     normalizer_per_joint: bool = True
     gated: bool = False
     focus: str = "none"
+    touch: bool = False
 
     def __post_init__(self) -> None:
         from kinefuse.models.registry import get_encoder
@@ -120,10 +122,15 @@ class RefinerConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise InputError(f"RefinerConfig.{name}: expected an int >= 0, got {v!r}")
-        if self.n_channels != len(HAPTIC_CHANNELS):
+        if not isinstance(self.touch, bool):
+            raise InputError(f"RefinerConfig.touch: expected true or false, got {self.touch!r}")
+        if self.touch and self.encoder == "vonly":
+            raise InputError("RefinerConfig.touch: V-only reads no haptics, so it has no touch channels")
+        n_channels = len(HAPTIC_CHANNELS) + (N_TOUCH if self.touch else 0)
+        if self.n_channels != n_channels:
             raise InputError(
-                f"RefinerConfig.n_channels: the haptic tensor has {len(HAPTIC_CHANNELS)} channels "
-                f"{HAPTIC_CHANNELS}, got {self.n_channels}"
+                f"RefinerConfig.n_channels: the haptic tensor has {n_channels} channels "
+                f"({'with' if self.touch else 'without'} the touch ones), got {self.n_channels}"
             )
         if self.crop_px != 8 * self.tokens_side:
             raise InputError(
@@ -255,6 +262,8 @@ class RefinerConfig:
         if unknown:
             raise InputError(f"RefinerConfig: unknown fields {sorted(unknown)}")
         kw.update(overrides)
+        if kw.get("touch") is True and "n_channels" not in overrides:
+            kw["n_channels"] = len(HAPTIC_CHANNELS) + N_TOUCH
         return cls(**kw)
 
     def to_dict(self) -> dict:

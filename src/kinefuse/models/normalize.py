@@ -16,6 +16,7 @@ from torch import nn
 from kinefuse.errors import InputError
 from kinefuse.haptic_layout import BINARY_CHANNELS, MODALITIES
 from kinefuse.haptic_layout import CHANNELS as HAPTIC_CHANNELS
+from kinefuse.haptic_layout import N_TOUCH
 
 __all__ = ["MODALITIES", "BINARY_CHANNELS", "HapticNormalizer", "mask_haptics", "modality_channels"]
 
@@ -34,13 +35,17 @@ def modality_channels(modalities: str | Iterable[str]) -> tuple[int, ...]:
 
 
 def mask_haptics(h, modalities: str | Iterable[str]):
-    """Zero the channels of `modalities` ("proprio", "ft", "contact", "all") in a copy of h (...xJxTAUxC).
-
-    Numpy in -> numpy out; torch in -> torch out (differentiable, same dtype/device).
+    """Zero the channels of `modalities` ("proprio", "ft", "contact", "touch", "all") in a copy of h
+    (...xJxTAUxC, C the raw channels, or those and the touch ones). Numpy in -> numpy out; torch in -> torch
+    out (differentiable, same dtype/device).
     """
-    ch = modality_channels(modalities)
-    if h.shape[-1] != len(HAPTIC_CHANNELS):
-        raise ValueError(f"haptics: expected ...xJxTAUx{len(HAPTIC_CHANNELS)}, got {tuple(h.shape)}")
+    n = h.shape[-1]
+    if n not in (len(HAPTIC_CHANNELS), len(HAPTIC_CHANNELS) + N_TOUCH):
+        raise ValueError(
+            f"haptics: expected ...xJxTAUx{len(HAPTIC_CHANNELS)} (x{len(HAPTIC_CHANNELS) + N_TOUCH} with the "
+            f"touch channels), got {tuple(h.shape)}"
+        )
+    ch = tuple(c for c in modality_channels(modalities) if c < n)
     if not ch:
         return h.copy() if isinstance(h, np.ndarray) else h.clone()
     if isinstance(h, np.ndarray):
@@ -79,15 +84,17 @@ class HapticNormalizer(nn.Module):
         Sums are accumulated in float64 over all samples and history steps.
         """
         batches = [data] if isinstance(data, torch.Tensor | np.ndarray) else data
-        s = torch.zeros(self.n_joints, self.n_channels, dtype=torch.float64)
+        c = len(HAPTIC_CHANNELS)  # the touch channels (after these) are not fitted
+        s = torch.zeros(self.n_joints, c, dtype=torch.float64)
         s2 = torch.zeros_like(s)
         n = 0
         for b in batches:
             b = torch.as_tensor(b, dtype=torch.float64)
-            self._check(b, "normalizer.fit data")
+            if b.dim() < 3 or b.shape[-1] != c or b.shape[-3] != self.n_joints:
+                self._check(b, "normalizer.fit data")
             if not bool(torch.isfinite(b).all()):
                 raise InputError("normalizer.fit data: contains NaN or inf")
-            flat = b.reshape(-1, self.n_joints, b.shape[-2], self.n_channels)
+            flat = b[..., :c].reshape(-1, self.n_joints, b.shape[-2], c)
             s += flat.sum(dim=(0, 2))
             s2 += flat.pow(2).sum(dim=(0, 2))
             n += flat.shape[0] * flat.shape[2]
@@ -101,8 +108,10 @@ class HapticNormalizer(nn.Module):
         std = torch.where(std < MIN_STD, torch.ones_like(std), std)
         mean[:, list(BINARY_CHANNELS)] = 0.0
         std[:, list(BINARY_CHANNELS)] = 1.0
-        self.mean.copy_(mean)
-        self.std.copy_(std)
+        self.mean.zero_()
+        self.std.fill_(1.0)
+        self.mean[:, :c].copy_(mean)
+        self.std[:, :c].copy_(std)
         self.n_samples.fill_(n)
         return self
 

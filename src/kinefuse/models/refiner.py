@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from kinefuse.geometry import egocentric_update, rot6d_to_matrix
+from kinefuse.haptic_layout import N_TOUCH
 from kinefuse.models.config import RefinerConfig
 from kinefuse.models.layers import TransformerLayer
 from kinefuse.models.normalize import HapticNormalizer, mask_haptics
@@ -207,6 +208,16 @@ class Refiner(nn.Module):
             out["mask_logits"] = mask_logits
         return out
 
+    def with_touch(self, h: torch.Tensor, T_hyp, touch) -> torch.Tensor:
+        """Raw haptics B,J,TAU,7 with the touch channels at the hypotheses T_hyp (B,4,4) appended: B,J,TAU,15
+        (`touch`: the frame's `kinefuse.data.touch.Touch`; None gives zeros, the hand's pose unknown)."""
+        if touch is None:
+            g = h.new_zeros(*h.shape[:-1], N_TOUCH)
+        else:
+            T = T_hyp.detach().cpu().numpy() if isinstance(T_hyp, torch.Tensor) else np.asarray(T_hyp)
+            g = torch.from_numpy(touch.channels(T.reshape(-1, 4, 4))).to(h)
+        return torch.cat((h, g.expand(*h.shape[:-1], N_TOUCH)), dim=-1)
+
     # --- inference ------------------------------------------------------------------------------------------
     def inference_copy(self) -> Refiner:
         """A copy in eval mode with the CNN's BatchNorms folded into their convolutions
@@ -234,6 +245,7 @@ class Refiner(nn.Module):
         autocast: bool = False,
         zero_modalities=(),
         timings: dict | None = None,
+        touch=None,
     ) -> list:
         """Render-and-compare refinement of one frame (or a batch of hypotheses), `iterations` passes.
 
@@ -251,6 +263,9 @@ class Refiner(nn.Module):
             zero_modalities: haptic modalities zeroed at inference.
             timings: if a dict, per-iteration wall times (ms) are appended to its lists "render", "crop"
                 (warp and XYZ maps) and "network".
+            touch: for a model with `cfg.touch`, the frame's `kinefuse.data.touch.Touch`: every pass appends
+                the touch channels at its own hypothesis to the raw haptics; None gives zeros (the hand's
+                pose unknown). Ignored by other models.
 
         Returns:
             list of `iterations` poses, each shaped as T_init (numpy float64 if T_init is numpy, else torch);
@@ -275,6 +290,7 @@ class Refiner(nn.Module):
             if len(h) not in (1, len(T)):
                 raise InputError(f"haptics: {len(h)} samples for {len(T)} hypotheses")
             h = h.expand(T.shape[0], -1, -1, -1)
+        with_touch = h is not None and self.cfg.touch
         device = next(self.parameters()).device
         # switching modes walks every submodule (~1 ms at batch 1): only when the model is in training mode
         was_training = self.training
@@ -297,11 +313,12 @@ class Refiner(nn.Module):
                     timings=timings,
                 )
                 t_net = time.perf_counter()
+                h_in = self.with_touch(h, T, touch) if with_touch else h
                 with torch.autocast(device.type, dtype=torch.bfloat16, enabled=autocast):
                     out = self.forward(
                         A.to(device),
                         B_obs.to(device),
-                        None if h is None else h.to(device),
+                        None if h_in is None else h_in.to(device),
                         T.to(device, torch.float32),
                         zero_modalities=zero_modalities,
                     )

@@ -58,6 +58,7 @@ def refine_step(
     autocast: bool = False,
     zero_modalities=(),
     timings: dict | None = None,
+    touch=None,
 ) -> Step:
     """Refine one frame `iterations` passes from T_prev (4x4) and apply the keep-previous rule.
 
@@ -65,6 +66,7 @@ def refine_step(
         model: a `kinefuse.models.Refiner`; window: its haptic window (J, tau, 7), ignored by a V-only model.
         zero_modalities: haptic modalities zeroed at inference (the ablations).
         timings: passed to `Refiner.refine` (per-iteration wall times).
+        touch: the frame's `kinefuse.data.touch.Touch` for a model with touch channels (`Refiner.refine`).
     """
     T_prev = np.asarray(T_prev, dtype=np.float64)
     poses = model.refine(
@@ -78,6 +80,7 @@ def refine_step(
         autocast=autocast,
         zero_modalities=zero_modalities,
         timings=timings,
+        touch=touch,
     )
     poses = [np.asarray(p, dtype=np.float64) for p in poses]
     note = kept_because(T_prev, poses[-1])

@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kinefuse.data.touch import touch_of
+from kinefuse.objects.surface import ToolSurface
 from kinefuse.track.confidence import FEATURES, LOST_POS_CM
 from kinefuse.track.inputs import (
     HapticHistory,
@@ -194,6 +196,9 @@ class Tracker:
 
             self.model = onnx_copy(self.model)
         self.history = HapticHistory(self.hand.n_joints, tau=model.cfg.tau)
+        # a model with touch channels reads each fingertip against the tool's surface at its hypothesis
+        self._tool_surface = ToolSurface(self.tool) if model.cfg.touch else None
+        self._touch = None  # this update's kinefuse.data.touch.Touch
         self.clock = TimestampCheck()
         self.T: np.ndarray | None = None
         self._last_haptic_t: float | None = None
@@ -356,6 +361,9 @@ class Tracker:
         self.clock.commit(t)
         self.image_hw = tuple(hw)
         window = self.history.push(haptics, age)
+        self._touch = touch_of(
+            self.model.cfg.touch, self.hand, window, self.T_cam_palm, self._tool_surface, self.tool.radius
+        )
         t1 = time.perf_counter()
         parts: dict[str, list[float]] = {}
         t_register = 0.0
@@ -384,6 +392,7 @@ class Tracker:
                 autocast=self.bf16,
                 zero_modalities=self.zero_modalities,
                 timings=parts,
+                touch=self._touch,
             )
             poses, note = step.poses, step.note
             self.T = step.T
@@ -575,6 +584,7 @@ class Tracker:
             iterations=iterations,
             autocast=self.bf16,
             zero_modalities=self.zero_modalities,
+            touch=self._touch,
         )
         return np.asarray(poses[-1], dtype=np.float64)
 
@@ -593,6 +603,8 @@ class Tracker:
             crop_ratio=self.model.cfg.crop_ratio,
         )
         h = torch.as_tensor(window)[None] if self.model.uses_haptics else None
+        if h is not None and self.model.cfg.touch:
+            h = self.model.with_touch(h, self.T[None], self._touch)
         with torch.no_grad():
             out = self.model(
                 A,

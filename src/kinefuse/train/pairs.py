@@ -102,16 +102,27 @@ class PairDataset(torch.utils.data.Dataset):
             diameter and the XYZ channels normalised by its radius.
 
     Items: A, B (6,S,S) float32 crops and mask (1,S,S) float32, the tool's visible pixels in B (absent when
-    cfg.render is False); haptics (J,TAU,7) float32;
+    cfg.render is False); haptics (J,TAU,7) float32, (J,TAU,15) with `touch` (the touch channels at T_hyp,
+    `kinefuse.data.touch`);
     T_hyp, T_gt (4,4) float64; T_palm_obj (4,4) float64 (haptic-only target); tips_cam (F,3) float64;
     tip_contact (F,) float32; hand_pts_cam (P,3) float64 points on the hand's collision surfaces; with
     several tools, tool_index () int64, the frame's tool (the losses take its model points and surface).
     """
 
     def __init__(
-        self, frames, tool, hand, crop_px: int, crop_ratio: float, cfg: PairConfig, frame_tool=None
+        self,
+        frames,
+        tool,
+        hand,
+        crop_px: int,
+        crop_ratio: float,
+        cfg: PairConfig,
+        frame_tool=None,
+        touch: bool = False,
     ) -> None:
         self.frames, self.tool, self.hand = frames, tool, hand
+        self.touch = bool(touch)
+        self._surfaces: dict[int, object] = {}  # id(tool) -> its ToolSurface, built on first use
         self.crop_px, self.crop_ratio, self.cfg = crop_px, crop_ratio, cfg
         self.tools = None  # one tool: self.tool, exactly as before tool families
         if isinstance(tool, list | tuple):
@@ -153,6 +164,11 @@ class PairDataset(torch.utils.data.Dataset):
             hand_cam = (
                 np.asarray(self.hand.collision_points(q, n_points=HAND_POINTS, seed=0)) @ R.T + t
             )  # P,3
+        if self.touch:  # each fingertip against the tool's surface at this pair's hypothesis
+            from kinefuse.data.touch import Touch
+
+            touch = Touch(self.hand, h, T_cam_palm.numpy(), self._surface(tool), tool.radius)
+            h = np.concatenate([h, touch.channels(T_hyp.numpy())], axis=-1)
         item = {
             "haptics": torch.from_numpy(h),
             "T_hyp": T_hyp,
@@ -167,6 +183,14 @@ class PairDataset(torch.utils.data.Dataset):
         if self.cfg.render:
             item.update(self._crops(fr, T_hyp, rng, tool))
         return item
+
+    def _surface(self, tool):
+        from kinefuse.objects.surface import ToolSurface
+
+        key = id(tool)
+        if key not in self._surfaces:
+            self._surfaces[key] = ToolSurface(tool)
+        return self._surfaces[key]
 
     def _crops(self, fr: dict, T_hyp: torch.Tensor, rng: np.random.Generator, tool) -> dict:
         import cv2

@@ -72,6 +72,8 @@ class TrainConfig:
         cache: read training images from a decompressed cache of the split (`kinefuse.train.cache`).
         threads: intra-op threads of the training process (None = the cores left over by the workers).
         focus: the refiner's object focus ("seg" or "none", `RefinerConfig.focus`).
+        touch: the haptic encoder also reads the touch channels (`RefinerConfig.touch`: each fingertip
+            against the tool's surface at the pair's hypothesis); False: the paper's raw channels only.
         patience: stop early after this many validations in a row without a better validation ADD (0 =
             never). Either way model.safetensors holds the weights of the best validation (checkpoint
             selection), train_state.pt the latest ones.
@@ -103,6 +105,7 @@ class TrainConfig:
     threads: int | None = None
     patience: int = 0
     focus: str = "seg"
+    touch: bool = False
     loss: LossConfig = field(default_factory=LossConfig)
     pairs: PairConfig = field(default_factory=PairConfig)
 
@@ -135,6 +138,8 @@ class TrainConfig:
             raise InputError("--stage finetune needs --init RUN (a V-only pretrain run)")
         if self.resolved_stage == "haptic" and self.encoder == "vonly":
             raise InputError("--stage haptic: the V-only model has no haptic encoder")
+        if self.touch and self.encoder == "vonly":
+            raise InputError("--haptic-features touch: V-only reads no haptics (it stays vision-only)")
         if self.haptic_init is not None and self.encoder == "vonly":
             raise InputError("--haptic-init: the V-only model has no haptic encoder")
 
@@ -224,15 +229,18 @@ def _trim_metrics(run_dir: Path, step: int) -> None:
 
 
 @torch.no_grad()
-def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> dict:
+def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0, hand=None) -> dict:
     """Per-frame ADD (cm) and long-axis angle (deg) on `n_frames` held-out frames from fixed perturbed
     hypotheses: unrefined, after one and after two iterations. `tool`: the Tool of every frame, or a mapping
-    from tool name to Tool (a split of several tools: each frame is refined and scored with its own)."""
+    from tool name to Tool (a split of several tools: each frame is refined and scored with its own).
+    `hand`: the frames' HandSpec, needed by a model with touch channels."""
+    from kinefuse.data.touch import touch_reader
     from kinefuse.geometry.metrics import add_cm, axis_error_deg
 
     tools = None if hasattr(tool, "model_points") else tool
 
     idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
+    touch = touch_reader(model.uses_haptics and model.cfg.touch, None, hand)
     g = torch.Generator().manual_seed(seed)
     errs = {0: [], 1: [], 2: []}
     axis = {0: [], 1: [], 2: []}
@@ -251,6 +259,7 @@ def validate(model, frames, tool, n_frames: int, bf16: bool, seed: int = 0) -> d
             tool,
             iterations=2,
             autocast=bf16,
+            touch=touch(fr, tool),
         )
         poses = poses + poses[-1:] * (2 - len(poses))  # a diverged first iteration stays where it was
         for k, T in enumerate([T0.numpy(), *poses]):
@@ -285,17 +294,24 @@ def _load_init(model: nn.Module, cfg: TrainConfig) -> dict:
             raise InputError(
                 f"--haptic-init {cfg.haptic_init}: no weights for {missing[0]} (another encoder?)"
             )
+        wrong = [k for k, v in take.items() if k in own and own[k].shape != v.shape]
+        if wrong:
+            raise InputError(
+                f"--haptic-init {cfg.haptic_init}: {wrong[0]} has shape {tuple(take[wrong[0]].shape)}, this "
+                f"model's {tuple(own[wrong[0]].shape)} (another haptic input: --haptic-features?)"
+            )
         model.load_state_dict(take, strict=False)
         loaded["haptic_init"] = len(take)
     return loaded
 
 
 def surface_samples(tool, n: int = 4000, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """Evenly spread surface points (M,3, object frame, m) and their outward normals, for the losses."""
-    import trimesh
+    """Evenly spread surface points (M,3, object frame, m) and their outward normals, for the losses (the
+    samples of `kinefuse.objects.surface.ToolSurface`, which the touch channels query)."""
+    from kinefuse.objects.surface import ToolSurface
 
-    pts, faces = trimesh.sample.sample_surface_even(tool.mesh, n, seed=seed)
-    return torch.as_tensor(pts, dtype=torch.float64), torch.as_tensor(tool.mesh.face_normals[faces])
+    surface = ToolSurface(tool, n, seed)
+    return torch.as_tensor(surface.points), torch.as_tensor(surface.normals)
 
 
 # ---- the loop ----------------------------------------------------------------------------------------------
@@ -402,7 +418,7 @@ def train(
                 if k != "step":
                     writer.add_scalar(f"train/{k}", v, step)
             if stage != "haptic" and (step % cfg.val_every == 0 or step == total):
-                row.update(validate(model, val_frames, val_tool, cfg.val_frames, bool(bf16)))
+                row.update(validate(model, val_frames, val_tool, cfg.val_frames, bool(bf16), hand=hand))
                 module.train()
                 _select(row, step, best, model, run_dir, config, writer, bar)
                 early_stopped = bool(cfg.patience) and best["bad"] >= cfg.patience
@@ -502,7 +518,8 @@ def _build_model(
     from kinefuse.models import make_model
 
     torch.manual_seed(cfg.seed)
-    model = make_model(cfg.encoder, cfg.preset, hand, seed=cfg.seed, focus=cfg.focus)
+    touch = {"touch": True} if cfg.touch else {}  # V-only refuses the field, so it is given only when on
+    model = make_model(cfg.encoder, cfg.preset, hand, seed=cfg.seed, focus=cfg.focus, **touch)
     module: nn.Module = HapticOnly(model) if stage == "haptic" else model
 
     spe = len(frames) // (cfg.batch_size * world)
@@ -621,7 +638,14 @@ def _loader(
             build_cache(frames, Path(cfg.data), "train", hand, progress=progress and rank == 0)
         )
     pairs = PairDataset(
-        source, tool, hand, model.cfg.crop_px, model.cfg.crop_ratio, pair_cfg, frame_tool=frame_tool
+        source,
+        tool,
+        hand,
+        model.cfg.crop_px,
+        model.cfg.crop_ratio,
+        pair_cfg,
+        frame_tool=frame_tool,
+        touch=model.uses_haptics and model.cfg.touch,
     )
     sampler = ResumableBatchSampler(
         len(frames), cfg.batch_size, cfg.seed, start_step=step, rank=rank, world_size=world
