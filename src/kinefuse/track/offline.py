@@ -160,8 +160,9 @@ def write_video(results: dict, frames: list[dict], tool, path: Path) -> Path:
 
 
 def write_error_plot(results: dict, path: Path, title: str) -> Path:
-    """Position and angular error versus tracking step, one line per model; without ground truth, the
-    frame-to-frame position jump (mm, the failure threshold dashed) and rotation step (deg) instead."""
+    """Position and angular error versus tracking step, one line per model (the angle: the long axis' solid,
+    the geodesic, which adds the roll about that axis, dotted); without ground truth, the frame-to-frame
+    position jump (mm, the failure threshold dashed) and rotation step (deg) instead."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -175,7 +176,8 @@ def write_error_plot(results: dict, path: Path, title: str) -> Path:
         colour = np.array(COLOURS.get(name, (255, 200, 0))) / 255.0
         if truth:
             axs[0].plot(r["pos_cm"], label=name, color=colour)
-            axs[1].plot(r["ang_deg"], label=name, color=colour)
+            axs[1].plot(r["axis_deg"], label=f"{name}: long axis", color=colour)
+            axs[1].plot(r["ang_deg"], label=f"{name}: geodesic", color=colour, linestyle=":", linewidth=1)
         else:
             R = r["T"][:, :3, :3]
             cos = (np.einsum("tij,tij->t", R[:-1], R[1:]) - 1.0) / 2.0
@@ -189,6 +191,8 @@ def write_error_plot(results: dict, path: Path, title: str) -> Path:
         axs[0].set(xlabel="tracking step", ylabel="position step (mm)", title=f"{title} (no ground truth)")
         axs[1].set(xlabel="tracking step", ylabel="rotation step (deg)", title=f"{title} (no ground truth)")
     axs[0].legend()
+    if truth:
+        axs[1].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
