@@ -29,6 +29,20 @@ from kinefuse.haptic_layout import (
 
 # A depth map whose valid median is above this is taken to be in millimetres, not metres.
 MAX_PLAUSIBLE_DEPTH_M = 20.0  # (m)
+# The tracker's working range: a tool centre (reset pose) or a fingertip centroid (registration prior) must
+# lie at least this far in front of the camera (the registration's nearest hypothesis; nearer, the tool
+# overfills any crop) and at most MAX_RANGE_M from it (a hand-eye transform or pose in millimetres).
+MIN_TRACK_DEPTH_M = 0.05  # (m)
+MAX_RANGE_M = MAX_PLAUSIBLE_DEPTH_M  # (m)
+# Physical range of a haptic record (docs/tracking.md, "What the tracker validates"): joint angles within the
+# hand's limits widened by this margin (encoder offsets; a value in degrees is far outside), joint speeds and
+# force components within these bounds (the simulated hands stay below 10 rad/s and 5 N).
+JOINT_LIMIT_MARGIN_RAD = 0.5  # (rad) ~29 deg
+MAX_JOINT_SPEED_RAD_S = 100.0  # (rad/s)
+MAX_FORCE_N = 500.0  # (N) per axis
+# The principal point must lie in the middle half of the image along each axis (a real camera's is within a
+# few per cent of the centre; one outside is the intrinsics of another resolution or a zero cx, cy).
+PRINCIPAL_POINT_BOX = (0.25, 0.75)  # (fraction of W or H)
 
 
 class TrackerInputError(InputError):
@@ -95,13 +109,22 @@ def check_image_hw(image_hw) -> tuple[int, int]:
 
 
 def check_principal_point(K: np.ndarray, hw: tuple[int, int], source: str = "image") -> None:
-    """The principal point (cx, cy) of K must lie inside the H x W image."""
+    """The principal point (cx, cy) of K must lie in the middle half of the H x W image along each axis
+    (`PRINCIPAL_POINT_BOX`): a principal point at a corner, or outside the image, is the intrinsics of
+    another resolution."""
     cx, cy = float(K[0, 2]), float(K[1, 2])
     H, W = hw
+    lo, hi = PRINCIPAL_POINT_BOX
     if not (0 <= cx <= W and 0 <= cy <= H):
         raise TrackerInputError(
             f"K: principal point (cx, cy) = ({cx:g}, {cy:g}) lies outside the {W}x{H} {source} "
             "(intrinsics of another resolution?)"
+        )
+    if not (lo * W <= cx <= hi * W and lo * H <= cy <= hi * H):
+        raise TrackerInputError(
+            f"K: principal point (cx, cy) = ({cx:g}, {cy:g}) is off the centre of the {W}x{H} {source}: it "
+            f"must lie within {lo * W:g}-{hi * W:g} x {lo * H:g}-{hi * H:g} px (intrinsics of another "
+            "resolution?)"
         )
 
 
@@ -158,16 +181,39 @@ def check_pose(name: str, T: np.ndarray, atol: float = 1e-4) -> np.ndarray:
 
 
 def check_pose_in_front(name: str, T: np.ndarray) -> np.ndarray:
-    """A valid pose (check_pose) whose centre lies in front of the camera (t_z > MIN_DEPTH_M)."""
+    """A valid pose (check_pose) whose centre lies in the tracker's working range along the camera's axis:
+    MIN_TRACK_DEPTH_M <= z <= MAX_RANGE_M (a centre off to the side is allowed: the update reports it
+    "lost")."""
     from kinefuse.models.crops import MIN_DEPTH_M
 
     a = check_pose(name, T)
-    if a[2, 3] <= MIN_DEPTH_M:
+    z = a[2, 3]
+    if z <= MIN_DEPTH_M:
         raise TrackerInputError(
-            f"{name}: the tool's centre is at z = {a[2, 3]:.3f} m, behind the camera (z must be > "
+            f"{name}: the tool's centre is at z = {z:.3f} m, behind the camera (z must be > "
             f"{MIN_DEPTH_M * 1000:g} mm; a pose of the camera in the tool frame? invert it)"
         )
+    if z < MIN_TRACK_DEPTH_M:
+        raise TrackerInputError(
+            f"{name}: the tool's centre is at z = {z * 1000:.1f} mm, nearer the camera than the tracker "
+            f"works (z >= {MIN_TRACK_DEPTH_M * 1000:g} mm)"
+        )
+    if z > MAX_RANGE_M:
+        raise TrackerInputError(
+            f"{name}: the tool's centre is at z = {z:.3g} m, beyond the {MAX_RANGE_M:g} m the tracker works "
+            "in (millimetres? pass metres)"
+        )
     return a
+
+
+def check_range(name: str, T: np.ndarray) -> None:
+    """A pose's translation within MAX_RANGE_M of the camera (a pose in millimetres is refused)."""
+    d = float(np.linalg.norm(T[:3, 3]))
+    if d > MAX_RANGE_M:
+        raise TrackerInputError(
+            f"{name}: translation {d:.3g} m from the camera, beyond the {MAX_RANGE_M:g} m the tracker works "
+            "in (millimetres? pass metres)"
+        )
 
 
 def check_K(K: np.ndarray, hw: tuple[int, int] | None = None) -> np.ndarray:
@@ -209,8 +255,9 @@ class HapticRecord:
     force: np.ndarray
     ft_available: np.ndarray
 
-    def check(self, n_joints: int) -> HapticRecord:
-        """Validated float32 copy; raises TrackerInputError naming the field."""
+    def check(self, n_joints: int, ranges: HapticRanges | None = None) -> HapticRecord:
+        """Validated float32 copy; raises TrackerInputError naming the field. `ranges`: the physical range
+        of each field (`HapticRanges.of(hand)`); None checks shapes, numbers and 0/1 flags only."""
         shapes = {
             "joint_pos": (n_joints,),
             "joint_vel": (n_joints,),
@@ -236,6 +283,8 @@ class HapticRecord:
         for name in ("contact", "ft_available"):
             if not np.all((out[name] == 0) | (out[name] == 1)):
                 raise TrackerInputError(f"haptics.{name}: expected 0/1 values")
+        if ranges is not None:
+            ranges.check(out)
         return HapticRecord(**out)
 
     def as_channels(self) -> np.ndarray:
@@ -248,6 +297,49 @@ class HapticRecord:
         return cls(h[:, CH_Q], h[:, CH_QDOT], h[:, CH_CONTACT], h[:, CH_FORCE], h[:, CH_FT_AVAILABLE])
 
 
+@dataclass(frozen=True)
+class HapticRanges:
+    """The physical range of a hand's haptic record: joint angles within [lower, upper] (rad, the URDF's
+    limits widened by JOINT_LIMIT_MARGIN_RAD), |joint speed| <= max_speed (rad/s), |force| <= max_force (N per
+    axis). A value outside is a unit mix-up (degrees, mN) or a corrupt message, refused before the tracker
+    uses it: a finite but huge value would otherwise overflow the network's normalisation."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    max_speed: float = MAX_JOINT_SPEED_RAD_S
+    max_force: float = MAX_FORCE_N
+
+    @classmethod
+    def of(cls, hand) -> HapticRanges:
+        lower = np.asarray(hand.lower, np.float64) - JOINT_LIMIT_MARGIN_RAD
+        upper = np.asarray(hand.upper, np.float64) + JOINT_LIMIT_MARGIN_RAD
+        return cls(lower, upper)
+
+    def check(self, fields: dict[str, np.ndarray]) -> None:
+        """Raise TrackerInputError naming the first field and joint outside its range."""
+        q = fields["joint_pos"].astype(np.float64)
+        bad = np.nonzero((q < self.lower) | (q > self.upper))[0]
+        if bad.size:
+            j = int(bad[0])
+            hint = " (degrees? pass radians)" if abs(q[j]) > 2 * np.pi else ""
+            raise TrackerInputError(
+                f"haptics.joint_pos: joint {j} at {q[j]:.4g} rad, outside its limits "
+                f"[{self.lower[j]:.3g}, {self.upper[j]:.3g}] rad (the hand's, widened by "
+                f"{JOINT_LIMIT_MARGIN_RAD:g}){hint}"
+            )
+        for name, bound, unit in (
+            ("joint_vel", self.max_speed, "rad/s"),
+            ("force", self.max_force, "N"),
+        ):
+            a = np.abs(fields[name].astype(np.float64))
+            if np.any(a > bound):
+                j = int(np.unravel_index(int(np.argmax(a)), a.shape)[0])
+                raise TrackerInputError(
+                    f"haptics.{name}: {float(a.max()):.4g} {unit} at joint {j}, beyond the physical bound "
+                    f"{bound:g} {unit}"
+                )
+
+
 class HapticHistory:
     """The last `tau` haptic steps at the camera rate, oldest first, as the models read them (J, tau, 7).
 
@@ -256,8 +348,11 @@ class HapticHistory:
     `HapticStreamWarning` (the paper's sensor-failure case).
     """
 
-    def __init__(self, n_joints: int, tau: int = TAU, stale_after_s: float = 0.1) -> None:
+    def __init__(
+        self, n_joints: int, tau: int = TAU, stale_after_s: float = 0.1, ranges: HapticRanges | None = None
+    ) -> None:
         self.n_joints, self.tau, self.stale_after_s = n_joints, tau, stale_after_s
+        self.ranges = ranges
         self._steps: deque[np.ndarray] = deque(maxlen=tau)
 
     def reset(self) -> None:
@@ -266,7 +361,7 @@ class HapticHistory:
     def push(self, record: HapticRecord | None, age_s: float = 0.0) -> np.ndarray:
         """Add this step's record (None = nothing arrived) and return the (J, tau, 7) window."""
         if record is not None and age_s <= self.stale_after_s:
-            step = record.check(self.n_joints).as_channels()
+            step = record.check(self.n_joints, self.ranges).as_channels()
         else:
             why = "no haptic record" if record is None else f"haptic record {age_s:.3f} s old"
             warnings.warn(

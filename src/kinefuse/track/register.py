@@ -123,16 +123,20 @@ def register(
     """
     from kinefuse.models.crops import renderable
     from kinefuse.track.confidence import FEATURES
+    from kinefuse.track.inputs import MIN_TRACK_DEPTH_M
 
     H = hypotheses(priors, tracker.tool, axis_hint=axis_hint)
-    H = H[H[:, 2, 3] > 0.05]  # in front of the camera
-    if len(H) == 0:
-        raise ValueError("register: no hypothesis in front of the camera")
+    H = H[H[:, 2, 3] >= MIN_TRACK_DEPTH_M]  # in the tracker's working range, in front of the camera
+    if len(H) == 0:  # the Tracker passes only priors in that range, so that each keeps its centre hypotheses
+        raise ValueError(
+            f"register: no hypothesis {MIN_TRACK_DEPTH_M * 100:g} cm or more in front of the camera"
+        )
     coarse, fine = iterations
     P = tracker._refine_batch(rgb, depth_m, window, H, coarse)
     s = tracker.calibration.score(tracker.tap.features())  # scores of the last pass's inputs
     ok = np.array([renderable(p) for p in P])
     s = np.where(ok, s, -1.0)
+    P = np.where(ok[:, None, None], P, H)  # a diverged hypothesis is refined further from where it started
     top = np.argsort(-s)[:keep]
     P = tracker._refine_batch(rgb, depth_m, window, P[top], fine)
     P = np.where(np.array([renderable(p) for p in P])[:, None, None], P, H[top])

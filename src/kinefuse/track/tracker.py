@@ -39,7 +39,9 @@ import numpy as np
 
 from kinefuse.track.confidence import FEATURES, LOST_POS_CM
 from kinefuse.track.inputs import (
+    MIN_TRACK_DEPTH_M,
     HapticHistory,
+    HapticRanges,
     HapticRecord,
     TimestampCheck,
     TrackerInputError,
@@ -50,6 +52,7 @@ from kinefuse.track.inputs import (
     check_pose,
     check_pose_in_front,
     check_principal_point,
+    check_range,
     check_rgb,
     check_seconds,
 )
@@ -64,9 +67,21 @@ RECOVERY_EVERY = 5
 # a registration's many hypotheses, is fooled by poses that cover the visible part of an occluded tool.
 RECOVERY_GATE_CM = LOST_POS_CM  # (cm)
 RECOVERY_GATE_CM_S = 7.0  # (cm/s) the fastest in-hand tool motion in the validation episodes: 6.6 cm/s
+# Without a wrist camera's T_cam_palm (no recovery gate, no hand to check against), a recovered pose needs
+# this much visual support: the refiner sees at least this share of its silhouette (the `vis` feature). A
+# registration onto a frame where the tool is not visible otherwise finds a look-alike (a finger, an edge)
+# that the score, fitted on tools in view, rates highly.
+RECOVERY_MIN_VIS = 0.25
 BF16_MIN_DIM = (
     256  # bf16 autocast pays off on CPU from this token width on (bench track: paper 2.2x, cpu none)
 )
+
+
+def _check_palm(T_cam_palm) -> np.ndarray:
+    """A hand-eye transform: a valid pose (check_pose) within the tracker's range of the camera."""
+    T = check_pose("T_cam_palm", T_cam_palm).copy()
+    check_range("T_cam_palm", T)
+    return T
 
 
 def hand_motion(tips_before: np.ndarray, tips_now: np.ndarray) -> np.ndarray:
@@ -193,7 +208,8 @@ class Tracker:
             from kinefuse.models.runtime import onnx_copy
 
             self.model = onnx_copy(self.model)
-        self.history = HapticHistory(self.hand.n_joints, tau=model.cfg.tau)
+        self.haptic_ranges = HapticRanges.of(self.hand)
+        self.history = HapticHistory(self.hand.n_joints, tau=model.cfg.tau, ranges=self.haptic_ranges)
         self.clock = TimestampCheck()
         self.T: np.ndarray | None = None
         self._last_haptic_t: float | None = None
@@ -204,7 +220,7 @@ class Tracker:
         self.calibration = calibration
         self.iterations = self._iterations(iterations)
         self.tap = SignalTap(self.model)
-        self.T_cam_palm = None if T_cam_palm is None else check_pose("T_cam_palm", T_cam_palm).copy()
+        self.T_cam_palm = None if T_cam_palm is None else _check_palm(T_cam_palm)
         self.recovery = bool(recovery)
         self.hand_motion = bool(hand_motion)
         self._tips = None  # the last update's fingertips in the camera frame (K,3); None: not known
@@ -285,16 +301,16 @@ class Tracker:
         """Start a new track at a known pose (4x4, the tool in the camera frame, m; in front of it), or with
         None at the pose registered from the next frame (needs T_cam_palm and that frame's haptic record).
         `T_cam_palm`: the hand-eye transform from now on (a new episode's, a recalibration); None keeps it."""
-        if T_cam_palm is not None:
-            self.T_cam_palm = check_pose("T_cam_palm", T_cam_palm).copy()
-        if T_cam_obj is None:
-            if self.T_cam_palm is None:
-                raise TrackerInputError(
-                    "reset(None): registration needs the hand-eye transform: Tracker(..., T_cam_palm=...)"
-                )
-            self.T = None
-        else:
-            self.T = check_pose_in_front("T_cam_obj", T_cam_obj).copy()
+        # validate both first: a refused reset changes nothing
+        palm = None if T_cam_palm is None else _check_palm(T_cam_palm)
+        if T_cam_obj is None and palm is None and self.T_cam_palm is None:
+            raise TrackerInputError(
+                "reset(None): registration needs the hand-eye transform: Tracker(..., T_cam_palm=...)"
+            )
+        T = None if T_cam_obj is None else check_pose_in_front("T_cam_obj", T_cam_obj).copy()
+        if palm is not None:
+            self.T_cam_palm = palm
+        self.T = T
         self._register_next = T_cam_obj is None
         self._last_ok = None if self.T is None else self.T.copy()
         self._last_ok_t = None  # None: the reset pose, as of the next update
@@ -352,7 +368,49 @@ class Tracker:
                     f"{t:.6f} s (another clock?)"
                 )
         if haptics is not None:
-            haptics = haptics.check(self.hand.n_joints)
+            haptics = haptics.check(self.hand.n_joints, self.haptic_ranges)
+        if self._register_next:
+            self._check_prior(haptics)
+        snapshot = self._snapshot()
+        try:
+            return self._update(rgb, depth_m, haptics, t, hw, age, return_attention, t0)
+        except BaseException:
+            self._restore(snapshot)  # whatever failed, the refused update leaves no state behind
+            raise
+
+    def _check_prior(self, haptics: HapticRecord) -> None:
+        """reset(None)'s registration prior, the fingertips' centroid through T_cam_palm, must lie in the
+        tracker's working range (TrackerInputError naming T_cam_palm otherwise)."""
+        from kinefuse.track.register import fingertip_prior
+
+        centre, _ = fingertip_prior(self.hand, haptics.joint_pos, self.T_cam_palm)
+        if not (np.all(np.isfinite(centre)) and MIN_TRACK_DEPTH_M <= centre[2]):
+            raise TrackerInputError(
+                f"T_cam_palm: the fingertips' centroid is at z = {centre[2]:.3f} m, not in front of the "
+                f"camera (z >= {MIN_TRACK_DEPTH_M * 1000:g} mm): registration has nothing to look at (a palm "
+                "pose in another frame? the camera in the palm frame is its inverse)"
+            )
+
+    _STATE = ("T", "image_hw", "_register_next", "_last_ok", "_last_ok_t", "_lost_since_try", "_tips")
+    _STATE += ("_features", "_frame", "_last_haptic_t")
+
+    def _snapshot(self) -> dict:
+        """The tracker's state an update changes (`_restore` puts it back)."""
+        return {
+            **{k: getattr(self, k) for k in self._STATE},
+            "clock": self.clock.last,
+            "steps": list(self.history._steps),
+        }
+
+    def _restore(self, snapshot: dict) -> None:
+        for k in self._STATE:
+            setattr(self, k, snapshot[k])
+        self.clock.last = snapshot["clock"]
+        self.history._steps.clear()
+        self.history._steps.extend(snapshot["steps"])
+
+    def _update(self, rgb, depth_m, haptics, t, hw, age, return_attention, t0) -> TrackResult:
+        """The update of a validated frame (`update`)."""
         self.clock.commit(t)
         self.image_hw = tuple(hw)
         window = self.history.push(haptics, age)
@@ -371,7 +429,7 @@ class Tracker:
             t_register = time.perf_counter() - t1 - t_score
         else:
             if self.hand_motion and tips is not None and self._tips is not None:
-                self.T = hand_motion(self._tips, tips) @ self.T
+                self.T = self._carried(hand_motion(self._tips, tips) @ self.T)
             step = refine_step(
                 self.model,
                 rgb,
@@ -405,7 +463,12 @@ class Tracker:
                 _, div_r, hand_r = self._assess(T_r[None], f_r[None])
                 # better: a higher score, or one the hand accepts where it contradicted the estimate
                 better = s_r > score or cal.contradicted(*hand)
-                if not cal.contradicted(*hand_r) and better and self._near_last_ok(T_r, t):
+                if (
+                    not cal.contradicted(*hand_r)
+                    and better
+                    and self._near_last_ok(T_r, t)
+                    and self._seen(f_r)
+                ):
                     self.T, score, note, hand, diverged = T_r, s_r, "recovered", hand_r, div_r
                     feats = f_r[None]
                     status = self._status(score, hand, diverged)
@@ -522,6 +585,21 @@ class Tracker:
 
         return score, float(self.calibration.diverged.p(feats, hand_features(*g))[0]), checks
 
+    def _carried(self, T: np.ndarray) -> np.ndarray:
+        """The estimate carried by the hand's motion, T, where it stays in the tracker's working range; else
+        the last estimate (a fingertip fit that fails cannot move the estimate out of view)."""
+        if np.all(np.isfinite(T)) and T[2, 3] >= MIN_TRACK_DEPTH_M:
+            return T
+        return self.T
+
+    def _seen(self, f: np.ndarray) -> bool:
+        """Whether a recovered pose with the crop features f has the visual support a recovery without the
+        hand needs (`RECOVERY_MIN_VIS`); always with a wrist camera's T_cam_palm (the recovery gate and the
+        hand check it instead)."""
+        if self.T_cam_palm is not None:
+            return True
+        return float(np.asarray(f).reshape(-1)[FEATURES.index("vis")]) >= RECOVERY_MIN_VIS
+
     def _near_last_ok(self, T: np.ndarray, t: float) -> bool:
         """Whether a recovered pose T is within the recovery gate of the last "ok" pose (always, without a
         wrist camera's T_cam_palm or an ok pose)."""
@@ -552,6 +630,11 @@ class Tracker:
         priors = self._priors(haptics, seeded)
         if not priors:
             note = "recovery failed: no prior (T_cam_palm or an ok pose)"
+            return self.T.copy(), 0.0, np.zeros(len(FEATURES)), note
+        # only priors in the working range (a last ok pose or the fingertips may lie nearer the camera)
+        priors = [p for p in priors if np.all(np.isfinite(p[0])) and p[0][2] >= MIN_TRACK_DEPTH_M]
+        if not priors:
+            note = f"recovery failed: no prior {MIN_TRACK_DEPTH_M * 100:g} cm or more in front of the camera"
             return self.T.copy(), 0.0, np.zeros(len(FEATURES)), note
         # the axis sign: the last ok pose's, else the grasp prior's (calibration.palm_axis), else none
         if seeded and self._last_ok is not None:
