@@ -31,6 +31,31 @@ def doc_commands():
 
 
 @pytest.fixture(scope="session")
+def write_format1():
+    """`write_format1(path, arrays, attrs)`: an episode file as kinefuse wrote them before file format 2 (no
+    checksums, the small arrays contiguous), to test that such files still load."""
+    import h5py
+    import numpy as np
+
+    from kinefuse import schema as S
+
+    def write(path, arrays, attrs) -> None:
+        with h5py.File(path, "w", track_order=True) as f:
+            for key, spec in S.ARRAY_SPECS.items():
+                a = np.ascontiguousarray(arrays[key], dtype=spec.dtype)
+                if spec.image:
+                    f.create_dataset(
+                        key, data=a, chunks=(1, *a.shape[1:]), compression="lzf", track_times=False
+                    )
+                else:
+                    f.create_dataset(key, data=a, track_times=False)
+            for name, value in attrs.items():
+                f.attrs[name] = value
+
+    return write
+
+
+@pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory):
     """A tiny simulated dataset (2 train, 1 val, 1 test episode; 8 frames, 96x72), made once per session."""
     from kinefuse.data.generate import generate

@@ -11,6 +11,7 @@ import h5py
 import pytest
 
 from kinefuse import schema as S
+from kinefuse.data import io
 from kinefuse.data.dataset import FrameDataset
 from kinefuse.data.io import episode_hand, episodes_hand
 from kinefuse.errors import InputError
@@ -33,6 +34,7 @@ def test_episode_hand_from_the_manifest_or_the_sim_config(tri_data, tmp_path):
     assert episode_hand(lone).name == "tri_hand"
     with h5py.File(lone, "r+") as f:
         f.attrs[S.ATTR_HAND_URDF_SHA256] = "0" * 64  # simulated with another URDF than the one named
+    io.reseal_attributes(lone)  # a deliberate edit: the file's own attribute checksum accepts it
     with pytest.raises(InputError) as exc:
         episode_hand(lone)
     msg = str(exc.value)

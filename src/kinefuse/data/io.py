@@ -7,11 +7,19 @@ Layout of an episode file (docs/dataset.md): every array of `kinefuse.schema.ARR
 at the root; image stacks are chunked one frame per chunk and compressed (LZF) so that one
 frame can be read without touching the others; the small per-frame arrays are stored contiguous.
 Attributes sit on the root group.
+
+Integrity (file format 2, `FILE_FORMAT`): every dataset carries an HDF5 Fletcher32 checksum, verified by HDF5
+on every read of a chunk (a frame of an image stack, a whole small array), and the root attribute
+`attrs_sha256` holds the sha256 of the other attributes (`attrs_digest`), verified on open: a file checks
+itself without a manifest. A file without the `file_format` attribute (format 1, written before) is read as
+before, unverified by itself; in a dataset folder the manifest's whole-file sha256 covers it
+(docs/dataset.md, "Data protection").
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 from collections.abc import Iterable
@@ -37,6 +45,27 @@ _COMPRESSION: dict[str, dict[str, Any]] = {
     S.DEPTH: {"compression": "lzf"},
 }
 
+# The episode file format (the file's integrity, not the schema of its arrays: `schema.SCHEMA_VERSION`):
+# 2 = a Fletcher32 checksum on every dataset and the attributes' sha256 (module docstring); 1 = none (no
+# `file_format` attribute).
+FILE_FORMAT = 2
+ATTR_FILE_FORMAT = "file_format"  # int, 2; absent in format 1
+ATTR_ATTRS_SHA256 = "attrs_sha256"  # str, 64 hex digits: `attrs_digest` of every other root attribute
+INTEGRITY_ATTRS = (ATTR_FILE_FORMAT, ATTR_ATTRS_SHA256)
+# HDF5 1.10's file format: checksummed object headers and chunk indices (a flipped bit in a chunk's index
+# entry in the older format reads that chunk as zeros, which no data checksum sees); readable by HDF5 >= 1.10
+LIBVER = ("v110", "v110")
+# what h5py raises on a damaged file besides OSError (a flipped bit in its metadata: "Unable to synchronously
+# check link existence", "incorrect metadata checksum", an address overflow...)
+_H5_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError, IndexError)
+
+
+def attrs_digest(attrs: dict) -> str:
+    """sha256 of root attributes (without `attrs_sha256`), over their plain values in sorted-key JSON."""
+    plain = {k: S.normalize_attr(k, v) for k, v in attrs.items() if k != ATTR_ATTRS_SHA256}
+    text = json.dumps(plain, sort_keys=True, ensure_ascii=False, default=lambda o: repr(o))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
 
 # ---- episodes ----------------------------------------------------------------------------------------------
 def write_episode(path: str | os.PathLike, arrays: dict[str, np.ndarray], attrs: dict) -> str:
@@ -54,20 +83,41 @@ def write_episode(path: str | os.PathLike, arrays: dict[str, np.ndarray], attrs:
     attrs = S.validate_episode(arrays, attrs, where=str(path))
     if not path.parent.is_dir():
         raise InputError(f"{path}: folder {path.parent} does not exist")
+    attrs = {k: v for k, v in attrs.items() if k not in INTEGRITY_ATTRS}  # this writer's own, below
     with atomic_output(path) as tmp:
-        with h5py.File(tmp, "w", track_order=True) as f:
+        with h5py.File(tmp, "w", track_order=True, libver=LIBVER) as f:
             for key, spec in S.ARRAY_SPECS.items():
                 a = np.ascontiguousarray(arrays[key], dtype=spec.dtype)
                 if spec.image:
-                    f.create_dataset(
-                        key, data=a, chunks=(1, *a.shape[1:]), track_times=False, **_COMPRESSION[key]
-                    )
-                else:
-                    f.create_dataset(key, data=a, track_times=False)
+                    chunks, filters = (1, *a.shape[1:]), _COMPRESSION[key]
+                else:  # one chunk: Fletcher32 needs a chunked dataset
+                    chunks, filters = tuple(max(n, 1) for n in a.shape), {}
+                f.create_dataset(key, data=a, chunks=chunks, fletcher32=True, track_times=False, **filters)
+            f.attrs[ATTR_FILE_FORMAT] = FILE_FORMAT
             for name, value in attrs.items():
                 f.attrs[name] = value
+            f.attrs[ATTR_ATTRS_SHA256] = attrs_digest(dict(f.attrs))  # of the values as stored
         digest = file_sha256(tmp)
     return digest
+
+
+def reseal_attributes(path: str | os.PathLike) -> None:
+    """After a deliberate edit of a format-2 episode file's attributes (with h5py), store the new attributes'
+    digest (`attrs_sha256`); HDF5 keeps the datasets' Fletcher32 checksums current on every write. A format-1
+    file is left as it is. Like `kinefuse data index` for a manifest: it accepts whatever the file now holds.
+
+    Raises:
+        InputError: the file is missing or not a readable HDF5 file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: episode file does not exist")
+    try:
+        with h5py.File(path, "r+") as f:
+            if ATTR_FILE_FORMAT in f.attrs:
+                f.attrs[ATTR_ATTRS_SHA256] = attrs_digest(dict(f.attrs))
+    except _H5_ERRORS as exc:
+        raise InputError(f"{path}: cannot reseal the episode file ({_one_line(exc)})") from None
 
 
 def _open_h5(path: Path) -> h5py.File:
@@ -75,13 +125,44 @@ def _open_h5(path: Path) -> h5py.File:
         raise InputError(f"{path}: episode file does not exist")
     try:
         return h5py.File(path, "r")
-    except OSError as exc:
-        raise InputError(f"{path}: not a readable HDF5 episode file ({exc})") from None
+    except _H5_ERRORS as exc:
+        raise InputError(f"{path}: not a readable HDF5 episode file ({_one_line(exc)})") from None
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:200] or type(exc).__name__
 
 
 def _check_layout(f: h5py.File, where: str) -> dict:
-    """Shallow check (metadata only, no data read): attributes, keys, dtypes and shapes. Returns the attrs."""
-    attrs = S.validate_attrs(dict(f.attrs), where)
+    """Shallow check (metadata only, no data read): attributes, keys, dtypes and shapes, and a format-2
+    file's integrity (the attributes' digest, a checksum on every dataset). Returns the attrs, without the
+    integrity attributes. A damaged file's metadata is an InputError naming it, whatever h5py raised."""
+    try:
+        return _layout(f, where)
+    except InputError:
+        raise
+    except _H5_ERRORS as exc:
+        raise InputError(f"{where}: corrupt episode file (HDF5 metadata: {_one_line(exc)})") from None
+
+
+def file_format(f: h5py.File) -> int:
+    """The episode file format of an open file: 2 (checksummed) or 1 (no `file_format` attribute)."""
+    return int(S.normalize_attr(ATTR_FILE_FORMAT, f.attrs.get(ATTR_FILE_FORMAT, 1)))
+
+
+def _layout(f: h5py.File, where: str) -> dict:
+    raw = dict(f.attrs)
+    integrity = {k: raw.pop(k) for k in INTEGRITY_ATTRS if k in raw}
+    if integrity:
+        fmt = S.normalize_attr(ATTR_FILE_FORMAT, integrity.get(ATTR_FILE_FORMAT))
+        if isinstance(fmt, int) and fmt > FILE_FORMAT:
+            raise InputError(f"{where}: file format {fmt}, this kinefuse reads formats 1-{FILE_FORMAT}")
+        want = S.normalize_attr(ATTR_ATTRS_SHA256, integrity.get(ATTR_ATTRS_SHA256))
+        if fmt != FILE_FORMAT or not isinstance(want, str):
+            raise InputError(f"{where}: damaged integrity attributes ({', '.join(sorted(integrity))})")
+        if attrs_digest({**raw, ATTR_FILE_FORMAT: fmt}) != want:
+            raise InputError(f"{where}: attributes differ from their checksum (modified or corrupt file)")
+    attrs = S.validate_attrs(raw, where)
     dims: dict[str, int] = {}
     for key, spec in S.ARRAY_SPECS.items():
         if key not in f:
@@ -94,6 +175,15 @@ def _check_layout(f: h5py.File, where: str) -> dict:
                 raise InputError(
                     f"{where}: array {key!r} has shape {ds.shape}, inconsistent with {spec.shape}"
                 )
+        if integrity:
+            if not ds.fletcher32 or ds.chunks is None:
+                raise InputError(
+                    f"{where}: array {key!r} has no checksum (file format {FILE_FORMAT} has one)"
+                )
+            # a chunk the index lost reads as zeros (the fill value), which no checksum can see
+            n = int(np.prod([-(-d // c) for d, c in zip(ds.shape, ds.chunks, strict=True)]))
+            if ds.id.get_num_chunks() != n:
+                raise InputError(f"{where}: array {key!r} has {ds.id.get_num_chunks()} of its {n} chunks")
     return attrs
 
 
@@ -107,12 +197,11 @@ def read_episode(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
     """
     path = Path(path)
     with _open_h5(path) as f:
-        _check_layout(f, str(path))
+        attrs = _check_layout(f, str(path))
         try:
-            arrays = {key: f[key][()] for key in S.ARRAY_SPECS}
-        except OSError as exc:
-            raise InputError(f"{path}: corrupt episode data ({exc})") from None
-        attrs = dict(f.attrs)
+            arrays = {key: f[key][()] for key in S.ARRAY_SPECS}  # a format-2 file: every checksum verified
+        except _H5_ERRORS as exc:
+            raise InputError(f"{path}: corrupt episode data ({_one_line(exc)})") from None
     attrs = S.validate_episode(arrays, attrs, where=str(path))
     return arrays, attrs
 
@@ -149,6 +238,7 @@ class EpisodeReader:
     Attributes:
         path: the file.
         attrs: normalised root attributes (schema.REQUIRED_ATTRS and any OPTIONAL_ATTRS present).
+        file_format: 2 (every read verified by its checksum, the attributes on open) or 1 (unverified).
         n_frames: T. height, width: H, W. n_joints: J.
     """
 
@@ -157,11 +247,12 @@ class EpisodeReader:
         self.file = _open_h5(self.path)
         try:
             self.attrs = _check_layout(self.file, str(self.path))
+            self.file_format = file_format(self.file)
+            self.n_frames, self.height, self.width = self.file[S.DEPTH].shape
+            self.n_joints = self.file[S.JOINT_POS].shape[1]
         except BaseException:
             self.file.close()
             raise
-        self.n_frames, self.height, self.width = self.file[S.DEPTH].shape
-        self.n_joints = self.file[S.JOINT_POS].shape[1]
         self._lowdim: dict[str, np.ndarray] | None = None
 
     def __enter__(self) -> EpisodeReader:
@@ -181,8 +272,8 @@ class EpisodeReader:
     def _read(self, key: str, index: Any) -> np.ndarray:
         try:
             return self.file[key][index]
-        except OSError as exc:
-            raise InputError(f"{self.path}: corrupt data in {key!r} ({exc})") from None
+        except _H5_ERRORS as exc:
+            raise InputError(f"{self.path}: corrupt data in {key!r} ({_one_line(exc)})") from None
 
     @property
     def K(self) -> np.ndarray:
