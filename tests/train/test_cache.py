@@ -2,7 +2,7 @@ import numpy as np
 import torch
 
 from kinefuse.data.dataset import FrameDataset
-from kinefuse.train.cache import CachedFrames, build_cache, cache_path
+from kinefuse.train.cache import CachedFrames, build_cache, cache_path, cache_problem
 
 
 def test_cache_matches_the_episode_files(tiny_data):
@@ -40,3 +40,42 @@ def test_crops_from_a_sub_image_equal_crops_from_the_full_image(tiny_data):
     sub = make_crops(rgb[v0:, u0:], depth[v0:, u0:], K, T, tool, 32, offset_uv=(u0, v0))
     for a, b in zip(full, sub, strict=True):
         assert torch.equal(a, b)
+
+
+def test_a_modified_cache_is_rebuilt_not_trained_on(tiny_data, tmp_path, capsys):
+    """Issue 37: NaN written into the decompressed frame cache, or a cache without checksums (an older
+    kinefuse's), is found on reuse by the sizes and sha256 in its index.json, discarded and rebuilt."""
+    import json
+    import shutil
+
+    ds = tmp_path / "ds"
+    shutil.copytree(tiny_data, ds, ignore=shutil.ignore_patterns(".cache"))
+    frames = FrameDataset(ds, split="train")
+    folder = build_cache(frames, ds, "train", progress=False)
+    assert cache_problem(folder) is None
+    good = np.load(folder / "depth.npy").copy()
+    depth = np.load(folder / "depth.npy", mmap_mode="r+")
+    depth[1, 10, 10] = np.nan
+    depth.flush()
+    del depth
+    assert "depth.npy differs from its sha256" in cache_problem(folder)
+    capsys.readouterr()
+    assert build_cache(frames, ds, "train", progress=False) == folder
+    err = capsys.readouterr().err.strip()
+    assert (
+        len(err.splitlines()) == 1
+        and f"frame cache {folder}: depth.npy differs" in err
+        and "rebuilding" in err
+    )
+    assert np.array_equal(np.load(folder / "depth.npy"), good) and cache_problem(folder) is None
+    cached = CachedFrames(folder)
+    assert np.all(np.isfinite(np.asarray(cached[1]["depth"], np.float32)))
+    index = json.loads((folder / "index.json").read_text())
+    del index["files"]  # a cache from before the checksums
+    (folder / "index.json").write_text(json.dumps(index))
+    assert "no checksums" in cache_problem(folder)
+    build_cache(frames, ds, "train", progress=False)
+    assert cache_problem(folder) is None
+    (folder / "mask.npy").unlink()
+    assert cache_problem(folder) == "mask.npy is missing"
+    assert not [p for p in folder.parent.iterdir() if p.name.startswith(".")]  # nothing half deleted left

@@ -6,11 +6,17 @@ caps a rendering worker at ~50 pairs/s. The cache holds the split's images uncom
 uint8) beside the small per-frame arrays, so a pair reads its frame in well under a millisecond from the page
 cache. It is built once per dataset and split (keyed by the manifest's hash) under `DATA/.cache/`, written to
 a temporary folder and renamed, and shared by every run on that data.
+
+Its `index.json` records the size and sha256 of each of its files; every reuse checks them first (about 1 s
+per GB), and a cache that differs (a file modified, truncated or missing, or a cache from before the
+checksums) is discarded and rebuilt from the episode files, which the manifest's checksums protect, with a
+one-line note on stderr: training never reads a cache other than the one it built.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import sys
@@ -20,10 +26,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinefuse.fileio import atomic_write_json
+from kinefuse.fileio import atomic_write_json, file_sha256
 
 CACHE_DIR = ".cache"
 SMALL = ("K", "T_cam_obj", "T_cam_palm", "haptics", "joint_pos")
+CACHE_FILES = ("rgb.npy", "depth.npy", "mask.npy", "small.npz")  # each stamped in index.json
 
 
 def cache_path(data: Path, split: str) -> Path:
@@ -41,7 +48,11 @@ def build_cache(frames, data: Path, split: str, hand=None, progress: bool = True
 
     final = cache_path(data, split)
     if (final / "index.json").is_file():
-        return final
+        why = cache_problem(final)
+        if why is None:
+            return final
+        print(f"kinefuse: frame cache {final}: {why}; rebuilding it", file=sys.stderr)
+        _discard(final)
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
     try:
@@ -62,7 +73,10 @@ def build_cache(frames, data: Path, split: str, hand=None, progress: bool = True
             small.update(frame_geometry(hand, small["joint_pos"], small["T_cam_palm"]))
         small["box"] = np.array([_box(mask[i]) for i in range(n)], np.float32)
         np.savez(tmp / "small.npz", **small)
-        atomic_write_json(tmp / "index.json", {"frames": n, "height": H, "width": W, "split": split})
+        del rgb, depth, mask  # close the memory maps before hashing what they wrote
+        files = {name: _stamp(tmp / name) for name in CACHE_FILES}
+        index = {"frames": n, "height": H, "width": W, "split": split, "files": files}
+        atomic_write_json(tmp / "index.json", index)
         try:
             os.rename(tmp, final)
         except OSError:  # another process finished first: keep theirs
@@ -71,6 +85,43 @@ def build_cache(frames, data: Path, split: str, hand=None, progress: bool = True
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return final
+
+
+def _stamp(path: Path) -> dict:
+    return {"bytes": path.stat().st_size, "sha256": file_sha256(path)}
+
+
+def cache_problem(folder: Path) -> str | None:
+    """Why a cache folder differs from what its index.json recorded when it was built; None when every file
+    has its recorded size and sha256."""
+    folder = Path(folder)
+    try:
+        files = json.loads((folder / "index.json").read_text(encoding="utf-8")).get("files")
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        return "unreadable index.json"
+    if not isinstance(files, dict):
+        return "no checksums in index.json (built by an older kinefuse)"
+    for name in CACHE_FILES:
+        p, want = folder / name, files.get(name)
+        if not isinstance(want, dict):
+            return f"no checksum of {name} in index.json"
+        if not p.is_file():
+            return f"{name} is missing"
+        if p.stat().st_size != want.get("bytes"):
+            return f"{name} is {p.stat().st_size} B, its index says {want.get('bytes')} B"
+        if file_sha256(p) != want.get("sha256"):
+            return f"{name} differs from its sha256 in index.json (modified or corrupt)"
+    return None
+
+
+def _discard(folder: Path) -> None:
+    """Remove a cache folder: renamed away first, so that no process finds it half deleted."""
+    gone = folder.with_name(f".{folder.name}.discarded-{os.getpid()}")
+    try:
+        os.rename(folder, gone)
+    except OSError:  # another process moved it already
+        return
+    shutil.rmtree(gone, ignore_errors=True)
 
 
 def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
