@@ -141,6 +141,8 @@ def run(args: argparse.Namespace) -> int:
     if args.mode != "sequential" and (args.init != "truth" or args.recovery or args.hand_motion):
         flag = "--recovery" if args.recovery else "--hand-motion" if args.hand_motion else "--init"
         raise InputError(f"{flag}: only with --mode sequential")
+    if args.mode != "sequential" and args.frames < 1:
+        raise InputError(f"--frames {args.frames}: expected an integer >= 1 (frames scored)")
     if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations {args.iterations}: expected an integer >= 1")
     if args.mode != "sequential" and args.runtime != "torch":

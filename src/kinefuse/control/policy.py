@@ -244,6 +244,8 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
     state_dir = out / "train_state"
     if (out / "policy.json").exists() and not resume:
         raise InputError(f"--out {out}: a policy is already there (use --resume to continue it)")
+    if resume and not ((out / "policy.json").exists() or (state_dir / "state.json").is_file()):
+        raise InputError(f"--resume: --out {out} holds no policy run to resume; start it without --resume")
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)

@@ -595,6 +595,11 @@ def generate(
     mine = [t for j, t in enumerate(plan) if j % n == k]
     if not mine:
         raise InputError(f"--shard {k}/{n}: no episodes for this shard ({len(plan)} in all)")
+    if resume and not Path(cfg.out).is_dir():
+        raise InputError(
+            f"--resume: --out {cfg.out} does not exist, so there is nothing to resume; start it without "
+            "--resume"
+        )
     out = _prepare_out(cfg)
     args = cfg.generate_args()
     hand = hand_record_of(cfg)

@@ -98,6 +98,15 @@ DEFAULT_TOPICS = TopicMap()
 _STR_OR_NONE = ("contact", "ground_truth", "initial_pose", "tf_static", "camera_frame", "palm_frame")
 
 
+def _parse_problem(exc: Exception) -> str:
+    """A parser's error in one line: a YAML error's problem and where it is ("line 2, column 3: expected
+    <block end>, but found ..."), else the message with its line breaks folded."""
+    problem, mark = getattr(exc, "problem", None), getattr(exc, "problem_mark", None)
+    if problem and mark is not None:
+        return f"line {mark.line + 1}, column {mark.column + 1}: {' '.join(str(problem).split())}"
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def load_topic_map(path: str | os.PathLike | None) -> TopicMap:
     """The topic map of a YAML or JSON file (keys of `TopicMap`; any key left out keeps its default).
 
@@ -120,7 +129,7 @@ def load_topic_map(path: str | os.PathLike | None) -> TopicMap:
             data = YAML(typ="safe", pure=True).load(text)
     except Exception as exc:  # noqa: BLE001 - any parse failure is the user's file
         raise InputError(
-            f"{where}: not valid {'JSON' if path.suffix == '.json' else 'YAML'} ({exc})"
+            f"{where}: not valid {'JSON' if path.suffix == '.json' else 'YAML'} ({_parse_problem(exc)})"
         ) from None
     if data is None:
         data = {}
@@ -656,7 +665,10 @@ def write_recording(
     P = np.concatenate([K, np.zeros((3, 1))], axis=1)
     stamps = EXPORT_START_NS + np.round(np.asarray(arrays[S.TIMESTAMPS], np.float64) * NS).astype(np.int64)
     tmpdir = temp_path_for(out.with_suffix(""))  # a folder beside out; rosbags writes the bag in it
-    tmpdir.mkdir()
+    try:
+        tmpdir.mkdir()
+    except OSError as exc:  # a read-only folder: name what the user gave, not the temporary
+        raise InputError(f"--out {out}: folder {out.parent} is not writable ({exc.strerror})") from None
     tmp = tmpdir / out.stem  # the bag folder, holding metadata.yaml and STEM.mcap
     try:
         with Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP) as w:

@@ -102,6 +102,12 @@ def _step_fn(model, tool, zero_modalities=(), bf16: bool = False):
 def _perframe_hypotheses(frames, n_frames: int):
     """(frame dict, T_gt, T_hyp) for up to n_frames evenly spaced frames; frame i's hypothesis is drawn from a
     generator seeded by (EVAL_SEED, i), so every model and ratio gets the same one."""
+    from kinefuse.errors import InputError
+
+    if isinstance(n_frames, bool) or not isinstance(n_frames, int | np.integer) or n_frames < 1:
+        raise InputError(f"n_frames: expected an integer >= 1, got {n_frames!r}")
+    if len(frames) == 0:
+        raise InputError("frames: the split holds no frames")
     idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
     for i in idx:
         fr = {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in frames[int(i)].items()}

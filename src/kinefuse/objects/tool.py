@@ -219,9 +219,18 @@ class Tool:
         if int(n_slabs) < 1:
             raise InputError(f"n_slabs: must be >= 1, got {n_slabs}")
         try:
+            # unprocessed first: processing drops the faces of a NaN or inf vertex without a word, leaving
+            # a different mesh (or a wrong size)
+            raw = trimesh.load(path, force="mesh", process=False)
             mesh = trimesh.load(path, force="mesh")
         except Exception as exc:  # trimesh raises many types for unreadable files
             raise InputError(f"mesh path {str(path)!r}: cannot be read as a mesh ({exc})") from None
+        bad = getattr(raw, "vertices", np.zeros((0, 3)))
+        bad = np.nonzero(~np.all(np.isfinite(np.asarray(bad, np.float64)), axis=1))[0]
+        if bad.size:
+            raise InputError(
+                f"mesh path {str(path)!r}: vertex {int(bad[0]) + 1} (of {len(raw.vertices)}) is NaN or inf"
+            )
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0 or len(mesh.vertices) < 4:
             raise InputError(f"mesh path {str(path)!r}: contains no triangles")
         if not np.all(np.isfinite(mesh.vertices)):

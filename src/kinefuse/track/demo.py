@@ -257,6 +257,14 @@ def _mean_or_none(a: np.ndarray) -> float | None:
     return float(a.mean()) if np.all(np.isfinite(a)) else None
 
 
+def check_jump_mm(jump_mm) -> None:
+    """`--jump-mm`: None (the default, FAILURE_JUMP_MM) or a finite number of millimetres > 0."""
+    from kinefuse.errors import InputError
+
+    if jump_mm is not None and not (np.isfinite(jump_mm) and jump_mm > 0):
+        raise InputError(f"--jump-mm {jump_mm}: must be a finite number of millimetres > 0")
+
+
 def run_track(
     episode: str | Path,
     checkpoint: str,
@@ -284,6 +292,7 @@ def run_track(
     from kinefuse.track.apriltag import load_plate
     from kinefuse.track.source import RecordingSource, frames_of_source, open_source
 
+    check_jump_mm(jump_mm)
     plate = None if tag is None else load_plate(tag)
     name = Path(str(checkpoint)).name
     from kinefuse.data import ros

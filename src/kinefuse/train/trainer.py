@@ -319,6 +319,11 @@ def train(
     rank, local_rank, world, device, bf16 = _runtime(cfg)
     stage = cfg.resolved_stage
     run_dir = Path(cfg.out)
+    if resume and not any((run_dir / f).exists() for f in (mck.CONFIG_FILE, ck.POINTER_FILE, ck.STATE_FILE)):
+        raise InputError(
+            f"--resume: --out {run_dir} holds no run to resume (no {mck.CONFIG_FILE} or checkpoint); "
+            "start it without --resume"
+        )
     state = ck.load_train_state(run_dir) if resume else None
     if not resume and (run_dir / ck.POINTER_FILE).exists():
         raise InputError(f"--out {run_dir}: already holds a run; use --resume or another folder")
