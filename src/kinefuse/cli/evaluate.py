@@ -58,7 +58,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--occlusion", default="0,0.1,0.3,0.5,0.7,0.9", help="synthetic occlusion ratios")
     p.add_argument("--split", default="test", choices=("train", "val", "test"), help="default: test")
-    p.add_argument("--frames", type=int, default=200, help="per-frame mode: frames scored (default 200)")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=200,
+        help="per-frame and components modes: frames scored, >= 1 (default 200)",
+    )
     p.add_argument(
         "--zero-haptics", default="", help="modalities zeroed at inference: proprio, ft, contact, all"
     )

@@ -21,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--jump-mm",
         type=float,
         default=None,
-        help="a frame-to-frame position jump above this counts as a tracking failure (default 10 mm)",
+        help="a frame-to-frame position jump above this (mm, > 0) counts as a tracking failure (default 10)",
     )
     p.add_argument("--tag", help="AprilTag plate (JSON, docs/ros.md): report errors against the tag's pose")
     p.add_argument(
