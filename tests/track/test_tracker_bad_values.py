@@ -171,6 +171,10 @@ def test_haptic_ranges_are_the_hands_limits_with_a_margin():
     ],
 )
 def test_principal_point_off_the_centre_is_refused(tiny_run, episode, K, hw, match):
+    if K[0, 2] == 0:  # zero: refused when the tracker is built, whatever the image size
+        with pytest.raises(TrackerInputError, match=r"K: principal point \(cx, cy\) = \(0, 0\) is zero"):
+            Tracker.from_run(tiny_run, K=K)
+        return
     frames, _ = episode
     with pytest.raises(TrackerInputError, match=f"K: principal point .* {match}"):
         Tracker.from_run(tiny_run, K=K, image_hw=hw)
@@ -225,19 +229,35 @@ def painted(tmp_path_factory):
     return painted
 
 
-def test_a_tool_painted_out_of_the_image_is_not_recovered_onto_a_look_alike(painted):
-    """Without T_cam_palm (no hand, no recovery gate), a recovery needs the tool in view (the `vis` feature
-    >= RECOVERY_MIN_VIS): on frames without the tool no update is "recovered", and none is "ok" farther than
-    the lost tolerance (2 cm) from the truth."""
-    assert RECOVERY_MIN_VIS > 0
+def test_a_tool_painted_out_of_the_image_is_not_recovered_as_ok(painted):
+    """Without T_cam_palm (no hand, no recovery gate), a recovery seen on less than RECOVERY_MIN_VIS of its
+    silhouette stays "unconfirmed", at most "uncertain", until an update sees the tool: on frames without the
+    tool no recovered track is "ok", and no update is "ok" farther than the lost tolerance (2 cm) off."""
     fr0 = painted[0][2]
     trk = Tracker.from_run("kinefuse-cpu", K=fr0["K"])
     trk.reset(fr0["T_cam_obj"])
+    recovered = False
     for i, (rgb, depth, fr) in enumerate(painted):
         out = trk.update(rgb, depth, _record(fr), i / 30)
         err_cm = np.linalg.norm(out.T_cam_obj[:3, 3] - fr["T_cam_obj"][:3, 3]) * 100
-        if i >= 2:
-            assert "recovered" not in out.note, (i, out.note, out.score, err_cm)
-            assert out.status != "ok" or err_cm <= 2.0, (i, out.score, err_cm)
-        else:
+        recovered = recovered or "recovered" in out.note
+        if i < 2:
             assert out.status == "ok"
+        else:
+            assert out.status != "ok" or (not recovered and err_cm <= 2.0), (i, out.note, out.score, err_cm)
+    assert recovered  # the case: recoveries onto the empty image happen, and are not reported "ok"
+
+
+def test_an_unconfirmed_recovery_is_confirmed_once_the_tool_is_seen(painted):
+    """The same track with the tool back in view from frame 9: its updates see the tool (vis >= 0.25) and
+    report "ok" again."""
+    fr0 = painted[0][2]
+    trk = Tracker.from_run("kinefuse-cpu", K=fr0["K"])
+    trk.reset(fr0["T_cam_obj"])
+    statuses = []
+    for i, (rgb, depth, fr) in enumerate(painted):
+        if i >= 9:
+            rgb, depth = fr["rgb"], fr["depth"]
+        statuses.append(trk.update(rgb, depth, _record(fr), i / 30).status)
+    assert "ok" in statuses[10:] and not trk._unconfirmed
+    assert RECOVERY_MIN_VIS == 0.25

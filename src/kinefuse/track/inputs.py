@@ -218,7 +218,8 @@ def check_range(name: str, T: np.ndarray) -> None:
 
 def check_K(K: np.ndarray, hw: tuple[int, int] | None = None) -> np.ndarray:
     """A 3x3 pinhole intrinsic matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with positive focal lengths and a
-    non-negative principal point; with `hw`, the principal point must also lie inside the H x W image."""
+    positive principal point; with `hw`, the principal point must also lie in the middle half of the H x W
+    image (`check_principal_point`)."""
     a = _float_array("K", K, "3x3 intrinsics")
     if a.shape != (3, 3):
         raise TrackerInputError(f"K: expected 3x3 intrinsics, got shape {a.shape}")
@@ -227,10 +228,10 @@ def check_K(K: np.ndarray, hw: tuple[int, int] | None = None) -> np.ndarray:
         raise TrackerInputError(
             "K: expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with positive fx, fy and last row 0 0 1"
         )
-    if a[0, 2] < 0 or a[1, 2] < 0:
+    if a[0, 2] <= 0 or a[1, 2] <= 0:
         raise TrackerInputError(
-            f"K: principal point (cx, cy) = ({a[0, 2]:g}, {a[1, 2]:g}) is negative; it is in pixels from the "
-            "image's top-left corner"
+            f"K: principal point (cx, cy) = ({a[0, 2]:g}, {a[1, 2]:g}) is zero or negative; it is in pixels "
+            "from the image's top-left corner, near the centre (W/2, H/2)"
         )
     if hw is not None:
         check_principal_point(a, hw)

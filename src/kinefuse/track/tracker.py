@@ -67,10 +67,11 @@ RECOVERY_EVERY = 5
 # a registration's many hypotheses, is fooled by poses that cover the visible part of an occluded tool.
 RECOVERY_GATE_CM = LOST_POS_CM  # (cm)
 RECOVERY_GATE_CM_S = 7.0  # (cm/s) the fastest in-hand tool motion in the validation episodes: 6.6 cm/s
-# Without a wrist camera's T_cam_palm (no recovery gate, no hand to check against), a recovered pose needs
-# this much visual support: the refiner sees at least this share of its silhouette (the `vis` feature). A
-# registration onto a frame where the tool is not visible otherwise finds a look-alike (a finger, an edge)
-# that the score, fitted on tools in view, rates highly.
+# Without a wrist camera's T_cam_palm (no recovery gate, no hand to check against), a recovered pose seen on
+# less than this share of its silhouette (the `vis` feature) is "unconfirmed": at most "uncertain" until an
+# update sees this much of the tool. A registration onto a frame where the tool is not visible finds
+# look-alikes (a finger, an edge) that the score, fitted on tools in view, rates ~0.9; the crops cannot tell
+# them from a heavily occluded tool (vis 0.03-0.15 for both), which such recoveries do find.
 RECOVERY_MIN_VIS = 0.25
 BF16_MIN_DIM = (
     256  # bf16 autocast pays off on CPU from this token width on (bench track: paper 2.2x, cpu none)
@@ -228,6 +229,7 @@ class Tracker:
         self._last_ok: np.ndarray | None = None
         self._last_ok_t: float | None = None
         self._lost_since_try = 0
+        self._unconfirmed = False  # a recovery without the hand that has not yet seen the tool (`_seen`)
         self._features = None  # the crop features of the last update's pose (1,F), None: none
         self._frame = None  # this update's HandFrame (None: the hand is not known)
         self._surface = None  # KD-tree of the tool's model points, built at the first contact check
@@ -315,6 +317,7 @@ class Tracker:
         self._last_ok = None if self.T is None else self.T.copy()
         self._last_ok_t = None  # None: the reset pose, as of the next update
         self._lost_since_try = 0
+        self._unconfirmed = False
         self._tips = None
         self.history.reset()
         self.clock.reset()
@@ -392,7 +395,7 @@ class Tracker:
             )
 
     _STATE = ("T", "image_hw", "_register_next", "_last_ok", "_last_ok_t", "_lost_since_try", "_tips")
-    _STATE += ("_features", "_frame", "_last_haptic_t")
+    _STATE += ("_features", "_frame", "_last_haptic_t", "_unconfirmed")
 
     def _snapshot(self) -> dict:
         """The tracker's state an update changes (`_restore` puts it back)."""
@@ -463,15 +466,11 @@ class Tracker:
                 _, div_r, hand_r = self._assess(T_r[None], f_r[None])
                 # better: a higher score, or one the hand accepts where it contradicted the estimate
                 better = s_r > score or cal.contradicted(*hand)
-                if (
-                    not cal.contradicted(*hand_r)
-                    and better
-                    and self._near_last_ok(T_r, t)
-                    and self._seen(f_r)
-                ):
+                if not cal.contradicted(*hand_r) and better and self._near_last_ok(T_r, t):
                     self.T, score, note, hand, diverged = T_r, s_r, "recovered", hand_r, div_r
                     feats = f_r[None]
                     status = self._status(score, hand, diverged)
+                    self._unconfirmed = not self._seen(f_r)
                 else:
                     note = (note + "; " if note else "") + "recovery failed"
             self._lost_since_try = self._lost_since_try + 1 if self._suspect(score, hand, diverged) else 0
@@ -479,6 +478,11 @@ class Tracker:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok, self._last_ok_t = self.T.copy(), t
+        if self._unconfirmed and feats is not None and self._seen(feats):
+            self._unconfirmed = False  # the recovered track now sees the tool
+        if self._unconfirmed and status == "ok":  # reported only: the track goes on as scored
+            status = "uncertain"
+            note = (note + "; " if note else "") + "recovered on little of the tool: unconfirmed"
         self._tips = tips
         self._features = feats  # of the reported pose (None: a diverged refinement): calibrate's samples
         hand_cm, contact_cm, flip_deg = hand
@@ -593,8 +597,8 @@ class Tracker:
         return self.T
 
     def _seen(self, f: np.ndarray) -> bool:
-        """Whether a recovered pose with the crop features f has the visual support a recovery without the
-        hand needs (`RECOVERY_MIN_VIS`); always with a wrist camera's T_cam_palm (the recovery gate and the
+        """Whether a pose with the crop features f has the visual support that confirms a recovery without
+        the hand (`RECOVERY_MIN_VIS`); always with a wrist camera's T_cam_palm (the recovery gate and the
         hand check it instead)."""
         if self.T_cam_palm is not None:
             return True
