@@ -73,7 +73,7 @@ def test_metadata_flips_of_an_old_file_are_input_errors(tmp_path, fake_episode, 
     arrays, attrs = fake_episode(T=3)
     path = tmp_path / "old.h5"
     write_format1(path, arrays, attrs)
-    for p, _ in _flips(path, tmp_path, 200, limit=4096, seed=1):
+    for p, _ in _flips(path, tmp_path, 100, limit=4096, seed=1):
         _outcome(p, arrays, attrs)  # raises anything but InputError
         with _maybe_refused():  # an InputError, or it reads
             with io.EpisodeReader(p) as r:

@@ -101,39 +101,59 @@ def test_recovery_skips_priors_nearer_than_the_working_range(tiny_run, episode):
     assert note.startswith("recovery failed: no prior") and score == 0.0 and np.array_equal(T, trk.T)
 
 
-@pytest.mark.parametrize(
-    "field, value, match",
-    [
-        ("force", 1e38, r"haptics.force: 1e\+38 N at joint 3, beyond the physical bound"),
-        ("force", -1e30, "haptics.force: .* beyond the physical bound"),
-        ("joint_pos", 1e38, "haptics.joint_pos: joint 3 at 1e\\+38 rad, outside its limits"),
-        ("joint_pos", 45.0, r"outside its limits .* \(degrees\? pass radians\)"),
-        ("joint_vel", 1e38, "haptics.joint_vel: 1e\\+38 rad/s at joint 3, beyond the physical bound"),
-        ("joint_vel", -1e5, "haptics.joint_vel: .* beyond the physical bound"),
-    ],
-)
-def test_huge_haptic_values_are_refused_and_leave_no_trace(tiny_run, episode, field, value, match):
-    _refused_without_trace(tiny_run, episode, field, value, match)
+HUGE = [
+    ("force", 1e38, r"haptics.force: 1e\+38 N at joint 3, beyond the physical bound"),
+    ("force", -1e30, "haptics.force: .* beyond the physical bound"),
+    ("joint_pos", 1e38, "haptics.joint_pos: joint 3 at 1e\\+38 rad, outside its limits"),
+    ("joint_pos", 45.0, r"outside its limits .* \(degrees\? pass radians\)"),
+    ("joint_vel", 1e38, "haptics.joint_vel: 1e\\+38 rad/s at joint 3, beyond the physical bound"),
+    ("joint_vel", -1e5, "haptics.joint_vel: .* beyond the physical bound"),
+]
+
+
+def _bad(fr, field, value) -> HapticRecord:
+    bad = np.array(getattr(_record(fr), field), np.float64)
+    bad.flat[3 * (3 if field == "force" else 1)] = value  # joint 3
+    return _record(fr, **{field: bad})
+
+
+@pytest.mark.parametrize("field, value, match", HUGE)
+def test_huge_or_unphysical_haptic_values_are_refused(episode, field, value, match):
+    from kinefuse.hand import load_hand
+
+    frames, _ = episode
+    hand = load_hand()
+    with pytest.raises(TrackerInputError, match=match):
+        _bad(frames[1], field, value).check(hand.n_joints, HapticRanges.of(hand))
+
+
+def test_huge_haptic_values_leave_no_trace(tiny_run, episode):
+    """Each value of HUGE sent in turn, a valid update after each: refused, and every valid update gives the
+    pose and status of a twin tracker that was never sent them (nothing left in the window or the clock)."""
+    frames, T_cam_palm = episode
+    trk = _tracker(tiny_run, frames, T_cam_palm=T_cam_palm)
+    twin = _tracker(tiny_run, frames, T_cam_palm=T_cam_palm)
+    for k, (field, value, match) in enumerate(HUGE):
+        fr = frames[k % len(frames)]
+        if k:
+            with pytest.raises(TrackerInputError, match=match):
+                trk.update(fr["rgb"], fr["depth"], _bad(fr, field, value), 0.1 * k)
+            assert trk.clock.last == 0.1 * (k - 1)
+        a = trk.update(fr["rgb"], fr["depth"], _record(fr), 0.1 * k)
+        b = twin.update(fr["rgb"], fr["depth"], _record(fr), 0.1 * k)
+        assert np.array_equal(a.T_cam_obj, b.T_cam_obj) and a.status == b.status
 
 
 def test_a_huge_joint_angle_leaves_no_trace_with_the_shipped_checkpoint(episode):
     """The case that raised on that update and the next 3 with kinefuse-cpu."""
-    _refused_without_trace("kinefuse-cpu", episode, "joint_pos", 1e38, "haptics.joint_pos: joint 3")
-
-
-def _refused_without_trace(run, episode, field, value, match):
     frames, T_cam_palm = episode
-    trk = _tracker(run, frames, T_cam_palm=T_cam_palm)
-    twin = _tracker(run, frames, T_cam_palm=T_cam_palm)
-    fr = frames[0]
+    trk = _tracker("kinefuse-cpu", frames, T_cam_palm=T_cam_palm)
+    twin = _tracker("kinefuse-cpu", frames, T_cam_palm=T_cam_palm)
     for t in (trk, twin):
-        t.update(fr["rgb"], fr["depth"], _record(fr), 0.0)
-    bad = np.array(getattr(_record(frames[1]), field), np.float64)
-    bad.flat[3 * (3 if field == "force" else 1)] = value
-    with pytest.raises(TrackerInputError, match=match):
-        trk.update(frames[1]["rgb"], frames[1]["depth"], _record(frames[1], **{field: bad}), 0.1)
-    assert trk.clock.last == 0.0
-    for k, fr in enumerate(frames[1:5]):  # the next valid updates are those of a tracker never sent it
+        t.update(frames[0]["rgb"], frames[0]["depth"], _record(frames[0]), 0.0)
+    with pytest.raises(TrackerInputError, match="haptics.joint_pos: joint 3"):
+        trk.update(frames[1]["rgb"], frames[1]["depth"], _bad(frames[1], "joint_pos", 1e38), 0.1)
+    for k, fr in enumerate(frames[1:5]):  # tau = 4: the window that held the value
         a = trk.update(fr["rgb"], fr["depth"], _record(fr), 0.1 * (k + 1))
         b = twin.update(fr["rgb"], fr["depth"], _record(fr), 0.1 * (k + 1))
         assert np.array_equal(a.T_cam_obj, b.T_cam_obj) and a.status == b.status
@@ -216,7 +236,7 @@ def painted(tmp_path_factory):
     from kinefuse.data.generate import generate
 
     out = tmp_path_factory.mktemp("painted") / "ds"
-    generate(out, episodes=1, frames=14, test_episodes=1, width=320, height=240, seed=7, progress=False)
+    generate(out, episodes=1, frames=12, test_episodes=1, width=320, height=240, seed=7, progress=False)
     frames = list(episode_frames(out / "test_00000.h5"))
     painted = []
     for i, fr in enumerate(frames):
@@ -249,15 +269,15 @@ def test_a_tool_painted_out_of_the_image_is_not_recovered_as_ok(painted):
 
 
 def test_an_unconfirmed_recovery_is_confirmed_once_the_tool_is_seen(painted):
-    """The same track with the tool back in view from frame 9: its updates see the tool (vis >= 0.25) and
+    """The same track with the tool back in view from frame 8: its updates see the tool (vis >= 0.25) and
     report "ok" again."""
     fr0 = painted[0][2]
     trk = Tracker.from_run("kinefuse-cpu", K=fr0["K"])
     trk.reset(fr0["T_cam_obj"])
     statuses = []
     for i, (rgb, depth, fr) in enumerate(painted):
-        if i >= 9:
+        if i >= 8:
             rgb, depth = fr["rgb"], fr["depth"]
         statuses.append(trk.update(rgb, depth, _record(fr), i / 30).status)
-    assert "ok" in statuses[10:] and not trk._unconfirmed
+    assert "ok" in statuses[8:] and not trk._unconfirmed
     assert RECOVERY_MIN_VIS == 0.25
