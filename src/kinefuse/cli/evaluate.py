@@ -58,7 +58,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--occlusion", default="0,0.1,0.3,0.5,0.7,0.9", help="synthetic occlusion ratios")
     p.add_argument("--split", default="test", choices=("train", "val", "test"), help="default: test")
-    p.add_argument("--frames", type=int, default=200, help="per-frame mode: frames scored (default 200)")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=200,
+        help="per-frame and components modes: frames scored, >= 1 (default 200)",
+    )
     p.add_argument(
         "--zero-haptics", default="", help="modalities zeroed at inference: proprio, ft, contact, all"
     )
@@ -141,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
     if args.mode != "sequential" and (args.init != "truth" or args.recovery or args.hand_motion):
         flag = "--recovery" if args.recovery else "--hand-motion" if args.hand_motion else "--init"
         raise InputError(f"{flag}: only with --mode sequential")
+    if args.mode != "sequential" and args.frames < 1:
+        raise InputError(f"--frames {args.frames}: expected an integer >= 1 (frames scored)")
     if args.iterations is not None and args.iterations < 1:
         raise InputError(f"--iterations {args.iterations}: expected an integer >= 1")
     if args.mode != "sequential" and args.runtime != "torch":
