@@ -14,9 +14,8 @@ import torch
 from torch import nn
 
 from kinefuse.errors import InputError
-from kinefuse.haptic_layout import BINARY_CHANNELS, MODALITIES
+from kinefuse.haptic_layout import BINARY_CHANNELS, MODALITIES, N_TOUCH
 from kinefuse.haptic_layout import CHANNELS as HAPTIC_CHANNELS
-from kinefuse.haptic_layout import N_TOUCH
 
 __all__ = ["MODALITIES", "BINARY_CHANNELS", "HapticNormalizer", "mask_haptics", "modality_channels"]
 
