@@ -72,6 +72,10 @@ class _Acc:
         self.tips_hist = np.zeros(3, dtype=np.int64)  # frames with 0, 1, >= 2 fingertips in contact
         self.motions: dict[str, int] = {}
         self.gravcomp: list[float] = []
+        self.wrench: list[float] = []  # the motion's own bound of the external force on the tool, N
+        self.handover_guide: dict[str, float] = {}
+        self.tool_tips_hist = np.zeros(3, dtype=np.int64)  # motion-recorded fingertips on the tool itself
+        self.tool_tips_episodes = 0
 
     def add(self, attrs: dict, low: dict[str, np.ndarray]) -> None:
         T = low[S.JOINT_POS].shape[0]
@@ -98,11 +102,24 @@ class _Acc:
             self.finger_frames[name] = self.finger_frames.get(name, 0) + T
         self.tips_hist += np.bincount(np.minimum(n_tips, 2), minlength=3)
         sim = _sim_attrs(attrs)
-        motion = str(sim.get("motion", {}).get("name", "unknown"))
+        mo = sim.get("motion", {})
+        mo = mo if isinstance(mo, dict) else {}
+        motion = str(mo.get("name", "unknown"))
         self.motions[motion] = self.motions.get(motion, 0) + 1
-        gc = sim.get("randomisation", {}).get("tool_gravcomp")
+        # a motion that sets the tool's gravity compensation itself (held: 0 from frame 0) records it
+        gc = mo.get("tool_gravcomp", sim.get("randomisation", {}).get("tool_gravcomp"))
         if gc is not None:
             self.gravcomp.append(float(gc))
+        if mo.get("external_wrench_N") is not None:
+            self.wrench.append(float(mo["external_wrench_N"]))
+        for k in ("handover_s", "handover_guide_force_max_N", "handover_guide_torque_max_Nm"):
+            if mo.get(k) is not None:
+                self.handover_guide[k] = max(self.handover_guide.get(k, 0.0), float(mo[k]))
+        tips = mo.get("tool_fingertips")
+        if isinstance(tips, list):
+            n = np.asarray(tips, dtype=np.int64)
+            self.tool_tips_hist += np.bincount(np.minimum(n, 2), minlength=3)
+            self.tool_tips_episodes += 1
         ft = low[S.FT_AVAILABLE].astype(bool)
         f = low[S.FORCE][ft]  # (n, 3) readings of joints with F/T
         if f.size:
@@ -148,14 +165,27 @@ class _Acc:
 
     def _support(self) -> dict:
         """What holds the tool besides the fingers: the motion sources, the share of the tool's weight the
-        simulator carries (body gravity compensation) and the bound of the guide's wrench on the tool."""
+        simulator carries over the recorded frames (body gravity compensation; a motion's own figure,
+        sim_attrs["motion"]["tool_gravcomp"], where it records one, else the scene's randomised one), the
+        bound of the guide's wrench on the tool (guided), and what motions that record them report: the
+        external force on the tool after frame 0, their hand-over guide (before frame 0, not recorded) and the
+        share of frames with 0, 1, 2+ fingertips on the tool itself (not on another fingertip)."""
         from kinefuse.sim.motions import GUIDE_FORCE_MAX_N, GUIDE_TORQUE_MAX_NM
 
+        h = self.tool_tips_hist
         return {
             "motions": dict(sorted(self.motions.items())),
             "weight_compensated": _summary(self.gravcomp),
             "guide_force_max_N": GUIDE_FORCE_MAX_N if "guided" in self.motions else None,
             "guide_torque_max_Nm": GUIDE_TORQUE_MAX_NM if "guided" in self.motions else None,
+            "motion_external_force_max_N": max(self.wrench) if self.wrench else None,
+            "motion_handover": dict(sorted(self.handover_guide.items())) or None,
+            "tool_fingertips_share": (
+                dict(zip(("0", "1", "2+"), (h / max(int(h.sum()), 1)).tolist(), strict=True))
+                if self.tool_tips_episodes
+                else None
+            ),
+            "tool_fingertips_episodes": self.tool_tips_episodes,
         }
 
 
@@ -184,8 +214,11 @@ def dataset_stats(root: str | os.PathLike, verify: bool = True) -> dict:
         F/T joints and frames), force_axis_range_N (per-axis min and max), dropped_episodes, dropped_share,
         fingertips_in_contact_share ({"0", "1", "2+"}: share of frames with that many fingers' contact
         sensors on), tool_support (motions: episodes per motion source; weight_compensated: {mean, min, max}
-        share of the tool's weight the simulator carries; guide_force_max_N / guide_torque_max_Nm: the
-        bound of the guide's wrench on the tool when a motion uses it, else None), max_penetration_mm.
+        share of the tool's weight the simulator carries, the motion's own figure where it records one;
+        guide_force_max_N / guide_torque_max_Nm: the bound of the guide's wrench on the tool when "guided" is
+        used, else None; motion_external_force_max_N, motion_handover, tool_fingertips_share ({"0", "1",
+        "2+"} of fingertips on the tool itself) and tool_fingertips_episodes: what motions such as "held"
+        record in sim_attrs["motion"], else None / 0), max_penetration_mm.
 
     Raises:
         InputError: naming the file when the manifest or an episode is missing or invalid.
@@ -242,7 +275,22 @@ def format_stats(stats: dict) -> str:
                 f"; guide wrench on the tool up to {sup['guide_force_max_N']:g} N, "
                 f"{sup['guide_torque_max_Nm']:g} N m"
             )
+        if sup["motion_external_force_max_N"] is not None:
+            held += f"; external force on the tool after frame 0: {sup['motion_external_force_max_N']:g} N"
+        ho = sup["motion_handover"]
+        if ho:
+            held += (
+                f"; hand-over guide before frame 0 (not recorded): {ho.get('handover_s', 0.0):g} s, "
+                f"<= {ho.get('handover_guide_force_max_N', 0.0):g} N, "
+                f"{ho.get('handover_guide_torque_max_Nm', 0.0):g} N m"
+            )
         lines.append("  " + held)
+        tt = sup["tool_fingertips_share"]
+        if tt is not None:
+            lines.append(
+                f"  fingertips on the tool itself ({sup['tool_fingertips_episodes']} episodes record it): "
+                f"none {tt['0']:.1%}, one {tt['1']:.1%}, two or more {tt['2+']:.1%} of their frames"
+            )
         lines.append(
             f"  dropped episodes: {s['dropped_episodes']} ({s['dropped_share']:.0%}); "
             f"max penetration {s['max_penetration_mm']:.2f} mm"

@@ -129,7 +129,8 @@ def simulate_episode(
             rad; joint_vel (T,J) float64 rad/s; contact (T,J) uint8; force (T,J,3) float64 N (child-link
             frame, noisy); ft_available (T,J) uint8; timestamps (T,) float64 s; penetration_m (T,) float32
             (deepest hand-tool penetration since the previous frame, m); K (3,3) float64; T_cam_palm (4,4)
-            float64. T = config.frames unless the tool was dropped.
+            float64. T = config.frames unless the tool was dropped (docs/simulation.md, "Drop"; a motion with
+            an `on_frame` method adds its own rule, e.g. "held": no fingertip on the tool for 15 frames).
         attrs: hand_name, hand_urdf_sha256, object_name, occluders (list of dicts), seed, fps, dropped (0/1),
             drop_frame (-1 if none), frames, max_penetration_m, contact_share, tip_contact_share,
             finger_contact_share (the grasp check, `grasp_summary`), ft_noise_std_N, contact_threshold_N,
@@ -169,7 +170,8 @@ def simulate_episode(
     tool_mask[scene.tool_collision_geoms] = True
     cam_id = m.camera(C.CAMERA).id
 
-    n_settle = int(round(C.SETTLE_TIME_S / dt))
+    n_settle = int(round(getattr(motion, "settle_s", C.SETTLE_TIME_S) / dt))  # a motion may set its own
+    on_frame = getattr(motion, "on_frame", None)  # a motion's own drop rule, called after every frame
     for i in range(n_settle):
         motion.step(m, d, (i - n_settle) * dt)
         mujoco.mj_step(m, d)
@@ -228,7 +230,8 @@ def simulate_episode(
             touching[k] = n_contacts > 0
             no_contact = no_contact + 1 if n_contacts == 0 else 0
             far = float(np.linalg.norm(d.xpos[scene.tool_body] - scene.T_world_tool0[:3, 3]))
-            if far > C.DROP_DISTANCE_M or no_contact >= C.DROP_NO_CONTACT_FRAMES:
+            motion_drop = bool(on_frame(m, d, k)) if on_frame is not None else False
+            if far > C.DROP_DISTANCE_M or no_contact >= C.DROP_NO_CONTACT_FRAMES or motion_drop:
                 dropped, drop_frame, n_frames = 1, k, k + 1
                 break
 
