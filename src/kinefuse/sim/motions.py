@@ -89,6 +89,18 @@ def _min_jerk(tau: float) -> tuple[float, float]:
     return s, ds
 
 
+def _segment(t: float, n: int) -> tuple[int, float]:
+    """The waypoint segment k in [0, n) of time t (s) and the phase tau in [0, 1] within it (segments of
+    SEGMENT_S; before the first and after the last, its start and end)."""
+    seg = SEGMENT_S
+    if t <= 0.0:
+        return 0, 0.0
+    if t >= n * seg:
+        return n - 1, 1.0
+    k = min(int(t // seg), n - 1)
+    return k, (t - k * seg) / seg
+
+
 def _clip_norm(v: np.ndarray, vmax: float) -> np.ndarray:
     n = norm3(v)
     return v * (vmax / n) if n > vmax else v
@@ -201,13 +213,7 @@ class GuidedMotion:
         (world)."""
         seg = SEGMENT_S
         n = len(self._rot_wp) - 1
-        if t <= 0.0:
-            k, tau = 0, 0.0
-        elif t >= n * seg:
-            k, tau = n - 1, 1.0
-        else:
-            k = min(int(t // seg), n - 1)
-            tau = (t - k * seg) / seg
+        k, tau = _segment(t, n)
         s, ds = _min_jerk(tau)
         if t <= 0.0 or t >= n * seg:
             ds = 0.0
@@ -581,15 +587,7 @@ class HeldMotion:
 
     def _plan(self, t: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Tripod frame at time t: translation (3,), rotation (3, 3) about the pinch, roll stroke (m)."""
-        seg = SEGMENT_S
-        n = len(self._rot_wp) - 1
-        if t <= 0.0:
-            k, tau = 0, 0.0
-        elif t >= n * seg:
-            k, tau = n - 1, 1.0
-        else:
-            k = min(int(t // seg), n - 1)
-            tau = (t - k * seg) / seg
+        k, tau = _segment(t, len(self._rot_wp) - 1)
         s, _ = _min_jerk(tau)
         r = self._rot_wp[k] + s * (self._rot_wp[k + 1] - self._rot_wp[k])
         p = self._trans_wp[k] + s * (self._trans_wp[k + 1] - self._trans_wp[k])
