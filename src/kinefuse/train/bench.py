@@ -26,8 +26,8 @@ def bench_train(preset: str, args) -> dict:
 
     get_preset(preset)
     quick = bool(getattr(args, "quick", False))
-    steps = 6 if quick else 30
-    batch = 8 if quick else 32
+    steps = WARMUP_STEPS + 2 if quick else 30
+    batch = 4 if quick else 32
     out: dict = {
         "preset": preset,
         "batch_size": batch,
@@ -38,9 +38,9 @@ def bench_train(preset: str, args) -> dict:
         data = Path(tmp) / "data"
         w, h = (160, 120) if quick else (640, 480)
         generate(
-            data, episodes=2, frames=24 if quick else 40, val_episodes=1, width=w, height=h, progress=False
+            data, episodes=2, frames=8 if quick else 40, val_episodes=1, width=w, height=h, progress=False
         )
-        for workers in (0, 1) if quick else (0, 1, 2):
+        for workers in (0,) if quick else (0, 1, 2):
             run = Path(tmp) / f"run{workers}"
             cfg = TrainConfig(
                 encoder="kinefuse",
@@ -50,7 +50,8 @@ def bench_train(preset: str, args) -> dict:
                 steps=steps,
                 batch_size=batch,
                 workers=workers,
-                val_every=10**9,
+                val_every=10**9,  # one validation, after the last step (untimed)
+                val_frames=2 if quick else 64,
                 ckpt_every=10**9,
                 warmup_steps=1,
             )

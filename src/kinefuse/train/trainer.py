@@ -418,7 +418,8 @@ def train(
             early_stopped = bool(flag.item())
         if early_stopped:
             if rank == 0:
-                bar.write(f"early stop at step {step}: {cfg.patience} validations without a better ADD")
+                msg = f"early stop at step {step}: {cfg.patience} validations without a better ADD"
+                bar.write(msg, file=sys.stderr)
             break
     bar.close()
     if writer is not None:
@@ -693,7 +694,8 @@ def _select(row: dict, step: int, best: dict, model, run_dir: Path, config: dict
     bar.write(
         f"step {step}: val ADD {v2:.3f} cm (after 1 iteration: {v1:.3f}; unrefined "
         f"{row['val_add_cm_unrefined']:.3f}), long axis {row['val_axis_deg']:.2f} deg"
-        + (" *best*" if improved else f" (best {best['val_add_cm']:.3f} at {best['step']})")
+        + (" *best*" if improved else f" (best {best['val_add_cm']:.3f} at {best['step']})"),
+        file=sys.stderr,  # a log line: stdout is for the --json result
     )
 
 
