@@ -123,6 +123,7 @@ def make_crops(
     renderer=None,
     offset_uv: tuple[int, int] | None = None,
     timings: dict | None = None,
+    windows: tuple | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Rendered and observed 6-channel crops for a batch of hypotheses.
 
@@ -139,6 +140,8 @@ def make_crops(
             describes the full image); the crops are then identical to those of the full image wherever the
             window lies inside the sub-image.
         timings: if a dict, wall times (ms) are appended to its lists "render" and "crop" (warp, XYZ maps).
+        windows: `crop_windows(K, T_hyp, tool.diameter, crop_px, crop_ratio)` when the caller has it already
+            (the training pairs cut their sub-image with it), so it is not computed twice.
 
     Returns:
         (A B,6,S,S rendered at T_hyp, B_obs B,6,S,S observed, K_crop B,3,3), float32 torch on CPU;
@@ -154,7 +157,9 @@ def make_crops(
         raise InputError(f"rgb: expected H,W,3 or B,H,W,3, got {rgb.shape}")
     if depth.shape != rgb.shape[:-1]:
         raise InputError(f"depth: shape {depth.shape} does not match rgb {rgb.shape}")
-    center, radius, S_map, K_crop = crop_windows(K, T_hyp, tool.diameter, crop_px, crop_ratio)
+    if windows is None:
+        windows = crop_windows(K, T_hyp, tool.diameter, crop_px, crop_ratio)
+    center, radius, S_map, K_crop = windows
     n = len(K_crop)
     if rgb.ndim == 4 and len(rgb) not in (1, n):
         raise InputError(f"rgb: batch {len(rgb)} does not match {n} hypotheses")

@@ -24,6 +24,21 @@ def mask_to_bias(allowed: torch.Tensor) -> torch.Tensor:
     return bias.masked_fill(~allowed, float("-inf"))
 
 
+def _sdpa(q, k, v, bias: torch.Tensor | None, p_drop: float) -> torch.Tensor:
+    """torch's fused attention; bfloat16 on the CPU runs it in float32 and casts back. The CPU's bf16 flash
+    attention is the slower one there, 13 ms against 1.4 ms of float32 for a training step's backward at
+    batch 32 of the cpu preset (AVX512-BF16); float32 is also the more exact. Any other dtype or device:
+    unchanged."""
+    if q.dtype == torch.bfloat16 and q.device.type == "cpu":
+        with torch.autocast("cpu", enabled=False):
+            mask = None if bias is None else bias.float()
+            q32, k32, v32 = q.float(), k.float(), v.float()
+            y = F.scaled_dot_product_attention(q32, k32, v32, attn_mask=mask, dropout_p=p_drop)
+        return y.to(q.dtype)
+    mask = None if bias is None else bias.to(q.dtype)
+    return F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=p_drop)
+
+
 class MultiHeadAttention(nn.Module):
     """Multi-head self-attention with an optional additive logit bias and optional weight capture.
 
@@ -58,8 +73,7 @@ class MultiHeadAttention(nn.Module):
         p_drop = self.dropout if self.training else 0.0
         weights = None
         if not need_weights and (bias is None or not bias.requires_grad):
-            mask = None if bias is None else bias.to(q.dtype)
-            y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=p_drop)
+            y = _sdpa(q, k, v, bias, p_drop)
         else:
             logits = (q @ k.transpose(-1, -2)) * self.head_dim**-0.5
             if bias is not None:

@@ -70,6 +70,26 @@ def fuse_conv_bn(module: nn.Module) -> nn.Module:
     return module
 
 
+class _ChannelsLastGrad(torch.autograd.Function):
+    """The identity; its backward hands the gradient on in channels-last memory. The gradient `torch.cat`'s
+    backward gives each input is a channel slice of the output's, strided in every layout, and
+    `upsample_bilinear2d`'s backward on such a slice takes a slow generic path (9-10x the time of the same
+    values, bit for bit, in channels-last memory: ~45 ms of a cpu-preset training step on one thread)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx, g: torch.Tensor) -> torch.Tensor:
+        return g.contiguous(memory_format=torch.channels_last)
+
+
+def _channels_last_grad(x: torch.Tensor) -> torch.Tensor:
+    """x itself; in training (a graph being built) its gradient arrives in channels-last memory."""
+    return _ChannelsLastGrad.apply(x) if torch.is_grad_enabled() and x.requires_grad else x
+
+
 class ToolSegmenter(nn.Module):
     """(A, B_obs: B,6,S,S) -> B,1,S,S logits of the tool's visible mask in B: a 3-level U-Net."""
 
@@ -89,8 +109,8 @@ class ToolSegmenter(nn.Module):
         f0 = self.enc0(x)
         f1 = self.enc1(f0)
         f2 = self.enc2(f1)
-        d1 = self.dec1(torch.cat((self.up(f2), f1), dim=1))
-        d0 = self.dec0(torch.cat((self.up(d1), f0), dim=1))
+        d1 = self.dec1(torch.cat((_channels_last_grad(self.up(f2)), f1), dim=1))
+        d0 = self.dec0(torch.cat((_channels_last_grad(self.up(d1)), f0), dim=1))
         return self.out(d0)
 
 

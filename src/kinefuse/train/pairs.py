@@ -176,7 +176,8 @@ class PairDataset(torch.utils.data.Dataset):
         K = _np(fr["K"]).astype(np.float64)
         # Only the hypothesis window (plus a 2 px margin for interpolation) is copied out of the frame:
         # make_crops(offset_uv=...) then gives exactly the crops of the full image.
-        center, radius, S_map, _ = crop_windows(K, T_hyp[None], tool.diameter, self.crop_px, self.crop_ratio)
+        windows = crop_windows(K, T_hyp[None], tool.diameter, self.crop_px, self.crop_ratio)
+        center, radius, S_map, _ = windows
         H, W = fr["rgb"].shape[:2]
         (cu, cv), r = center[0], float(radius[0]) + 2.0
         u0, v0 = int(np.clip(np.floor(cu - r), 0, W)), int(np.clip(np.floor(cv - r), 0, H))
@@ -203,6 +204,7 @@ class PairDataset(torch.utils.data.Dataset):
             self.crop_px,
             crop_ratio=self.crop_ratio,
             offset_uv=(u0, v0),
+            windows=windows,
         )
         A, B = A[0].float(), B[0].float().clone()
         M = (S_map[0] @ subimage_map(u0, v0))[:2]
