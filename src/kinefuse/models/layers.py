@@ -25,10 +25,9 @@ def mask_to_bias(allowed: torch.Tensor) -> torch.Tensor:
 
 
 def _sdpa(q, k, v, bias: torch.Tensor | None, p_drop: float) -> torch.Tensor:
-    """torch's fused attention; bfloat16 on the CPU runs it in float32 and casts back. The CPU's bf16 flash
-    attention is the slower one there, 13 ms against 1.4 ms of float32 for a training step's backward at
-    batch 32 of the cpu preset (AVX512-BF16); float32 is also the more exact. Any other dtype or device:
-    unchanged."""
+    """torch's fused attention; bfloat16 on the CPU runs it in float32 and casts back. There the bf16 flash
+    attention is the slower one: its backward took ~13 ms a call against ~1.4 ms in float32 (cpu preset,
+    batch 32, AVX512-BF16), and float32 is the more exact. Any other dtype or device: unchanged."""
     if q.dtype == torch.bfloat16 and q.device.type == "cpu":
         with torch.autocast("cpu", enabled=False):
             mask = None if bias is None else bias.float()
