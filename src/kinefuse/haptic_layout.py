@@ -15,9 +15,9 @@ constants here.
 Touch channels (`TOUCH_CHANNELS`, a model with `RefinerConfig.touch`): appended after the raw channels, they
 tie the hand to the hypothesis being refined, so they are computed per hypothesis (`kinefuse.data.touch`), not
 per frame. On the joint that carries a finger's contact sensor, for each history step: a 1 ("site"), the
-fingertip centre in the hypothesis' object frame divided by the tool radius (px, py, pz: normalised like the
+fingertip centre minus the hypothesis' centre, in camera axes, divided by the tool radius (px, py, pz: as the
 XYZ crops), its signed distance to the tool surface at the hypothesis in cm (sd, positive outside) and the
-outward surface normal there (nx, ny, nz, object frame); zeros on every other joint, and everywhere when
+outward surface normal there (nx, ny, nz, camera axes); zeros on every other joint, and everywhere when
 the tracker does not know where the hand is (no T_cam_palm). They come normalised by construction: the
 normaliser leaves them as they are.
 """

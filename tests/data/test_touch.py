@@ -46,17 +46,18 @@ def test_touch_channels_are_the_fingertips_in_the_hypothesis_frame(tiny_data, pe
     assert g.shape == (hand.n_joints, window.shape[1], N_TOUCH) and len(sites) == hand.n_fingers
     others = np.setdiff1d(np.arange(hand.n_joints), sites)
     assert np.all(g[others] == 0) and np.all(g[sites, :, 0] == 1)
-    # the newest step's fingertips, from the hand's kinematics, in the object frame (radius units)
+    # the newest step's fingertips, from the hand's kinematics, about the hypothesis' centre in camera axes
+    # (radius units); the signed distance and normal of the surface at the hypothesis (normal in camera axes)
     tips = hand.tip_positions(window[:, -1, 0].astype(np.float64)) @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3]
-    p_obj = (tips - T[:3, 3]) @ T[:3, :3]
-    assert np.allclose(g[sites, -1, 1:4], p_obj / tool.radius, atol=1e-5)
-    sd, _ = surface.query(p_obj)
+    assert np.allclose(g[sites, -1, 1:4], (tips - T[:3, 3]) / tool.radius, atol=1e-5)
+    sd, normal = surface.query((tips - T[:3, 3]) @ T[:3, :3])
     assert np.allclose(g[sites, -1, 4], sd / SD_SCALE_M, atol=1e-4)
-    # a hypothesis 1 cm off along the camera's x moves every site by 1 cm in the object frame
+    assert np.allclose(g[sites, -1, 5:8], normal @ T[:3, :3].T, atol=1e-5)
+    # a hypothesis 1 cm off along the camera's x moves every site by -1 cm along x
     T2 = T.copy()
     T2[:3, 3] += [0.01, 0.0, 0.0]
     moved = (touch.channels(T2)[sites, -1, 1:4] - g[sites, -1, 1:4]) * tool.radius
-    assert np.allclose(np.linalg.norm(moved, axis=1), 0.01, atol=1e-6)
+    assert np.allclose(moved, [-0.01, 0.0, 0.0], atol=1e-6)
     batch = touch.channels(np.stack([T, T2]))
     assert batch.shape == (2, *g.shape) and np.allclose(batch[0], g)
 

@@ -4,8 +4,9 @@
 The raw haptic tensor lives in the hand's own frame, and the crops are relative to the hypothesis, so nothing
 tells a refiner where the hypothesis sits against the fingers. The touch channels do: for every finger with a
 contact sensor, on that sensor's joint and for each history step, the fingertip centre (the hand's kinematics
-through T_cam_palm) in the hypothesis' object frame and its signed distance to the tool's surface there, with
-the surface normal. A contacting fingertip whose centre lies a fingertip radius outside the surface agrees
+through T_cam_palm) about the hypothesis' centre, its signed distance to the tool's surface at the hypothesis
+and the surface normal there, positions and normals in camera axes (the frame of the XYZ crops and of the
+egocentric update). A contacting fingertip whose centre lies a fingertip radius outside the surface agrees
 with the hypothesis; one 5 mm inside or outside says by how much, and in which direction, it is off.
 
 Training pairs (`kinefuse.train.pairs`) and the tracker's refinement (`kinefuse.models.Refiner.refine`) build
@@ -34,7 +35,7 @@ def site_joints(hand) -> np.ndarray:
 
 
 class Touch:
-    """The sites of one frame, ready to be expressed in any hypothesis' object frame.
+    """The sites of one frame, ready to be measured against any hypothesis.
 
     Args:
         hand: the HandSpec of the haptic tensor.
@@ -66,9 +67,13 @@ class Touch:
         # p_obj = R^T (p_cam - t), for every hypothesis, step and site: B, tau, S, 3
         p = np.einsum("bji,tsj->btsi", R, self.tips_cam) - np.einsum("bji,bj->bi", R, t)[:, None, None, :]
         sd, normal = self.surface.query(p)
+        # positions and normals in camera axes about the hypothesis' centre, the frame of the XYZ crops and of
+        # the egocentric update: a contact's correction is then along its normal, whatever the hypothesis
+        p_cam = self.tips_cam[None] - t[:, None, None, :]
+        n_cam = np.einsum("bij,btsj->btsi", R, normal)
         out = np.zeros((len(T), self.n_joints, self.tau, N_TOUCH), dtype=np.float32)
         site = np.concatenate(
-            [np.ones(sd.shape + (1,)), p / self.radius, sd[..., None] / SD_SCALE_M, normal], axis=-1
+            [np.ones(sd.shape + (1,)), p_cam / self.radius, sd[..., None] / SD_SCALE_M, n_cam], axis=-1
         )  # B, tau, S, 8
         out[:, self.sites] = np.swapaxes(site, 1, 2)
         return out[0] if single else out
