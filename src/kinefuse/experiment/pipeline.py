@@ -333,13 +333,21 @@ class Experiment:
 
 
 @torch.no_grad()
-def attention_by_occlusion(model, tool, frames, ratios, n_frames: int) -> dict:
+def attention_by_occlusion(model, tool, frames, ratios, n_frames: int, hand=None) -> dict:
     """Mean share of attention on visual vs haptic tokens per head of the translation and rotation heads.
 
     Returns {ratio: {"trans": H x [visual, haptic], "rot": ...}} averaged over up to `n_frames` test frames,
-    refined from the same seeded hypotheses and occlusion masks as the per-frame evaluation.
+    refined from the same seeded hypotheses and occlusion masks as the per-frame evaluation. A model with
+    touch channels reads them at each hypothesis; it needs the frames' `hand` (default: our hand).
     """
     from kinefuse.data.augment import EVAL_SEED, eval_occlusion_rng, occlude_frame
+    from kinefuse.data.touch import touch_reader
+
+    if model.cfg.touch and hand is None:
+        from kinefuse.hand import load_hand
+
+        hand = load_hand()
+    touch = touch_reader(model.uses_haptics and model.cfg.touch, tool, hand)
     from kinefuse.geometry.se3 import perturb_pose
     from kinefuse.models import make_crops
 
@@ -365,6 +373,8 @@ def attention_by_occlusion(model, tool, frames, ratios, n_frames: int) -> dict:
                 crop_ratio=model.cfg.crop_ratio,
             )
             h = torch.as_tensor(fr["haptics"])[None]
+            if model.cfg.touch:
+                h = model.with_touch(h, T0[None], touch(fr))
             o = model(A, B, h, T0[None].float(), return_attention=True)
             for k in acc:
                 acc[k].append(o["attn"][k][0].numpy())
