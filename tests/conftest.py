@@ -78,14 +78,25 @@ def tiny_data(tmp_path_factory):
 @pytest.fixture(scope="session")
 def tiny_run(tiny_data, tmp_path_factory):
     """A KineFuse smoke-preset run trained for 2 steps on `tiny_data` (enough to exercise loading and use)."""
+    out = tmp_path_factory.mktemp("tiny_run") / "kinefuse"
+    train_tiny(tiny_data, out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_trainer():
+    """`train_tiny`, for tests that need a tiny run of their own (another TrainConfig)."""
+    return train_tiny
+
+
+def train_tiny(data, out, **overrides) -> dict:
+    """A KineFuse smoke-preset run of 2 steps of 4 pairs on `data` into `out` (TrainConfig fields in
+    `overrides`); returns the training summary."""
     from kinefuse.train.trainer import TrainConfig, train
 
-    out = tmp_path_factory.mktemp("tiny_run") / "kinefuse"
-    cfg = TrainConfig(
+    kw = dict(
         encoder="kinefuse",
         preset="smoke",
-        data=str(tiny_data),
-        out=str(out),
         steps=2,
         batch_size=4,
         workers=0,
@@ -93,8 +104,7 @@ def tiny_run(tiny_data, tmp_path_factory):
         val_frames=1,
         bf16=False,
     )
-    train(cfg, progress=False)
-    return out
+    return train(TrainConfig(data=str(data), out=str(out), **{**kw, **overrides}), progress=False)
 
 
 @pytest.fixture(scope="session")

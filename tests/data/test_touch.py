@@ -75,25 +75,9 @@ def test_touch_needs_the_hand_and_refuses_vonly(pencil):
 
 
 @pytest.fixture(scope="module")
-def touch_run(tiny_data, tmp_path_factory):
-    from kinefuse.train.trainer import TrainConfig, train
-
+def touch_run(tiny_data, tiny_trainer, tmp_path_factory):
     out = tmp_path_factory.mktemp("touch_run") / "kinefuse"
-    cfg = TrainConfig(
-        encoder="kinefuse",
-        preset="smoke",
-        data=str(tiny_data),
-        out=str(out),
-        steps=2,
-        batch_size=4,
-        workers=0,
-        val_every=2,
-        val_frames=2,
-        bf16=False,
-        touch=True,
-    )
-    summary = train(cfg, progress=False)
-    return out, summary
+    return out, tiny_trainer(tiny_data, out, val_every=2, val_frames=2, touch=True)
 
 
 def test_a_touch_model_trains_evaluates_and_tracks(touch_run, tiny_data):
