@@ -112,3 +112,23 @@ def test_a_touch_model_trains_evaluates_and_tracks(touch_run, tiny_data):
         trk.reset(fr["T_cam_obj"].numpy().astype(np.float64))
         r = trk.update(fr["rgb"].numpy(), fr["depth"].numpy(), haptic_record(fr["haptics"].numpy()), 0.0)
         assert np.all(np.isfinite(r.T_cam_obj))
+
+
+def test_gated_touch_run_and_vonly_refusals(tiny_data, tiny_trainer, tmp_path):
+    from kinefuse.models.checkpoint import load_run
+    from kinefuse.train.trainer import TrainConfig
+
+    out = tmp_path / "gated"
+    tiny_trainer(tiny_data, out, touch=True, gated=True)
+    model, config = load_run(out)
+    assert model.cfg.gated and model.cfg.touch and config["train"]["gated"] is True
+    for flag, message in (("touch", "haptic-features"), ("gated", "--gated")):
+        with pytest.raises(InputError, match=message):
+            TrainConfig(
+                encoder="vonly",
+                preset="smoke",
+                data=str(tiny_data),
+                out=str(tmp_path / "v"),
+                steps=1,
+                **{flag: True},
+            )

@@ -74,6 +74,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="object focus: seg (a learned tool mask gates the observed crop; default) or none",
     )
     p.add_argument(
+        "--gated",
+        action="store_true",
+        help="the gated dual-head refiner: a haptic-only head blended with the fused one by a learned gate",
+    )
+    p.add_argument(
         "--haptic-features",
         default="raw",
         choices=("raw", "touch"),
@@ -129,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         patience=args.patience,
         focus=args.focus,
         touch=args.haptic_features == "touch",
+        gated=args.gated,
         pairs=_pair_config(args),
     )
     if args.resume:

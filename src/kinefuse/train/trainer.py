@@ -74,6 +74,8 @@ class TrainConfig:
         focus: the refiner's object focus ("seg" or "none", `RefinerConfig.focus`).
         touch: the haptic encoder also reads the touch channels (`RefinerConfig.touch`: each fingertip
             against the tool's surface at the pair's hypothesis); False: the paper's raw channels only.
+        gated: the gated dual-head refiner (`RefinerConfig.gated`: a haptic-only head blended with the fused
+            one by a learned per-sample gate).
         patience: stop early after this many validations in a row without a better validation ADD (0 =
             never). Either way model.safetensors holds the weights of the best validation (checkpoint
             selection), train_state.pt the latest ones.
@@ -106,6 +108,7 @@ class TrainConfig:
     patience: int = 0
     focus: str = "seg"
     touch: bool = False
+    gated: bool = False
     loss: LossConfig = field(default_factory=LossConfig)
     pairs: PairConfig = field(default_factory=PairConfig)
 
@@ -140,6 +143,8 @@ class TrainConfig:
             raise InputError("--stage haptic: the V-only model has no haptic encoder")
         if self.touch and self.encoder == "vonly":
             raise InputError("--haptic-features touch: V-only reads no haptics (it stays vision-only)")
+        if self.gated and self.encoder == "vonly":
+            raise InputError("--gated: V-only has no haptic head to gate")
         if self.haptic_init is not None and self.encoder == "vonly":
             raise InputError("--haptic-init: the V-only model has no haptic encoder")
 
@@ -524,8 +529,9 @@ def _build_model(
     from kinefuse.models import make_model
 
     torch.manual_seed(cfg.seed)
-    touch = {"touch": True} if cfg.touch else {}  # V-only refuses the field, so it is given only when on
-    model = make_model(cfg.encoder, cfg.preset, hand, seed=cfg.seed, focus=cfg.focus, **touch)
+    # V-only refuses both fields, so they are given only when on
+    extra = {k: True for k in ("touch", "gated") if getattr(cfg, k)}
+    model = make_model(cfg.encoder, cfg.preset, hand, seed=cfg.seed, focus=cfg.focus, **extra)
     module: nn.Module = HapticOnly(model) if stage == "haptic" else model
 
     spe = len(frames) // (cfg.batch_size * world)
