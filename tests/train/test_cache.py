@@ -21,7 +21,8 @@ def test_cache_matches_the_episode_files(tiny_data):
             a["depth"], b["depth"].astype(np.float32), rtol=6e-4, atol=0
         )  # float16: 0.05 % steps
     assert build_cache(frames, tiny_data, "train", progress=False) == folder  # reused, not rebuilt
-    assert not [p for p in folder.parent.iterdir() if p.name.startswith(".")]  # no temporary left behind
+    # no temporary left behind: the only hidden entry is the builders' lock file
+    assert [p.name for p in folder.parent.iterdir() if p.name.startswith(".")] == [f".{folder.name}.lock"]
 
 
 def test_crops_from_a_sub_image_equal_crops_from_the_full_image(tiny_data):
@@ -78,4 +79,31 @@ def test_a_modified_cache_is_rebuilt_not_trained_on(tiny_data, tmp_path, capsys)
     assert cache_problem(folder) is None
     (folder / "mask.npy").unlink()
     assert cache_problem(folder) == "mask.npy is missing"
-    assert not [p for p in folder.parent.iterdir() if p.name.startswith(".")]  # nothing half deleted left
+    # nothing half deleted left (the builders' lock file stays)
+    assert not [p for p in folder.parent.iterdir() if p.name.startswith(".") and p.is_dir()]
+
+
+def test_a_killed_builders_leftovers_are_swept_and_builders_take_turns(tiny_data, tmp_path):
+    """A builder killed mid-way leaves its temporary folder (a whole split's images); the next build removes
+    it. Two builders at once (threads here, processes alike: a file lock) build the cache once."""
+    import shutil
+    import threading
+
+    ds = tmp_path / "ds"
+    shutil.copytree(tiny_data, ds, ignore=shutil.ignore_patterns(".cache"))
+    frames = FrameDataset(ds, split="train")
+    final = cache_path(ds, "train")
+    stale = final.parent / f".{final.name}.killed123"
+    stale.mkdir(parents=True)
+    (stale / "rgb.npy").write_bytes(b"x" * 1000)
+    results = []
+    threads = [
+        threading.Thread(target=lambda: results.append(build_cache(frames, ds, "train", progress=False)))
+        for _ in range(2)
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert results == [final, final] and cache_problem(final) is None and not stale.exists()
+    assert not [p for p in final.parent.iterdir() if p.name.startswith(".") and p.is_dir()]

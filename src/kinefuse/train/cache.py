@@ -15,6 +15,7 @@ one-line note on stderr: training never reads a cache other than the one it buil
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -43,17 +44,33 @@ def build_cache(frames, data: Path, split: str, hand=None, progress: bool = True
 
     With `hand`, the frame-only geometry of the auxiliary losses is cached too: fingertip centres and hand
     surface points in the camera frame (they do not depend on the hypothesis) and the object's image box.
+    Processes sharing the data folder build it once (a file lock); a cache that differs from its index is
+    rebuilt, and the temporary folders a killed builder left are removed.
     """
+    final = cache_path(data, split)
+    if (final / "index.json").is_file() and cache_problem(final) is None:
+        return final
+    final.parent.mkdir(parents=True, exist_ok=True)
+    # one builder at a time: a second process waits here and then finds the cache built; the lock goes with
+    # its holder, so a killed builder's leftovers (its temporary folder) are swept by the next one
+    with open(final.parent / f".{final.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if (final / "index.json").is_file():
+            why = cache_problem(final)
+            if why is None:
+                return final
+            print(f"kinefuse: frame cache {final}: {why}; rebuilding it", file=sys.stderr)
+            _discard(final)
+        for stale in final.parent.glob(f".{final.name}.*"):
+            if stale.is_dir():
+                shutil.rmtree(stale, ignore_errors=True)
+        return _build(frames, final, split, hand, progress)
+
+
+def _build(frames, final: Path, split: str, hand, progress: bool) -> Path:
+    """Write the cache into a temporary folder beside `final` and rename it into place."""
     from tqdm import tqdm
 
-    final = cache_path(data, split)
-    if (final / "index.json").is_file():
-        why = cache_problem(final)
-        if why is None:
-            return final
-        print(f"kinefuse: frame cache {final}: {why}; rebuilding it", file=sys.stderr)
-        _discard(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
     try:
         first = frames[0]
