@@ -2,7 +2,6 @@
 (flipped bytes, garbage weights, a broken training state) refused before any work is done on them."""
 
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -20,25 +19,6 @@ def _err_line(capsys) -> str:
     assert len(err.splitlines()) == 1, err
     assert "Traceback" not in err
     return err
-
-
-@pytest.fixture()
-def readonly_dir(tmp_path) -> Path:
-    """A folder in which no file can be created (a chmod-ed folder, or /sys when running as root)."""
-    d = tmp_path / "ro"
-    d.mkdir()
-    d.chmod(0o555)
-    candidates = [d, Path("/sys")]
-    for c in candidates:
-        try:
-            with tempfile.NamedTemporaryFile(dir=c):
-                pass
-        except OSError:
-            yield c
-            break
-    else:
-        pytest.skip("no read-only folder available here")
-    d.chmod(0o755)
 
 
 @pytest.fixture()

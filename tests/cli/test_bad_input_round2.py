@@ -4,7 +4,6 @@ misleading messages (a NaN vertex, an unwritable export folder, a broken topics 
 naming the input."""
 
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -90,24 +89,6 @@ def test_a_nan_vertex_is_named_not_taken_for_a_size(tmp_path, capsys):
                  "--objects", str(obj)]) == 2  # fmt: skip
     err = _err_line(capsys)
     assert f"mesh path {str(obj)!r}: vertex 4 (of 5) is NaN or inf" in err and " m long" not in err
-
-
-@pytest.fixture()
-def readonly_dir(tmp_path) -> Path:
-    """A folder in which no file can be created (a chmod-ed folder, or /sys when running as root)."""
-    d = tmp_path / "ro"
-    d.mkdir()
-    d.chmod(0o555)
-    for c in (d, Path("/sys")):
-        try:
-            with tempfile.NamedTemporaryFile(dir=c):
-                pass
-        except OSError:
-            yield c
-            break
-    else:
-        pytest.skip("no read-only folder available here")
-    d.chmod(0o755)
 
 
 def test_export_to_an_unwritable_folder_names_out(tiny_data, readonly_dir, capsys):

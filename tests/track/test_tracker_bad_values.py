@@ -8,8 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from kinefuse.data.dataset import FrameDataset, episode_frames
-from kinefuse.data.io import EpisodeReader
+from kinefuse.data.dataset import episode_frames
 from kinefuse.track.inputs import (
     JOINT_LIMIT_MARGIN_RAD,
     MAX_FORCE_N,
@@ -19,14 +18,6 @@ from kinefuse.track.inputs import (
     TrackerInputError,
 )
 from kinefuse.track.tracker import RECOVERY_MIN_VIS, Tracker
-
-
-@pytest.fixture(scope="module")
-def episode(tiny_data):
-    path = FrameDataset(tiny_data, split="test").episodes[0]["path"]
-    with EpisodeReader(path) as r:
-        palm = r.T_cam_palm
-    return list(episode_frames(path)), palm
 
 
 def _record(fr, **change) -> HapticRecord:

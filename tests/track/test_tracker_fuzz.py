@@ -5,21 +5,11 @@ the valid updates between them give the same poses as a twin tracker that never 
 import numpy as np
 import pytest
 
-from kinefuse.data.dataset import FrameDataset, episode_frames
-from kinefuse.data.io import EpisodeReader
 from kinefuse.track.inputs import HapticRecord, TrackerInputError
 from kinefuse.track.tracker import Tracker
 
 N_CASES = 60
 FIELDS = ("joint_pos", "joint_vel", "contact", "force", "ft_available")
-
-
-@pytest.fixture(scope="module")
-def episode(tiny_data):
-    path = FrameDataset(tiny_data, split="test").episodes[0]["path"]
-    with EpisodeReader(path) as r:
-        palm = r.T_cam_palm
-    return list(episode_frames(path)), palm
 
 
 def _record(fr) -> HapticRecord:
