@@ -89,27 +89,15 @@ def touch_of(model_touch: bool, hand, window, T_cam_palm, surface, radius: float
 
 def touch_reader(uses_touch: bool, tool, hand):
     """frame -> its `Touch` (None for a model without touch channels or a frame without T_cam_palm), for
-    evaluations over frame dicts ("haptics", "T_cam_palm" as FrameDataset gives them). A model with touch
-    channels needs the hand its haptics belong to; the tool's surface is built once here (`ToolSurface`)."""
+    evaluations over frame dicts ("haptics", "T_cam_palm" as FrameDataset gives them; `frame_tool`: the
+    frame's own tool, default `tool`). A model with touch channels needs the hand its haptics belong to."""
     if not uses_touch:
         return lambda frame, frame_tool=None: None
     if hand is None:
         raise InputError("a model with touch channels needs the episodes' hand (hand=...)")
-    from kinefuse.objects.surface import ToolSurface
-
-    surfaces: dict[int, ToolSurface] = {}
 
     def touch(frame: dict, frame_tool=None):
-        t = tool if frame_tool is None else frame_tool
-        if id(t) not in surfaces:
-            surfaces[id(t)] = ToolSurface(t)
-        T_cam_palm, window = frame.get("T_cam_palm"), frame.get("haptics")
-        if T_cam_palm is None or window is None:
-            return None
-        T_cam_palm = np.asarray(
-            T_cam_palm.numpy() if hasattr(T_cam_palm, "numpy") else T_cam_palm, np.float64
-        )
-        window = window.numpy() if hasattr(window, "numpy") else window
-        return Touch(hand, window, T_cam_palm, surfaces[id(t)], t.radius)
+        t = tool if frame_tool is None else frame_tool  # arrays or CPU tensors: Touch reads them as float64
+        return touch_of(True, hand, frame.get("haptics"), frame.get("T_cam_palm"), t.surface, t.radius)
 
     return touch

@@ -342,14 +342,14 @@ def attention_by_occlusion(model, tool, frames, ratios, n_frames: int, hand=None
     """
     from kinefuse.data.augment import EVAL_SEED, eval_occlusion_rng, occlude_frame
     from kinefuse.data.touch import touch_reader
+    from kinefuse.geometry.se3 import perturb_pose
+    from kinefuse.models import make_crops
 
     if model.cfg.touch and hand is None:
         from kinefuse.hand import load_hand
 
         hand = load_hand()
     touch = touch_reader(model.uses_haptics and model.cfg.touch, tool, hand)
-    from kinefuse.geometry.se3 import perturb_pose
-    from kinefuse.models import make_crops
 
     idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
     out = {}

@@ -297,6 +297,14 @@ class Tool:
         return np.asarray(self.mesh.visual.face_colors)
 
     @cached_property
+    def surface(self):
+        """The tool's `kinefuse.objects.surface.ToolSurface` (surface samples, normals, KD-tree), built on
+        first use and kept: the touch channels of training pairs, evaluations and the Tracker query it."""
+        from kinefuse.objects.surface import ToolSurface
+
+        return ToolSurface(self)
+
+    @cached_property
     def _query_mesh(self) -> trimesh.Trimesh:
         """The mesh in millimetres, for proximity queries.
 

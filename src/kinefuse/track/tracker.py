@@ -38,7 +38,6 @@ from pathlib import Path
 import numpy as np
 
 from kinefuse.data.touch import touch_of
-from kinefuse.objects.surface import ToolSurface
 from kinefuse.track.confidence import FEATURES, LOST_POS_CM
 from kinefuse.track.inputs import (
     MIN_TRACK_DEPTH_M,
@@ -214,7 +213,7 @@ class Tracker:
         self.haptic_ranges = HapticRanges.of(self.hand)
         self.history = HapticHistory(self.hand.n_joints, tau=model.cfg.tau, ranges=self.haptic_ranges)
         # a model with touch channels reads each fingertip against the tool's surface at its hypothesis
-        self._tool_surface = ToolSurface(self.tool) if model.cfg.touch else None
+        self._tool_surface = self.tool.surface if model.cfg.touch else None
         self._touch = None  # this update's kinefuse.data.touch.Touch
         self.clock = TimestampCheck()
         self.T: np.ndarray | None = None

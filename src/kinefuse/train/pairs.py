@@ -122,7 +122,6 @@ class PairDataset(torch.utils.data.Dataset):
     ) -> None:
         self.frames, self.tool, self.hand = frames, tool, hand
         self.touch = bool(touch)
-        self._surfaces: dict[int, object] = {}  # id(tool) -> its ToolSurface, built on first use
         self.crop_px, self.crop_ratio, self.cfg = crop_px, crop_ratio, cfg
         self.tools = None  # one tool: self.tool, exactly as before tool families
         if isinstance(tool, list | tuple):
@@ -167,7 +166,7 @@ class PairDataset(torch.utils.data.Dataset):
         if self.touch:  # each fingertip against the tool's surface at this pair's hypothesis
             from kinefuse.data.touch import Touch
 
-            touch = Touch(self.hand, h, T_cam_palm.numpy(), self._surface(tool), tool.radius)
+            touch = Touch(self.hand, h, T_cam_palm.numpy(), tool.surface, tool.radius)
             h = np.concatenate([h, touch.channels(T_hyp.numpy())], axis=-1)
         item = {
             "haptics": torch.from_numpy(h),
@@ -183,14 +182,6 @@ class PairDataset(torch.utils.data.Dataset):
         if self.cfg.render:
             item.update(self._crops(fr, T_hyp, rng, tool))
         return item
-
-    def _surface(self, tool):
-        from kinefuse.objects.surface import ToolSurface
-
-        key = id(tool)
-        if key not in self._surfaces:
-            self._surfaces[key] = ToolSurface(tool)
-        return self._surfaces[key]
 
     def _crops(self, fr: dict, T_hyp: torch.Tensor, rng: np.random.Generator, tool) -> dict:
         import cv2
