@@ -89,6 +89,13 @@ def _min_jerk(tau: float) -> tuple[float, float]:
     return s, ds
 
 
+def _duration(duration_s) -> float:
+    """A motion's episode duration (s), refused unless finite and > 0."""
+    if not (np.isfinite(duration_s) and duration_s > 0):
+        raise InputError(f"duration_s: must be > 0, got {duration_s!r}")
+    return float(duration_s)
+
+
 def _segment(t: float, n: int) -> tuple[int, float]:
     """The waypoint segment k in [0, n) of time t (s) and the phase tau in [0, 1] within it (segments of
     SEGMENT_S; before the first and after the last, its start and end)."""
@@ -136,10 +143,8 @@ class GuidedMotion:
     name = "guided"
 
     def __init__(self, scene, duration_s: float):
-        if not (np.isfinite(duration_s) and duration_s > 0):
-            raise InputError(f"duration_s: must be > 0, got {duration_s!r}")
         self.scene = scene
-        self.duration_s = float(duration_s)
+        self.duration_s = _duration(duration_s)
         m = scene.model
         hand = scene.hand
         self._p0 = scene.T_world_tool0[:3, 3].copy()
@@ -317,10 +322,8 @@ class HeldMotion:
     settle_s = HELD_SETTLE_S
 
     def __init__(self, scene, duration_s: float):
-        if not (np.isfinite(duration_s) and duration_s > 0):
-            raise InputError(f"duration_s: must be > 0, got {duration_s!r}")
         self.scene = scene
-        self.duration_s = float(duration_s)
+        self.duration_s = _duration(duration_s)
         m = scene.model
         hand = scene.hand
         if hand.n_fingers < 3 or not scene.axes.main_fingers.any():
