@@ -100,7 +100,7 @@ class _Acc:
             n_tips += in_contact
             self.contact_frames[name] = self.contact_frames.get(name, 0) + int(in_contact.sum())
             self.finger_frames[name] = self.finger_frames.get(name, 0) + T
-        self.tips_hist += np.bincount(np.minimum(n_tips, 2), minlength=3)
+        self.tips_hist += _count_012(n_tips)
         sim = _sim_attrs(attrs)
         mo = sim.get("motion", {})
         mo = mo if isinstance(mo, dict) else {}
@@ -117,8 +117,7 @@ class _Acc:
                 self.handover_guide[k] = max(self.handover_guide.get(k, 0.0), float(mo[k]))
         tips = mo.get("tool_fingertips")
         if isinstance(tips, list):
-            n = np.asarray(tips, dtype=np.int64)
-            self.tool_tips_hist += np.bincount(np.minimum(n, 2), minlength=3)
+            self.tool_tips_hist += _count_012(np.asarray(tips, dtype=np.int64))
             self.tool_tips_episodes += 1
         ft = low[S.FT_AVAILABLE].astype(bool)
         f = low[S.FORCE][ft]  # (n, 3) readings of joints with F/T
@@ -156,9 +155,7 @@ class _Acc:
             },
             "dropped_episodes": self.dropped,
             "dropped_share": self.dropped / max(self.episodes, 1),
-            "fingertips_in_contact_share": dict(
-                zip(("0", "1", "2+"), (self.tips_hist / max(self.frames, 1)).tolist(), strict=True)
-            ),
+            "fingertips_in_contact_share": _shares_012(self.tips_hist),
             "tool_support": self._support(),
             "max_penetration_mm": self.pen_max * 1000.0,
         }
@@ -172,7 +169,6 @@ class _Acc:
         share of frames with 0, 1, 2+ fingertips on the tool itself (not on another fingertip)."""
         from kinefuse.sim.motions import GUIDE_FORCE_MAX_N, GUIDE_TORQUE_MAX_NM
 
-        h = self.tool_tips_hist
         return {
             "motions": dict(sorted(self.motions.items())),
             "weight_compensated": _summary(self.gravcomp),
@@ -180,13 +176,19 @@ class _Acc:
             "guide_torque_max_Nm": GUIDE_TORQUE_MAX_NM if "guided" in self.motions else None,
             "motion_external_force_max_N": max(self.wrench) if self.wrench else None,
             "motion_handover": dict(sorted(self.handover_guide.items())) or None,
-            "tool_fingertips_share": (
-                dict(zip(("0", "1", "2+"), (h / max(int(h.sum()), 1)).tolist(), strict=True))
-                if self.tool_tips_episodes
-                else None
-            ),
+            "tool_fingertips_share": _shares_012(self.tool_tips_hist) if self.tool_tips_episodes else None,
             "tool_fingertips_episodes": self.tool_tips_episodes,
         }
+
+
+def _count_012(n: np.ndarray) -> np.ndarray:
+    """(3,) how many of the per-frame counts `n` are 0, 1 and >= 2."""
+    return np.bincount(np.minimum(n, 2), minlength=3)
+
+
+def _shares_012(hist: np.ndarray) -> dict:
+    """{"0", "1", "2+"}: the shares of a `_count_012` histogram."""
+    return dict(zip(("0", "1", "2+"), (hist / max(int(hist.sum()), 1)).tolist(), strict=True))
 
 
 def _sim_attrs(attrs: dict) -> dict:
