@@ -16,6 +16,7 @@ import numpy as np
 from kinefuse.fileio import atomic_write_json
 from kinefuse.track.offline import (
     has_truth,
+    mean_or_none,
     summary_table,
     track_frames,
     write_error_plot,
@@ -102,10 +103,10 @@ def track_and_report(
         "models": {
             name: {
                 "checkpoint": str(checkpoints[name]),
-                "pos_cm_mean": _mean_or_none(r["pos_cm"]),
-                "ang_deg_mean": _mean_or_none(r["ang_deg"]),
-                "axis_deg_mean": _mean_or_none(r["axis_deg"]),
-                "roll_deg_mean": _mean_or_none(r["roll_deg"]),
+                "pos_cm_mean": mean_or_none(r["pos_cm"]),
+                "ang_deg_mean": mean_or_none(r["ang_deg"]),
+                "axis_deg_mean": mean_or_none(r["axis_deg"]),
+                "roll_deg_mean": mean_or_none(r["roll_deg"]),
                 "update_ms_median": float(np.median(r["ms"])),
                 "hz": float(1000.0 / np.median(r["ms"])),
                 "kept_previous": int(sum("kept" in n for n in r.get("note", ()))),
@@ -253,10 +254,6 @@ def run_demo(
     )
     atomic_write_json(Path(out) / "summary.json", summary)
     return summary
-
-
-def _mean_or_none(a: np.ndarray) -> float | None:
-    return float(a.mean()) if np.all(np.isfinite(a)) else None
 
 
 def check_jump_mm(jump_mm) -> None:

@@ -87,6 +87,12 @@ def track_frames(
     return out
 
 
+def mean_or_none(a: np.ndarray) -> float | None:
+    """The mean of a per-frame error, or None where there is none (no frames, or no ground truth: NaN)."""
+    a = np.asarray(a)
+    return float(a.mean()) if len(a) and np.all(np.isfinite(a)) else None
+
+
 def summary_table(results: dict, jump_mm: float | None = None) -> str:
     """A short text table per model: mean position error, long-axis angle, roll about the axis and geodesic
     angle (n/a without ground truth; roll n/a for an axis-symmetric tool), update rate, and the proxy
@@ -100,7 +106,8 @@ def summary_table(results: dict, jump_mm: float | None = None) -> str:
     ]
 
     def mean(a: np.ndarray, fmt: str) -> str:
-        return format(float(np.mean(a)), fmt) if len(a) and np.all(np.isfinite(a)) else "n/a"
+        m = mean_or_none(a)
+        return "n/a" if m is None else format(m, fmt)
 
     for name, r in results.items():
         hz = 1000.0 / float(np.median(r["ms"]))
