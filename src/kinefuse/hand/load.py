@@ -99,114 +99,42 @@ def _read_urdf(path: Path) -> yourdfpy.URDF:
 def _build(
     path: Path, model: yourdfpy.URDF, layout: SensingLayout | None, palm_arg: str | None, search: tuple
 ) -> HandSpec:
-    """Check the tree, find the fingers, and assemble the HandSpec."""
+    """Check the tree, find the fingers, and assemble the HandSpec.
+
+    In stages: the link tree (`_link_tree`), its revolute joints (`_revolute_joints`), the palm and the hand
+    below it (`_palm_link`, `_actuated_below_palm`), one FingerSpec per declared or inferred finger
+    (`_finger_spec`, `_check_leaves`), then the per-joint arrays and pair features (`_hand_spec`).
+    """
     robot = model.robot
     where_s = layout.path if layout is not None and layout.path is not None else "sensing layout"
-    link_order = [link.name for link in robot.links]
-    if len(set(link_order)) != len(link_order):
-        raise InputError(f"{path}: link names are not unique")
-    joint_by_name = {j.name: j for j in robot.joints}
-    if len(joint_by_name) != len(robot.joints):
-        raise InputError(f"{path}: joint names are not unique")
-
-    tree = nx.DiGraph()
-    tree.add_nodes_from(link_order)
-    for j in robot.joints:
-        for end in (j.parent, j.child):
-            if end not in tree:
-                raise InputError(f"{path}: joint {j.name!r} refers to unknown link {end!r}")
-        if j.type not in _SUPPORTED_JOINTS:
-            raise InputError(
-                f"{path}: joint {j.name!r} has type {j.type!r}; only revolute and fixed are supported"
-            )
-        tree.add_edge(j.parent, j.child, joint=j.name)
-    if not link_order:
-        raise InputError(f"{path}: the URDF has no links")
-    if not nx.is_arborescence(tree):
-        raise InputError(f"{path}: links and joints do not form a tree with a single root")
-    root = next(n for n in link_order if tree.in_degree(n) == 0)
-
-    revolute = [j for j in robot.joints if j.type == "revolute"]
-    actuated = [j for j in revolute if j.mimic is None]
-    if not actuated:
-        raise InputError(f"{path}: no revolute joints (a hand needs at least one actuated revolute joint)")
-    for j in revolute:
-        lim = j.limit
-        if lim is None or lim.lower is None or lim.upper is None:
-            raise InputError(f"{path}: revolute joint {j.name!r} has no <limit lower upper>")
-        if not (np.isfinite(lim.lower) and np.isfinite(lim.upper) and lim.lower < lim.upper):
-            raise InputError(f"{path}: joint {j.name!r} limits [{lim.lower}, {lim.upper}] need lower < upper")
-        axis = np.asarray(j.axis, dtype=np.float64)
-        if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
-            raise InputError(f"{path}: joint {j.name!r} has a zero or invalid axis")
-        if j.mimic is not None:
-            src = joint_by_name.get(j.mimic.joint)
-            if src is None or src.type != "revolute" or src.mimic is not None:
-                raise InputError(
-                    f"{path}: joint {j.name!r} mimics {j.mimic.joint!r}, not an actuated revolute joint"
-                )
-
-    palm = layout.palm_link if layout is not None and layout.palm_link is not None else root
-    if palm_arg is not None:
-        palm, where_palm = palm_arg, "--palm"
-    else:
-        where_palm = f"{where_s}: palm_link"
-    if palm not in tree:
-        raise InputError(f"{where_palm} {palm!r} is not a link of {path}")
+    tree, root, joint_by_name = _link_tree(path, robot)
+    revolute, actuated = _revolute_joints(path, robot, joint_by_name)
+    palm = _palm_link(path, layout, palm_arg, where_s, tree, root)
     below_palm = nx.descendants(tree, palm) | {palm}
     if palm != root:  # the hand is the palm's subtree: a mount, a wrist or an arm above it is left out
         tree = nx.DiGraph(tree.subgraph(below_palm))
-        actuated = [j for j in actuated if j.child in below_palm]
-        if not actuated:
-            raise InputError(f"{path}: no revolute joint below the palm link {palm!r}")
+        actuated = _actuated_below_palm(path, palm, below_palm, actuated, revolute)
         root = palm
-        inside = {j.name for j in actuated}
-        for j in revolute:
-            if j.mimic is not None and j.child in below_palm and j.mimic.joint not in inside:
-                raise InputError(
-                    f"{path}: joint {j.name!r} mimics {j.mimic.joint!r}, above the palm {palm!r}"
-                )
     actuated_names = {j.name for j in actuated}
 
     def chain_joints(tip: str) -> list[str]:
         nodes = nx.shortest_path(tree, palm, tip)
         return [tree.edges[u, v]["joint"] for u, v in zip(nodes[:-1], nodes[1:], strict=True)]
 
+    link_order = [link.name for link in robot.links]
     leaves = [n for n in link_order if n in below_palm and tree.out_degree(n) == 0 and n != palm]
     if layout is None:
         layout = _infer_layout(leaves, chain_joints, actuated_names, [j.name for j in robot.joints])
         where_s = "inferred sensing layout"
-    fingers_in = layout.fingers
 
     mesh_files = _resolve_meshes(path, model, below_palm, search)
     finger_specs: list[FingerSpec] = []
-    owner: dict[str, str] = {}
-    for fs in fingers_in:
-        if fs.tip_link not in tree:
-            raise InputError(
-                f"{where_s}: finger {fs.name!r} tip_link {fs.tip_link!r} is not a link of {path}"
-            )
-        if fs.tip_link not in below_palm or fs.tip_link == palm:
-            raise InputError(
-                f"{where_s}: finger {fs.name!r} tip_link {fs.tip_link!r} is not below palm {palm!r}"
-            )
-        chain = chain_joints(fs.tip_link)
-        joints = tuple(j for j in chain if j in actuated_names)
-        if not joints:
-            raise InputError(
-                f"{where_s}: finger {fs.name!r} has no revolute joint between {palm!r} and its tip"
-            )
-        for j in joints:
-            if j in owner:
-                raise InputError(
-                    f"{where_s}: joint {j!r} is on both finger {owner[j]!r} and finger {fs.name!r}"
-                )
-            owner[j] = fs.name
-        for j in fs.ft_joints:
-            if j not in joint_by_name:
-                raise InputError(f"{where_s}: finger {fs.name!r} F/T joint {j!r} does not exist in {path}")
-            if j not in joints:
-                raise InputError(f"{where_s}: F/T joint {j!r} is not an actuated joint of finger {fs.name!r}")
+    owner: dict[str, str] = {}  # actuated joint -> the finger it is on
+    for fs in layout.fingers:
+        _check_tip_link(path, where_s, fs, tree, palm, below_palm)
+        joints = tuple(j for j in chain_joints(fs.tip_link) if j in actuated_names)
+        _check_finger_joints(path, where_s, fs, joints, palm, owner, joint_by_name)
+        owner.update(dict.fromkeys(joints, fs.name))
         radius, centre = _tip_geometry(path, where_s, model, fs, tree, mesh_files)
         finger_specs.append(
             FingerSpec(
@@ -231,27 +159,9 @@ def _build(
     joint_names = tuple(j for f in finger_specs for j in f.joints)
     q_col = {name: k for k, name in enumerate(joint_names)}
     kin = _kinematic_tree(model, tree, root, palm, q_col)
-    lower = np.array([joint_by_name[j].limit.lower for j in joint_names], dtype=np.float64)
-    upper = np.array([joint_by_name[j].limit.upper for j in joint_names], dtype=np.float64)
-    effort = np.array([_limit_value(joint_by_name[j].limit.effort) for j in joint_names])
-    velocity = np.array([_limit_value(joint_by_name[j].limit.velocity) for j in joint_names])
-    ft_mask = np.array([j in f.ft_joints for f in finger_specs for j in f.joints])
-    contact_mask = np.zeros(len(joint_names), dtype=bool)
-    for f in finger_specs:
-        if f.contact:
-            contact_mask[q_col[f.joints[-1]]] = True
-
-    links = list(kin.links)
-    features = finger_pair_features(
-        kin,
-        finger_joints=[[q_col[j] for j in f.joints] for f in finger_specs],
-        base_links=[links.index(f.base_link) for f in finger_specs],
-        tip_links=[links.index(f.tip_link) for f in finger_specs],
-        tip_centres_m=np.array([f.tip_centre_m for f in finger_specs]),
-        lower=lower,
-        upper=upper,
-        finger_names=[f.name for f in finger_specs],
-    )
+    limits = [joint_by_name[j].limit for j in joint_names]
+    lower = np.array([lim.lower for lim in limits], dtype=np.float64)
+    upper = np.array([lim.upper for lim in limits], dtype=np.float64)
     return HandSpec(
         name=robot.name or path.stem,
         urdf_path=path,
@@ -260,17 +170,165 @@ def _build(
         joint_names=joint_names,
         lower=lower,
         upper=upper,
-        ft_mask=ft_mask,
-        contact_mask=contact_mask,
-        pair_features=features,
+        ft_mask=np.array([j in f.ft_joints for f in finger_specs for j in f.joints]),
+        contact_mask=_contact_mask(finger_specs, q_col),
+        pair_features=_pair_features(kin, finger_specs, q_col, lower, upper),
         pair_feature_names=PAIR_FEATURE_NAMES,
         kinematics=kin,
         collision_shapes=_collision_shapes(model, below_palm, mesh_files),
         sensing_path=layout.path,
         mesh_files=tuple(sorted(mesh_files.items())),
         package_path=tuple(str(p) for p in search),
-        effort_limit=effort,
-        velocity_limit=velocity,
+        effort_limit=np.array([_limit_value(lim.effort) for lim in limits]),
+        velocity_limit=np.array([_limit_value(lim.velocity) for lim in limits]),
+    )
+
+
+def _link_tree(path: Path, robot) -> tuple[nx.DiGraph, str, dict]:
+    """The URDF's links as a tree (parent -> child edges carrying "joint"), its root link and the joints by
+    name; the names must be unique, the joints revolute or fixed, and the links one tree with one root."""
+    link_order = [link.name for link in robot.links]
+    if len(set(link_order)) != len(link_order):
+        raise InputError(f"{path}: link names are not unique")
+    joint_by_name = {j.name: j for j in robot.joints}
+    if len(joint_by_name) != len(robot.joints):
+        raise InputError(f"{path}: joint names are not unique")
+    tree = nx.DiGraph()
+    tree.add_nodes_from(link_order)
+    for j in robot.joints:
+        for end in (j.parent, j.child):
+            if end not in tree:
+                raise InputError(f"{path}: joint {j.name!r} refers to unknown link {end!r}")
+        if j.type not in _SUPPORTED_JOINTS:
+            raise InputError(
+                f"{path}: joint {j.name!r} has type {j.type!r}; only revolute and fixed are supported"
+            )
+        tree.add_edge(j.parent, j.child, joint=j.name)
+    if not link_order:
+        raise InputError(f"{path}: the URDF has no links")
+    if not nx.is_arborescence(tree):
+        raise InputError(f"{path}: links and joints do not form a tree with a single root")
+    root = next(n for n in link_order if tree.in_degree(n) == 0)
+    return tree, root, joint_by_name
+
+
+def _revolute_joints(path: Path, robot, joint_by_name: dict) -> tuple[list, list]:
+    """The revolute joints and, of them, the actuated ones (not mimics); each needs finite limits
+    lower < upper and a non-zero axis, and a mimic joint must follow an actuated revolute joint."""
+    revolute = [j for j in robot.joints if j.type == "revolute"]
+    actuated = [j for j in revolute if j.mimic is None]
+    if not actuated:
+        raise InputError(f"{path}: no revolute joints (a hand needs at least one actuated revolute joint)")
+    for j in revolute:
+        lim = j.limit
+        if lim is None or lim.lower is None or lim.upper is None:
+            raise InputError(f"{path}: revolute joint {j.name!r} has no <limit lower upper>")
+        if not (np.isfinite(lim.lower) and np.isfinite(lim.upper) and lim.lower < lim.upper):
+            raise InputError(f"{path}: joint {j.name!r} limits [{lim.lower}, {lim.upper}] need lower < upper")
+        axis = np.asarray(j.axis, dtype=np.float64)
+        if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
+            raise InputError(f"{path}: joint {j.name!r} has a zero or invalid axis")
+        if j.mimic is not None:
+            src = joint_by_name.get(j.mimic.joint)
+            if src is None or src.type != "revolute" or src.mimic is not None:
+                raise InputError(
+                    f"{path}: joint {j.name!r} mimics {j.mimic.joint!r}, not an actuated revolute joint"
+                )
+    return revolute, actuated
+
+
+def _palm_link(
+    path: Path,
+    layout: SensingLayout | None,
+    palm_arg: str | None,
+    where_s: object,
+    tree: nx.DiGraph,
+    root: str,
+) -> str:
+    """The palm link: `--palm`, else the sensing layout's palm_link, else the URDF root."""
+    palm = layout.palm_link if layout is not None and layout.palm_link is not None else root
+    if palm_arg is not None:
+        palm, where_palm = palm_arg, "--palm"
+    else:
+        where_palm = f"{where_s}: palm_link"
+    if palm not in tree:
+        raise InputError(f"{where_palm} {palm!r} is not a link of {path}")
+    return palm
+
+
+def _actuated_below_palm(path: Path, palm: str, below_palm: set, actuated: list, revolute: list) -> list:
+    """The actuated joints of the hand below a palm that is not the URDF root; a mimic joint below the palm
+    must follow one of them."""
+    actuated = [j for j in actuated if j.child in below_palm]
+    if not actuated:
+        raise InputError(f"{path}: no revolute joint below the palm link {palm!r}")
+    inside = {j.name for j in actuated}
+    for j in revolute:
+        if j.mimic is not None and j.child in below_palm and j.mimic.joint not in inside:
+            raise InputError(f"{path}: joint {j.name!r} mimics {j.mimic.joint!r}, above the palm {palm!r}")
+    return actuated
+
+
+def _check_tip_link(
+    path: Path, where_s: object, fs: FingerSensing, tree: nx.DiGraph, palm: str, below_palm: set
+) -> None:
+    """A finger's tip link is a link of the URDF below the palm."""
+    if fs.tip_link not in tree:
+        raise InputError(f"{where_s}: finger {fs.name!r} tip_link {fs.tip_link!r} is not a link of {path}")
+    if fs.tip_link not in below_palm or fs.tip_link == palm:
+        raise InputError(f"{where_s}: finger {fs.name!r} tip_link {fs.tip_link!r} is not below palm {palm!r}")
+
+
+def _check_finger_joints(
+    path: Path,
+    where_s: object,
+    fs: FingerSensing,
+    joints: tuple[str, ...],
+    palm: str,
+    owner: dict[str, str],
+    joint_by_name: dict,
+) -> None:
+    """A finger's actuated joints: at least one, none on another finger (`owner`), and its F/T joints among
+    them."""
+    if not joints:
+        raise InputError(f"{where_s}: finger {fs.name!r} has no revolute joint between {palm!r} and its tip")
+    for j in joints:
+        if j in owner:
+            raise InputError(f"{where_s}: joint {j!r} is on both finger {owner[j]!r} and finger {fs.name!r}")
+    for j in fs.ft_joints:
+        if j not in joint_by_name:
+            raise InputError(f"{where_s}: finger {fs.name!r} F/T joint {j!r} does not exist in {path}")
+        if j not in joints:
+            raise InputError(f"{where_s}: F/T joint {j!r} is not an actuated joint of finger {fs.name!r}")
+
+
+def _contact_mask(finger_specs: list[FingerSpec], q_col: dict[str, int]) -> np.ndarray:
+    """Per joint, whether it is the last joint of a finger with a contact sensor."""
+    contact_mask = np.zeros(len(q_col), dtype=bool)
+    for f in finger_specs:
+        if f.contact:
+            contact_mask[q_col[f.joints[-1]]] = True
+    return contact_mask
+
+
+def _pair_features(
+    kin: KinematicTree,
+    finger_specs: list[FingerSpec],
+    q_col: dict[str, int],
+    lower: np.ndarray,
+    upper: np.ndarray,
+):
+    """`finger_pair_features` of the fingers, in the kinematic tree's link and joint indices."""
+    links = list(kin.links)
+    return finger_pair_features(
+        kin,
+        finger_joints=[[q_col[j] for j in f.joints] for f in finger_specs],
+        base_links=[links.index(f.base_link) for f in finger_specs],
+        tip_links=[links.index(f.tip_link) for f in finger_specs],
+        tip_centres_m=np.array([f.tip_centre_m for f in finger_specs]),
+        lower=lower,
+        upper=upper,
+        finger_names=[f.name for f in finger_specs],
     )
 
 
