@@ -1,4 +1,4 @@
-# Two commands on a fresh machine: `make demo` and `make test`.
+# Two commands on a fresh machine: `make demo` and `make test` (`make test-fast` while you work).
 SHELL := /bin/bash
 PY := .venv/bin/python
 PIP := .venv/bin/pip
@@ -7,7 +7,7 @@ export PYOPENGL_PLATFORM ?= egl
 
 APT_PKGS := libegl1 libegl-mesa0 libopengl0 libgl1-mesa-dri libosmesa6
 
-.PHONY: setup demo test lint format clean
+.PHONY: setup demo test test-fast lint format clean
 
 setup: .stamp-apt .stamp-venv
 
@@ -37,6 +37,12 @@ test: setup
 	.venv/bin/ruff format --check src tests
 	.venv/bin/lint-imports
 	@.venv/bin/pytest || { rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest: no tests collected'; else exit $$rc; fi; }
+
+# The unit tests, under a minute: everything but the tests marked slow (@pytest.mark.slow: those that simulate,
+# train, track or render a lot, ~1 s and more each), plus ruff check. `make test` above is the full gate.
+test-fast: setup
+	.venv/bin/ruff check src tests
+	@.venv/bin/pytest -m "not slow" || { rc=$$?; if [ $$rc -eq 5 ]; then echo 'pytest: no tests collected'; else exit $$rc; fi; }
 
 lint: setup
 	.venv/bin/ruff check src tests && .venv/bin/ruff format --check src tests && .venv/bin/lint-imports

@@ -150,6 +150,7 @@ def test_flipped_episode_is_refused_before_a_training_step(tiny_data, tmp_path, 
     assert len(FrameDataset(ds, split="train", verify=False)) > 0
 
 
+@pytest.mark.slow
 def test_flipped_episode_is_refused_by_data_stats_and_show(tiny_data, tmp_path, capsys):
     ds = _flipped_copy(tiny_data, tmp_path / "ds", "test_00000.h5")
     assert main(["data", "stats", str(ds)]) == 2
@@ -162,6 +163,7 @@ def test_flipped_episode_is_refused_by_data_stats_and_show(tiny_data, tmp_path, 
     capsys.readouterr()
 
 
+@pytest.mark.slow
 def test_lone_episode_file_with_negative_depth_is_refused_by_show(tiny_data, tmp_path, capsys):
     import h5py
 

@@ -4,6 +4,8 @@ processes and of C code would count too."""
 
 import json
 
+import pytest
+
 from kinefuse.cli.main import main
 
 
@@ -22,6 +24,7 @@ def test_train_json_prints_only_json_and_logs_validation_to_stderr(tiny_data, tm
     assert "step 1: val ADD" in err  # the validation line of the last step: on stderr, not lost
 
 
+@pytest.mark.slow
 def test_bench_train_json_prints_only_json(capfd):
     result, err = _only_json(capfd, ["bench", "train", "--preset", "smoke", "--quick", "--json"])
     assert result["preset"] == "smoke" and result["workers0/pairs_per_s"] > 0

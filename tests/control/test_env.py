@@ -15,6 +15,7 @@ def env():
     e.close()
 
 
+@pytest.mark.slow
 def test_gymnasium_env_checker_passes():
     from gymnasium.utils.env_checker import check_env
 
@@ -40,6 +41,7 @@ def test_success_needs_both_the_tip_and_the_axis(tip_m, ang_deg, ok):
     assert is_success(tip_m, ang_deg) is ok
 
 
+@pytest.mark.slow
 def test_reset_with_a_seed_is_deterministic(env):
     o1, i1 = env.reset(seed=7)
     t1 = (env.target_tip.copy(), env.target_axis.copy())
@@ -54,6 +56,7 @@ def test_reset_with_a_seed_is_deterministic(env):
     assert not np.array_equal(o1, o3)
 
 
+@pytest.mark.slow
 def test_episode_starts_held_with_a_target_that_is_not_yet_reached(env):
     for seed in range(3):
         env.reset(seed=seed)
@@ -76,6 +79,7 @@ def test_reaching_the_target_counts_a_success_and_draws_a_new_target(env):
     assert info["successes"] == 1 and not info["is_success"]
 
 
+@pytest.mark.slow
 def test_episode_is_truncated_after_max_steps():
     e = ToolTipReorientEnv("gt", max_steps=4)
     e.reset(seed=0)
@@ -84,6 +88,7 @@ def test_episode_is_truncated_after_max_steps():
     e.close()
 
 
+@pytest.mark.slow
 def test_fingers_that_open_lose_the_tool():
     e = ToolTipReorientEnv("gt", max_steps=300)
     e.reset(seed=2)
@@ -108,6 +113,7 @@ def test_bad_actions_are_refused(env):
         env.step(np.full(16, np.nan))
 
 
+@pytest.mark.slow
 def test_targets_are_reached_by_the_finger_posture_they_were_drawn_with():
     """The kinematic draw's `target_q` carries the tool to the target: a controller that only moves the joint
     targets to it (an oracle, no pose feedback) reaches targets, and none is an instant success."""
@@ -138,6 +144,7 @@ def test_target_draw_is_kinematic_and_far_enough(env):
     assert np.array_equal(env.data.qpos, q) and env.data.time == t  # no physics was stepped to draw
 
 
+@pytest.mark.slow
 def test_privileged_observation_appends_the_true_pose_block():
     a = ToolTipReorientEnv("noise:3,30", max_steps=5, privileged=True)
     o, _ = a.reset(seed=4)
@@ -152,6 +159,7 @@ def test_privileged_observation_appends_the_true_pose_block():
     g.close()
 
 
+@pytest.mark.slow
 def test_two_fingers_holding_costs_reward():
     e = ToolTipReorientEnv("gt", max_steps=5)
     e.reset(seed=0)
@@ -166,6 +174,7 @@ def test_two_fingers_holding_costs_reward():
     assert r_four - r_two == pytest.approx(E.GRASP_WARN_PENALTY, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_a_target_not_reached_in_time_is_replaced_without_a_success():
     e = ToolTipReorientEnv("gt", max_steps=E.TARGET_TIMEOUT_STEPS + 5)
     e.reset(seed=0)

@@ -51,6 +51,7 @@ def _rollout(env, policy, seed: int, steps: int) -> tuple[np.ndarray, np.ndarray
     return np.stack(out), np.array(rewards)
 
 
+@pytest.mark.slow
 def test_our_hand_and_the_pencil_given_as_objects_or_a_record_keep_the_trajectory():
     policy, _ = load_policy("reorient-cpu")
     ref = _rollout(ToolTipReorientEnv("gt"), policy, 0, 40)
@@ -63,6 +64,7 @@ def test_our_hand_and_the_pencil_given_as_objects_or_a_record_keep_the_trajector
         assert all(np.array_equal(a, b) for a, b in zip(ref, got, strict=True)), kw
 
 
+@pytest.mark.slow
 def test_a_mesh_file_a_record_or_a_tool_object(capsule):
     env = ToolTipReorientEnv("gt", tool=str(capsule), max_steps=3)
     assert env.tool.name == "capsule" and env.tool_record["source"]["mesh"] == str(capsule.resolve())
@@ -102,6 +104,7 @@ def test_another_hand_sizes_the_actions_and_a_policy_for_ours_is_refused():
     assert "\n" not in msg and msg.startswith("--policy reorient-cpu: hand 'tri_hand'") and "9 joints" in msg
 
 
+@pytest.mark.slow
 def test_a_tracker_source_builds_the_env_with_the_runs_tool(capsule_run):
     policy, _ = load_policy("reorient-cpu")
     spec = f"tracker:{capsule_run}"

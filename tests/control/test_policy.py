@@ -18,6 +18,7 @@ def tiny_policy(tmp_path_factory):
     return out, meta
 
 
+@pytest.mark.slow
 def test_training_writes_a_loadable_policy_and_its_curve(tiny_policy):
     out, meta = tiny_policy
     assert meta["steps"] >= 128 and meta["obs_dim"] > 0
@@ -31,6 +32,7 @@ def test_training_writes_a_loadable_policy_and_its_curve(tiny_policy):
     assert a1.shape == (16,) and np.array_equal(a1, a2)
 
 
+@pytest.mark.slow
 def test_training_refuses_to_overwrite_and_resumes(tiny_policy, tmp_path):
     from kinefuse.errors import InputError
 
@@ -43,6 +45,7 @@ def test_training_refuses_to_overwrite_and_resumes(tiny_policy, tmp_path):
     assert m2["steps"] >= 192
 
 
+@pytest.mark.slow
 def test_same_seed_same_policy(tmp_path):
     cfg = PPOConfig(timesteps=64, n_envs=1, n_steps=32, batch_size=32, n_epochs=1, net_arch=[8], seed=3)
     train_policy(tmp_path / "a", cfg, log=lambda *a: None)
@@ -52,6 +55,7 @@ def test_same_seed_same_policy(tmp_path):
     assert sa == sb
 
 
+@pytest.mark.slow
 def test_evaluation_is_paired_and_summarised_over_seeds(tiny_policy):
     policy, _ = load_policy(tiny_policy[0])
     r1 = evaluate_source(policy, "gt", episodes=2, seeds=2, max_steps=6, progress=False)
@@ -64,6 +68,7 @@ def test_evaluation_is_paired_and_summarised_over_seeds(tiny_policy):
     assert rn["pose_error_cm"] == pytest.approx(1.0, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_tolerance_grid_and_plot(tiny_policy, tmp_path):
     policy, _ = load_policy(tiny_policy[0])
     tol = tolerance_grid(policy, cms=(0.0, 2.0), degs=(0.0, 20.0), episodes=1, max_steps=4, progress=False)
@@ -72,6 +77,7 @@ def test_tolerance_grid_and_plot(tiny_policy, tmp_path):
     assert png.stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_cli_evaluate_json(tiny_policy, capsys):
     rc = main(
         [
@@ -95,6 +101,7 @@ def test_cli_evaluate_json(tiny_policy, capsys):
     assert set(r) >= {"successes_mean", "successes_std", "per_seed", "lost_share"}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "argv, msg",
     [
@@ -111,6 +118,7 @@ def test_cli_bad_input_is_one_line_exit_2(argv, msg, capsys, tiny_policy):
     assert msg in err and len(err.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_bench_manip_reports_every_figure():
     from argparse import Namespace
 
@@ -145,6 +153,7 @@ def tiny_robust(tiny_policy, tmp_path_factory):
     return out, meta
 
 
+@pytest.mark.slow
 def test_asymmetric_warm_start_acts_and_values_as_its_ground_truth_policy(tiny_policy):
     import torch
 
@@ -169,6 +178,7 @@ def test_asymmetric_warm_start_acts_and_values_as_its_ground_truth_policy(tiny_p
     env.close()
 
 
+@pytest.mark.slow
 def test_robust_policy_loads_and_evaluates_with_its_privileged_env(tiny_robust):
     out, meta = tiny_robust
     assert meta["pose_source"] == "noise-range:2,20" and meta["n_actor_obs"] == meta["obs_dim"] - 28
@@ -177,6 +187,7 @@ def test_robust_policy_loads_and_evaluates_with_its_privileged_env(tiny_robust):
     assert r["episodes"][0][0]["steps"] == 4
 
 
+@pytest.mark.slow
 def test_warm_start_from_a_policy_that_does_not_fit_is_refused(tiny_policy, tmp_path):
     from kinefuse.errors import InputError
 

@@ -65,6 +65,7 @@ def test_only_the_pose_part_of_the_observation_depends_on_the_source():
     b.close()
 
 
+@pytest.mark.slow
 def test_tracker_source_starts_at_the_true_pose_and_tracks(tiny_run):
     env = ToolTipReorientEnv(TrackerSource(str(tiny_run)), max_steps=3, image_size=(96, 72))
     obs, info = env.reset(seed=1)
@@ -86,6 +87,7 @@ def test_tracker_source_starts_at_the_true_pose_and_tracks(tiny_run):
     env.close()
 
 
+@pytest.mark.slow
 def test_closing_the_scene_renderer_leaves_the_trackers_renderer_working():
     """The env frees its scene renderer (every reset, and on close) while the tracker's cached hypothesis
     renderer lives on: freeing one GL context's resources must not free the other's."""
@@ -106,6 +108,7 @@ def test_closing_the_scene_renderer_leaves_the_trackers_renderer_working():
     assert before.abs().sum() > 0 and torch.equal(before, after)
 
 
+@pytest.mark.slow
 def test_noise_range_draws_one_size_per_episode_within_the_range():
     from kinefuse.control.pose_sources import NoisyRange
 

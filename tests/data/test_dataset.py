@@ -54,6 +54,7 @@ def test_lazy_opening_and_bounded_handles(fake_dataset):
     assert len(ds._readers) == 0
 
 
+@pytest.mark.slow
 def test_dataloader_workers(fake_dataset):
     ds = FrameDataset(fake_dataset, split="train")
     ds[0]  # the parent holds an open file; workers must open their own

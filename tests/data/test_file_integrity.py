@@ -52,6 +52,7 @@ def test_written_files_carry_a_checksum_on_every_dataset(tmp_path, fake_episode)
     assert back_attrs == attrs and io.verify_episode(path) == attrs
 
 
+@pytest.mark.slow
 def test_single_bit_flips_of_a_lone_file_are_refused(tmp_path, fake_episode):
     """150 seeded single-bit flips anywhere in a standalone file (no manifest): each is refused with an
     InputError naming the file, or changes nothing that is read (unused bytes)."""
@@ -67,6 +68,7 @@ def test_single_bit_flips_of_a_lone_file_are_refused(tmp_path, fake_episode):
     assert seen["refused"] > 100
 
 
+@pytest.mark.slow
 def test_metadata_flips_of_an_old_file_are_input_errors(tmp_path, fake_episode, write_format1):
     """A format-1 file (no checksums) with bits flipped in its HDF5 metadata: an InputError naming the file
     or a read, never h5py's RuntimeError / KeyError ("Unable to synchronously check link existence")."""

@@ -58,6 +58,7 @@ def tiny(tmp_path_factory):
     return root, summary
 
 
+@pytest.mark.slow
 def test_contents(tiny):
     root, summary = tiny
     m = io.check_manifest(root)
@@ -79,6 +80,7 @@ def test_contents(tiny):
         assert np.all(arrays[S.DEPTH] >= 0) and arrays[S.MASK].max() <= 1
 
 
+@pytest.mark.slow
 def test_two_workers_give_identical_files(tiny, tmp_path):
     root, _ = tiny
     out = tmp_path / "w2"
@@ -86,6 +88,7 @@ def test_two_workers_give_identical_files(tiny, tmp_path):
     _assert_same_dataset(out, root)
 
 
+@pytest.mark.slow
 def test_resume_after_interrupt_matches(tiny, tmp_path, monkeypatch):
     root, _ = tiny
     out = tmp_path / "resumed"
@@ -119,6 +122,7 @@ def test_resume_after_interrupt_matches(tiny, tmp_path, monkeypatch):
     assert (again["reused"], again["generated"]) == (3, 0)
 
 
+@pytest.mark.slow
 def test_readers_on_generated_data(tiny, tmp_path, capsys):
     root, _ = tiny
     ds = FrameDataset(root, split="train")
@@ -138,6 +142,7 @@ def test_readers_on_generated_data(tiny, tmp_path, capsys):
     assert png.stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_cli_generate_with_preset_overrides(tmp_path, capsys):
     out = tmp_path / "p"
     argv = ["generate", "--preset", "paper-data", "--out", str(out), "--episodes", "1", "--frames", "2"]
@@ -151,6 +156,7 @@ def test_cli_generate_with_preset_overrides(tmp_path, capsys):
     assert "2 episodes, 4 frames" in cap.err
 
 
+@pytest.mark.slow
 def test_shards_merge_to_the_same_dataset(tiny, tmp_path):
     root, _ = tiny
     merged = tmp_path / "merged"

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 import kinefuse.sim
 from kinefuse import schema as S
 from kinefuse.data import io
@@ -30,6 +32,7 @@ def _dropping(monkeypatch, drop_seeds):
     return used
 
 
+@pytest.mark.slow
 def test_a_dropped_episode_is_retried_with_the_next_seed(tmp_path, monkeypatch):
     first = episode_seed(7, "train", 0)
     used = _dropping(monkeypatch, {first})
@@ -47,6 +50,7 @@ def test_a_dropped_episode_is_retried_with_the_next_seed(tmp_path, monkeypatch):
     assert again["reused"] == 1 and again["generated"] == 0
 
 
+@pytest.mark.slow
 def test_an_episode_that_always_drops_is_flagged(tmp_path, monkeypatch):
     first = episode_seed(7, "train", 0)
     seeds = {retry_seed(first, a) for a in range(2)}

@@ -70,6 +70,7 @@ def test_mcap_round_trip_is_exact(recording):
     np.testing.assert_array_equal(haptic_tensors(back), haptic_tensors(arrays))
 
 
+@pytest.mark.slow
 def test_rosbag2_folder_with_16bit_depth(tmp_path, fake_episode):
     arrays, _ = fake_episode(seed=6, T=4)
     bag = ros.write_recording(arrays, tmp_path / "bag", fmt="rosbag2", depth_encoding="16UC1")
@@ -117,6 +118,7 @@ def test_nan_wrench_is_no_reading(tmp_path, fake_episode):
     np.testing.assert_array_equal(back[S.FORCE], arrays[S.FORCE])
 
 
+@pytest.mark.slow
 def test_topic_map_file(tmp_path, fake_episode):
     arrays, _ = fake_episode(seed=8, T=3)
     topics = replace(
@@ -145,6 +147,7 @@ def test_topic_map_file(tmp_path, fake_episode):
             ros.load_topic_map(yaml)
 
 
+@pytest.mark.slow
 def test_no_ground_truth_needs_an_initial_pose(tmp_path, recording):
     arrays, path = recording
     no_gt = ros.load_topic_map(None)
@@ -155,6 +158,7 @@ def test_no_ground_truth_needs_an_initial_pose(tmp_path, recording):
     np.testing.assert_allclose(back["T_init"], arrays[S.T_CAM_OBJ][0], atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "case, match",
     [
@@ -210,6 +214,7 @@ def test_not_a_recording(tmp_path):
         ros.read_recording(tmp_path)  # a folder with one (bad) .mcap and no metadata.yaml: read the file
 
 
+@pytest.mark.slow
 def test_cli_export_and_bad_output(tmp_path, fake_dataset, capsys):
     out = tmp_path / "e.mcap"
     assert main(["data", "export", str(fake_dataset), "--episode", "train_00001", "--out", str(out)]) == 0

@@ -67,6 +67,7 @@ def test_cli_stats_json(fake_dataset, capsys):
     assert "rotation from frame 0" in cap.err
 
 
+@pytest.mark.slow
 def test_show_png_and_mp4(fake_dataset, tmp_path):
     png = tmp_path / "sheet.png"
     assert main(["data", "show", str(fake_dataset), "--episode", "2", "--out", str(png)]) == 0

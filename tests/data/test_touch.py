@@ -80,6 +80,7 @@ def touch_run(tiny_data, tiny_trainer, tmp_path_factory):
     return out, tiny_trainer(tiny_data, out, val_every=2, val_frames=2, touch=True)
 
 
+@pytest.mark.slow
 def test_a_touch_model_trains_evaluates_and_tracks(touch_run, tiny_data):
     from kinefuse.eval.evaluate import perframe
     from kinefuse.models.checkpoint import load_run
@@ -114,6 +115,7 @@ def test_a_touch_model_trains_evaluates_and_tracks(touch_run, tiny_data):
         assert np.all(np.isfinite(r.T_cam_obj))
 
 
+@pytest.mark.slow
 def test_gated_touch_run_and_vonly_refusals(tiny_data, tiny_trainer, tmp_path):
     from kinefuse.models.checkpoint import load_run
     from kinefuse.train.trainer import TrainConfig

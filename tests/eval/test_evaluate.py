@@ -42,6 +42,7 @@ def test_occlusion_reaches_the_model_and_is_identical_across_models(tiny_data, m
     assert pf["0.0"]["n"] == 3 and pf["0.0"]["add_cm"] == 0
 
 
+@pytest.mark.slow
 def test_the_tracker_and_the_evaluation_take_identical_steps(tiny_data, tiny_run):
     """Issue 17: the sequential evaluation, a Tracker driven as a robot program drives it, and the per-frame
     evaluation's step chained open loop give the same poses, bit for bit, on the same occluded frames (one
@@ -80,6 +81,7 @@ def test_the_tracker_and_the_evaluation_take_identical_steps(tiny_data, tiny_run
         assert np.array_equal(out.T_cam_obj, step(frames[3], T_hyp))
 
 
+@pytest.mark.slow
 def test_sequential_with_registration_and_recovery(tiny_data, tiny_run, capsys):
     rc = main(
         [
@@ -202,6 +204,7 @@ def test_bad_evaluate_input(tiny_data, tmp_path, capsys):
         _ratios("0,1.5")
 
 
+@pytest.mark.slow
 def test_components_separate_the_rotation_and_translation_of_one_refinement(tiny_data, tiny_run, capsys):
     model, config = load_run(tiny_run)
     tool = get_tool(config["tool"])
@@ -239,6 +242,7 @@ def test_components_separate_the_rotation_and_translation_of_one_refinement(tiny
     assert out["mode"] == "components" and "translation_only" in out["results"]
 
 
+@pytest.mark.slow
 def test_sequential_tracking_with_one_iteration_per_update(tiny_data, tiny_run, capsys):
     """`--iterations 1` (camera rate): each update refines once, from the previous estimate; a per-frame
     mode refuses the flag."""
@@ -270,6 +274,7 @@ def test_sequential_tracking_with_one_iteration_per_update(tiny_data, tiny_run, 
     assert "--iterations 0: expected an integer >= 1" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_sequential_runtime_flag(tiny_data, tiny_run, capsys):
     """`--runtime onnx` tracks with ONNX Runtime (the same poses to float32 rounding, reported in the
     results); torch, the exact network of the documented figures, stays the default; the per-frame modes

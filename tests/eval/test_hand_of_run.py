@@ -34,6 +34,7 @@ def _spy(monkeypatch) -> list:
     return hands
 
 
+@pytest.mark.slow
 def test_sequential_takes_the_hand_its_dataset_records(tri_data, tiny_data, monkeypatch):
     hands = _spy(monkeypatch)
     tool = get_tool("pencil")
@@ -62,6 +63,7 @@ def test_run_hand_refuses_a_haptic_model_of_another_hand(tri_data, tiny_data):
     assert ev.run_hand(vmodel, vconfig, tri_data).n_joints == 9
 
 
+@pytest.mark.slow
 def test_evaluate_cli_refuses_a_run_of_another_hand(tri_data, tiny_run, capsys):
     argv = ["evaluate", "--run", str(tiny_run), "--data", str(tri_data), "--mode", "sequential"]
     assert main([*argv, "--occlusion", "0"]) == 2
@@ -70,6 +72,7 @@ def test_evaluate_cli_refuses_a_run_of_another_hand(tri_data, tiny_run, capsys):
     assert str(tri_data) in err and str(tiny_run) in err and "tri_hand" in err, err
 
 
+@pytest.mark.slow
 def test_evaluate_cli_registers_with_the_datasets_fingertips(tri_data, capsys):
     """A vision-only checkpoint on another hand's episodes, registered from the first frame (the fingertip
     priors of the dataset's 9-joint hand; with our hand the Tracker refused the 9-joint haptic records)."""

@@ -15,6 +15,7 @@ def smoke_report(tmp_path_factory):
     return out, report
 
 
+@pytest.mark.slow
 def test_report_schema(smoke_report):
     out, report = smoke_report
     saved = json.loads((out / "report.json").read_text())
@@ -48,6 +49,7 @@ def test_report_schema(smoke_report):
     assert all(s["wall_s"] >= 0 for s in saved["stages"].values())
 
 
+@pytest.mark.slow
 def test_second_run_skips_every_stage(smoke_report, capsys):
     out, _ = smoke_report
     assert (
@@ -67,6 +69,7 @@ def test_bad_experiment_arguments(tmp_path, capsys):
     assert "--stages evl-*: matches none of this experiment's stages (data," in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_with_manipulation_adds_table_ii(smoke_report, tmp_path_factory):
     from kinefuse.control.policy import PPOConfig, train_policy
 

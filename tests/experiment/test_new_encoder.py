@@ -33,6 +33,7 @@ def meanpool():
     unregister_encoder("meanpool")
 
 
+@pytest.mark.slow
 def test_a_registered_encoder_runs_the_smoke_experiment(meanpool, tmp_path, monkeypatch):
     # The smoke preset with shorter stages and two occlusion ratios, to keep the suite fast; same pipeline.
     smoke = EXPERIMENT_PRESETS["smoke"]

@@ -50,6 +50,7 @@ def test_angular_error_matches_scipy():
     np.testing.assert_allclose(angular_error_deg(A, B), np.degrees((Ra.inv() * Rb).magnitude()), atol=1e-6)
 
 
+@pytest.mark.slow
 @given(quat, vec3)
 def test_error_of_pose_with_itself_is_zero(q, t):
     T = _T(q, t)
@@ -60,6 +61,7 @@ def test_error_of_pose_with_itself_is_zero(q, t):
     assert adds_cm(T, T, POINTS) == 0.0
 
 
+@pytest.mark.slow
 @given(quat, vec3, quat, vec3)
 def test_adds_le_add_and_symmetric_angle_le_plain(q1, t1, q2, t2):
     A, B = _T(q1, t1), _T(q2, t2)

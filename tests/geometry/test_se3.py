@@ -40,6 +40,7 @@ def test_inverse_composes_to_identity(q, t):
     np.testing.assert_allclose(se3_inverse(T), np.linalg.inv(T), atol=1e-12)
 
 
+@pytest.mark.slow
 @given(quat, vec3, quat, vec3)
 def test_egocentric_delta_update_inverse(q1, t1, q2, t2):
     T_from, T_to = _pose(q1, t1), _pose(q2, t2)

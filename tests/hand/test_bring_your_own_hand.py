@@ -8,11 +8,14 @@ import os
 import re
 import shlex
 
+import pytest
+
 from kinefuse.cli.main import main
 
 from .conftest import write_allegro_package
 
 
+@pytest.mark.slow
 def test_the_documented_steps(tmp_path, monkeypatch, capsys, doc_commands):
     ws = tmp_path / "ros_ws"
     write_allegro_package(ws / "src")

@@ -27,6 +27,7 @@ def _files(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+@pytest.mark.slow
 def test_allegro_package_loads_with_no_edits(allegro, tmp_path, capsys):
     before = _files(allegro.parents[1])
     assert main(["hand", "--urdf", str(allegro)]) == 0
@@ -73,6 +74,7 @@ def test_missing_and_unreadable_meshes(allegro, capsys):
         load_hand(allegro)
 
 
+@pytest.mark.slow
 def test_palm_below_a_wrist(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("ROS_PACKAGE_PATH", str(tmp_path / "ros"))
     monkeypatch.setenv("KINEFUSE_MESH_CACHE", str(tmp_path / "cache"))
@@ -106,6 +108,7 @@ def test_tip_from_a_capsule_mesh():
     np.testing.assert_allclose(centre, [0.0, 0.0, length + 2 * r - radius], atol=5e-4)
 
 
+@pytest.mark.slow
 def test_generate_with_the_allegro_package(allegro, tmp_path, capsys):
     out = tmp_path / "data"
     argv = [
@@ -139,6 +142,7 @@ def test_generate_with_the_allegro_package(allegro, tmp_path, capsys):
     assert signature_difference(sig, hand_signature(dataset_hand(out))) is None
 
 
+@pytest.mark.slow
 def test_tracker_refuses_another_hand(allegro):
     from kinefuse.track import Tracker
     from kinefuse.track.inputs import TrackerInputError

@@ -8,6 +8,7 @@ from kinefuse.cli.bench import BENCHES
 from kinefuse.models.bench import bench_model
 
 
+@pytest.mark.slow
 def test_bench_model_reports_figures():
     assert BENCHES["model"] == "kinefuse.models.bench:bench_model"
     out = bench_model("smoke", Namespace(quick=True, encoders=["kinefuse"], batch=4))
@@ -26,6 +27,7 @@ def test_bench_model_reports_figures():
     assert out["peak_rss_mb"] > 0
 
 
+@pytest.mark.slow
 def test_bench_track_times_the_requested_iterations():
     from kinefuse.errors import InputError
     from kinefuse.track.bench import bench_track
@@ -37,6 +39,7 @@ def test_bench_track_times_the_requested_iterations():
         bench_track("smoke", Namespace(quick=True, iterations=0))
 
 
+@pytest.mark.slow
 def test_bench_track_defaults_to_the_shipped_trackers_iterations():
     """Without --iterations the bench times what `Tracker.from_run("kinefuse-cpu")` runs: the passes its
     calibration was fitted for."""

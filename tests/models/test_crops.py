@@ -266,6 +266,7 @@ def test_forked_child_of_a_rendering_parent_fails_loudly(tool):
     assert "spawn" in msg
 
 
+@pytest.mark.slow
 def test_rendered_crop_matches_a_simulated_observation_at_the_true_pose(tool):
     """Contract with kinefuse.sim: same camera conventions, so A and B agree where the tool is visible."""
     import cv2

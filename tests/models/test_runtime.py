@@ -15,6 +15,7 @@ from .conftest import make_inputs
 pytestmark = pytest.mark.skipif(not rt.onnx_available(), reason="onnx / onnxruntime not installed")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("encoder", encoder_names())
 def test_onnx_copy_gives_the_same_updates_at_any_batch(hand, encoder):
     model = make_model(encoder, "smoke", hand, seed=1, gated=encoder == "joint16").inference_copy()
@@ -32,6 +33,7 @@ def test_onnx_copy_gives_the_same_updates_at_any_batch(hand, encoder):
             assert torch.allclose(a[k].float(), b[k].float(), atol=1e-4), k
 
 
+@pytest.mark.slow
 def test_weights_and_none_outputs_come_back(hand):
     model = make_model("kinefuse", "smoke", hand, seed=2, focus="none").inference_copy()
     A, B, h, T = make_inputs(model, batch=2)
@@ -45,6 +47,7 @@ def test_weights_and_none_outputs_come_back(hand):
     assert w is not None and torch.equal(w, w0) and torch.equal(y, y0)
 
 
+@pytest.mark.slow
 def test_a_disagreeing_export_stays_in_pytorch(hand, monkeypatch):
     model = make_model("kinefuse", "smoke", hand, seed=3).inference_copy()
     monkeypatch.setattr(rt, "MAX_EXPORT_DIFF", -1.0)  # no export can pass
@@ -53,6 +56,7 @@ def test_a_disagreeing_export_stays_in_pytorch(hand, monkeypatch):
     assert not any(isinstance(m, OnnxModule) for m in fast.modules())
 
 
+@pytest.mark.slow
 def test_copies_are_pytorch_and_exports_are_cached(hand):
     model = make_model("kinefuse", "smoke", hand, seed=4).inference_copy()
     fast = onnx_copy(copy.deepcopy(model))

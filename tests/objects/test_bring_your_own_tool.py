@@ -8,11 +8,14 @@ import os
 import re
 import shlex
 
+import pytest
+
 from kinefuse.cli.main import main
 
 from .test_tool_by_path import write_capsule
 
 
+@pytest.mark.slow
 def test_the_documented_steps(tmp_path, monkeypatch, capsys, doc_commands):
     mesh = write_capsule(tmp_path / "capsule.stl")
     for name, value in (("MESH", mesh), ("DATA", tmp_path / "data"), ("RUN", tmp_path / "run")):

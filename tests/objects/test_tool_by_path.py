@@ -53,6 +53,7 @@ def capsule_run(capsule_data):
     return run
 
 
+@pytest.mark.slow
 def test_capsule_generate_train_evaluate_track_by_the_cli(capsule_data, capsule_run, tmp_path, capsys):
     stl, data = capsule_data
     manifest = json.loads((data / "manifest.json").read_text())
@@ -80,6 +81,7 @@ def test_capsule_generate_train_evaluate_track_by_the_cli(capsule_data, capsule_
     assert summary["frames"] == 4 and summary["ground_truth"]
 
 
+@pytest.mark.slow
 def test_a_run_refuses_data_and_episodes_of_another_tool(capsule_run, tiny_data, capsys):
     """tiny_data is the pencil: evaluate and track name the difference in one line, or go on when told."""
     argv = ["evaluate", "--run", str(capsule_run), "--data", str(tiny_data), "--mode", "perframe"]
@@ -105,6 +107,7 @@ def test_a_run_refuses_data_and_episodes_of_another_tool(capsule_run, tiny_data,
     assert "tool 'pencil' is not the tool the model was trained on ('capsule')" in _one_line_error(capsys)
 
 
+@pytest.mark.slow
 def test_the_tracker_takes_the_run_tool_and_refuses_a_changed_mesh(capsule_data, capsule_run):
     from kinefuse.track import Tracker
 
@@ -194,6 +197,7 @@ def test_a_mesh_named_like_a_built_in_is_refused(tmp_path, capsys):
     assert "its tool name 'pencil' (the file's stem) is a built-in tool's" in _one_line_error(capsys)
 
 
+@pytest.mark.slow
 def test_a_manifest_without_tool_records_finds_the_mesh_in_the_episodes(capsule_data, tmp_path):
     """`kinefuse data index` (or a manifest from before records) keeps no "tools": the episodes' sim config
     still names the mesh, its scale and symmetry."""

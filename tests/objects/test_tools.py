@@ -50,6 +50,7 @@ def test_frame_origin_axis_tip(tool):
     assert dist[0] < 1e-9  # the tip is on the surface
 
 
+@pytest.mark.slow
 def test_model_points_on_surface_and_seeded(tool):
     assert tool.model_points.shape == (1000, 3) and tool.model_points.dtype == np.float64
     _, dist, _ = trimesh.proximity.closest_point(tool.mesh, tool.model_points)
@@ -107,6 +108,7 @@ def test_signed_distance_sign_and_magnitude(tool):
         tool.sdf([[np.nan, 0.0, 0.0]])
 
 
+@pytest.mark.slow
 def test_closest_surface_points(tool):
     q = np.random.default_rng(0).uniform(-0.1, 0.1, (4, 50, 3))
     closest, dist, face = tool.closest_surface_points(q)

@@ -30,6 +30,7 @@ def test_builtin_tools_are_unchanged():
         assert mesh_digest(get_tool(name)) == digest, name
 
 
+@pytest.mark.slow
 def test_a_variant_is_deterministic_and_differs_across_seeds():
     a, b = make_variant(7), make_variant(7)
     assert a.name == "variant:7"

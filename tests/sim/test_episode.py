@@ -73,6 +73,7 @@ def test_force_on_contact_frames(short):
     assert (fnorm[on] > 5 * sigma).mean() > 0.5  # contact forces stand out of the sensor noise
 
 
+@pytest.mark.slow
 def test_same_seed_identical_arrays(short):
     cfg, a, _ = short
     b, _ = simulate_episode(cfg, 11)
@@ -82,6 +83,7 @@ def test_same_seed_identical_arrays(short):
     assert not np.array_equal(a["T_cam_obj"], c["T_cam_obj"])
 
 
+@pytest.mark.slow
 def test_long_episode_reorients_without_penetration():
     cfg = EpisodeConfig(frames=150, render_scale=0.1, depth_noise=False)
     a, attrs = simulate_episode(cfg, 0)
@@ -97,6 +99,7 @@ def test_long_episode_reorients_without_penetration():
     assert a["joint_pos"].std(axis=0).max() > 0.05
 
 
+@pytest.mark.slow
 def test_other_hand_urdf():
     from kinefuse.hand import TRI_HAND_URDF
 

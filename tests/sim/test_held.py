@@ -43,6 +43,7 @@ def held_episode():
     return arrays, attrs, seen
 
 
+@pytest.mark.slow
 def test_fingers_alone_hold_the_tool(held_episode):
     arrays, attrs, seen = held_episode
     assert isinstance(seen["motion"], HeldMotion)
@@ -62,6 +63,7 @@ def test_fingers_alone_hold_the_tool(held_episode):
     assert np.linalg.norm(p - p[0], axis=1).max() < 0.03  # carried, not falling
 
 
+@pytest.mark.slow
 def test_stats_report_the_motions_own_support(held_episode):
     """`kinefuse data stats` takes the held motion's figures (0 weight carried, no wrench, fingertips on the
     tool itself), not the scene's randomised gravity compensation, which the motion turns off."""

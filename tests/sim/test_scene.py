@@ -67,6 +67,7 @@ def test_same_seed_same_scene_other_seed_differs():
     assert a == b and a != c
 
 
+@pytest.mark.slow
 def test_clean_depth_matches_mj_ray():
     s = _scene(seed=1, occluders="physical")
     m = s.model

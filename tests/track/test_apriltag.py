@@ -30,6 +30,7 @@ def episode(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_tag_reference_is_within_tolerance_of_the_true_pose(episode):
     arrays, attrs = read_episode(episode / "train_00000.h5")
     tool = get_tool(attrs["object_name"])
@@ -66,6 +67,7 @@ def test_plate_is_hidden_behind_nearer_surfaces():
     assert r3.any() and det.reference(r3) is None
 
 
+@pytest.mark.slow
 def test_export_with_tag_plate_and_track_prints_the_tag_table(episode, tiny_run, tmp_path, capsys):
     rec = tmp_path / "tag.mcap"
     argv = ["data", "export", str(episode), "--episode", "0", "--out", str(rec), "--tag-plate", "auto"]

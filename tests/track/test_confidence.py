@@ -78,6 +78,7 @@ def test_calibration_file_round_trip(tmp_path):
     assert np.allclose(back.score(f), cal.score(f))
 
 
+@pytest.mark.slow
 def test_tracker_refines_as_many_passes_as_its_calibration_was_fitted_for(tiny, tmp_path):
     """A calibration knows the refinement passes of the tracks it was fitted on; the tracker defaults to
     them (the paper's 2 without), and another count is allowed with a CalibrationWarning."""
@@ -149,6 +150,7 @@ def test_logistic_fit_and_auroc():
     assert auroc(s[y], s[~y]) > 0.9 and auroc(np.array([1.0]), np.array([1.0])) == 0.5
 
 
+@pytest.mark.slow
 def test_all_zero_depth_frame_is_lost_and_recovery_is_tried(tiny):
     run, frames = tiny
     fr = frames[0]
@@ -160,6 +162,7 @@ def test_all_zero_depth_frame_is_lost_and_recovery_is_tried(tiny):
     assert np.all(np.isfinite(out.T_cam_obj))
 
 
+@pytest.mark.slow
 def test_tool_far_off_the_image_is_lost(tiny):
     run, frames = tiny
     fr = frames[0]
@@ -171,6 +174,7 @@ def test_tool_far_off_the_image_is_lost(tiny):
     assert out.status == "lost" and out.score == 0.0 and "register" not in out.timings_ms
 
 
+@pytest.mark.slow
 def test_every_update_has_a_score_and_a_status(tiny):
     run, frames = tiny
     trk = Tracker.from_run(run, K=frames[0]["K"], calibration=DEFAULT_CALIBRATION)
@@ -180,6 +184,7 @@ def test_every_update_has_a_score_and_a_status(tiny):
         assert out.status in STATUSES and 0.0 <= out.score <= 1.0 and out.timings_ms["score"] >= 0
 
 
+@pytest.mark.slow
 def test_reset_none_needs_the_hand_eye_transform_and_a_haptic_record(tiny):
     run, frames = tiny
     fr = frames[0]
@@ -191,6 +196,7 @@ def test_reset_none_needs_the_hand_eye_transform_and_a_haptic_record(tiny):
         trk.update(fr["rgb"], fr["depth"], None, 0.0)
 
 
+@pytest.mark.slow
 def test_from_run_reads_the_runs_calibration(tiny, tmp_path):
     import shutil
 
@@ -206,6 +212,7 @@ def test_from_run_reads_the_runs_calibration(tiny, tmp_path):
         Tracker.from_run(run, K=frames[0]["K"])
 
 
+@pytest.mark.slow
 def test_reset_none_registers_the_first_pose(sim_frames, shipped):
     frames, T_cam_palm = sim_frames
     model, cal = shipped
@@ -219,6 +226,7 @@ def test_reset_none_registers_the_first_pose(sim_frames, shipped):
     assert nxt.note == "" and _within(nxt.T_cam_obj, frames[1]["T_cam_obj"], trk.tool)
 
 
+@pytest.mark.slow
 def test_recovery_after_an_injected_loss(sim_frames, shipped):
     """Five centimetres and 45 degrees off after a good frame: the update is lost, re-registration (seeded
     with the last ok pose and the fingertips) brings the estimate back; without recovery it stays lost."""
@@ -246,6 +254,7 @@ def test_recovery_after_an_injected_loss(sim_frames, shipped):
     assert poses[False].status == "lost" and "register" not in poses[False].timings_ms
 
 
+@pytest.mark.slow
 def test_clean_frames_tracked_from_the_truth_are_ok(sim_frames, shipped):
     frames, T_cam_palm = sim_frames
     model, cal = shipped

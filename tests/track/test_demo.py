@@ -2,10 +2,13 @@
 
 import json
 
+import pytest
+
 from kinefuse.cli.main import main
 from kinefuse.data.dataset import FrameDataset
 
 
+@pytest.mark.slow
 def test_smoke_demo_writes_every_output(tiny_run, tmp_path, capsys):
     out = tmp_path / "demo"
     rc = main(
@@ -43,6 +46,7 @@ def test_smoke_demo_writes_every_output(tiny_run, tmp_path, capsys):
     assert all(m["hand_checks"] and m["iterations"] >= 1 for m in s["models"].values())
 
 
+@pytest.mark.slow
 def test_track_a_recorded_episode(tiny_data, tiny_run, tmp_path, capsys):
     ep = FrameDataset(tiny_data, split="test").episodes[0]["path"]
     assert (
@@ -62,6 +66,7 @@ def test_demo_bad_input(tmp_path, capsys):
     assert "no-such-model" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_shipped_checkpoints_load_into_trackers():
     import numpy as np
 
@@ -77,6 +82,7 @@ def test_shipped_checkpoints_load_into_trackers():
         assert (pretrained(name) / "config.json").is_file()
 
 
+@pytest.mark.slow
 def test_demo_tool_of_one_tool_and_family_checkpoints(tiny_run, tmp_path, capsys):
     """The demo's tool: the one-tool checkpoints' own; --tool must match them; checkpoints trained on several
     tools take any tool, and need --tool when no one-tool checkpoint fixes it."""

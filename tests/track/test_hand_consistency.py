@@ -83,6 +83,7 @@ def _moved_off_along_the_palm_normal(sim, metres, record, cal=None) -> dict:
     return out
 
 
+@pytest.mark.slow
 def test_an_estimate_that_left_the_hand_is_lost_and_recovered(sim):
     frames, T_cam_palm, run, cal = sim
     fr = frames[1]
@@ -95,6 +96,7 @@ def test_an_estimate_that_left_the_hand_is_lost_and_recovered(sim):
     assert err < 0.02, err
 
 
+@pytest.mark.slow
 def test_a_recovery_may_not_jump_farther_than_the_tool_can_move(sim, monkeypatch):
     """The recovery gate: a registered pose farther from the last ok pose than the lost tolerance plus the
     tool's in-hand motion since is refused, however well it scores; given time, the same pose is taken."""
@@ -121,6 +123,7 @@ def test_a_recovery_may_not_jump_farther_than_the_tool_can_move(sim, monkeypatch
     assert got[1.0].note == "recovered"  # 4 cm in a second: within reach
 
 
+@pytest.mark.slow
 def test_an_update_reported_lost_is_re_registered(sim, monkeypatch):
     """Recovery re-registers an update whose status is "lost" (issue 14, item 3) whatever its score (a likely
     divergence by the divergence model is suspect too); open loop never."""
@@ -185,6 +188,7 @@ def test_contact_gap_of_a_fingertip_on_and_off_the_pencil():
     assert contact_gap_cm(surface, away, T) == pytest.approx(3.0, abs=0.3)
 
 
+@pytest.mark.slow
 def test_an_estimate_off_the_touching_fingertips_is_lost_and_recovered(sim):
     """The pose 8 cm off along the palm normal with the centroid rule off: the touching fingertips flag it
     (the note names them), and recovery brings it back."""
@@ -302,6 +306,7 @@ def test_no_divergence_model_without_diverged_updates():
     assert model is None and "no divergence model" in info["skipped"]
 
 
+@pytest.mark.slow
 def test_the_shipped_divergence_model_reads_the_pose_against_the_fingertips(sim):
     """The shipped calibration's divergence model: with the same crop features, a pose 4 cm off along the palm
     normal is likelier diverged than the true pose; the score is the crop features' either way."""
@@ -332,6 +337,7 @@ def test_hand_motion_is_the_fingertips_rigid_motion():
     np.testing.assert_allclose(hand_motion(tips, tips), np.eye(4), atol=1e-12)
 
 
+@pytest.mark.slow
 def test_each_update_starts_where_the_hand_carried_the_estimate(sim, monkeypatch):
     """With hand_motion (the default) an update refines from the last estimate moved by the fingertips'
     rigid motion since the last update; without it, or without a haptic record, from the last estimate."""
@@ -424,6 +430,7 @@ def test_calibration_turns_the_flip_rule_on_only_where_true_poses_pass_it(tiny_d
     assert flip_bound(eps, None) == (None, None)
 
 
+@pytest.mark.slow
 def test_an_estimate_turned_end_for_end_is_lost_and_recovered(sim):
     """The true pose turned end for end about its centre: the same silhouette, so the score may say "ok";
     the grasp says "lost" (the note names the angle), and recovery brings the right way round back."""

@@ -55,6 +55,7 @@ def test_hand_bound_takes_the_episodes_hand(tri_data):
         hand_bound(eps, load_hand())
 
 
+@pytest.mark.slow
 def test_track_uses_the_episodes_hand_and_a_haptic_run_refuses_it(tri_data, tmp_path, monkeypatch):
     seen = []
     real = demo.write_rerun
@@ -101,6 +102,7 @@ def test_export_writes_the_episodes_joints(tri_data, tmp_path):
     assert arrays[S.JOINT_POS].shape[1] == 9
 
 
+@pytest.mark.slow
 def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
     from kinefuse.track.calibrate import calibrate
 
@@ -130,6 +132,7 @@ def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
         calibrate(kinefuse, tri_data, episodes=1, every=2, max_frames=4, log=lambda *a: None)
 
 
+@pytest.mark.slow
 def test_calibration_refuses_data_of_another_tool(tmp_path):
     """Thresholds fitted on a tool the model was not trained on would be wrong for its own: refused."""
     from kinefuse.data.generate import generate

@@ -12,6 +12,7 @@ from kinefuse.models import make_model
 from kinefuse.track import HapticRecord, Tracker
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:tracking confidence")
 def test_streaming_window_equals_training_tensor(tiny_data):
     frames = FrameDataset(tiny_data, split="train")

@@ -45,6 +45,7 @@ def episode_and_recording(tiny_data, tmp_path_factory):
     return ep, out
 
 
+@pytest.mark.slow
 def test_mcap_tracks_with_the_same_poses_as_hdf5(episode_and_recording, tiny_run):
     ep, rec = episode_and_recording
     h5_frames = frames_of(read_episode(ep)[0])
@@ -58,6 +59,7 @@ def test_mcap_tracks_with_the_same_poses_as_hdf5(episode_and_recording, tiny_run
     np.testing.assert_allclose(b["pos_cm"], a["pos_cm"], atol=POSE_TOL_M * 100)
 
 
+@pytest.mark.slow
 def test_track_cli_on_mcap_bag_and_hdf5_writes_proxy_metrics(
     episode_and_recording, tiny_run, tmp_path, capsys
 ):
@@ -76,6 +78,7 @@ def test_track_cli_on_mcap_bag_and_hdf5_writes_proxy_metrics(
         assert s["ground_truth"] and ("recording" in s) == (name != "h5")
 
 
+@pytest.mark.slow
 def test_track_without_ground_truth(episode_and_recording, tiny_run, tmp_path, capsys):
     _, rec = episode_and_recording
     topics = tmp_path / "topics.yaml"

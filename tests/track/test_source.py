@@ -47,6 +47,7 @@ def _fields(r: HapticRecord) -> list[np.ndarray]:
     return [r.joint_pos, r.joint_vel, r.contact, r.force, r.ft_available]
 
 
+@pytest.mark.slow
 def test_file_sources_satisfy_the_interface(files):
     ep, rec = files
     arrays, _ = read_episode(ep)
@@ -83,6 +84,7 @@ def test_file_sources_satisfy_the_interface(files):
         open_source(ep, topics="topics.yaml")
 
 
+@pytest.mark.slow
 def test_tracking_through_a_source_gives_the_current_poses(files, tracker):
     """Source path vs the per-frame-dict path of before, on the same tracker: identical poses (no tolerance:
     the same images, the same float32 haptic channels, the same start pose)."""
@@ -122,6 +124,7 @@ class _LiveLike:
             )
 
 
+@pytest.mark.slow
 def test_a_live_style_source_is_tracked_and_reported(files, tracker, tiny_run, tmp_path):
     ep, _ = files
     inner = EpisodeSource(ep)
@@ -232,6 +235,7 @@ def _fake_pyrealsense2(arrays: dict, start_ms: float):
     return rs, log
 
 
+@pytest.mark.slow
 def test_the_docs_realsense_sketch_is_a_source(files, tracker, monkeypatch):
     """docs/ros.md's RealSense + driver sketch, run against a stand-in for pyrealsense2 that serves the tiny
     episode: it is a Source, pairs frames with the driver's latest reading and is tracked by track_source.

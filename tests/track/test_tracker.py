@@ -18,6 +18,7 @@ def _record(fr):
     return HapticRecord(h[:, 0], h[:, 1], h[:, 2], h[:, 3:6], h[:, 6])
 
 
+@pytest.mark.slow
 def test_tracks_a_recorded_episode_with_finite_poses(tracker_and_frames):
     trk, frames = tracker_and_frames
     trk.reset(frames[0]["T_cam_obj"])
@@ -29,6 +30,7 @@ def test_tracks_a_recorded_episode_with_finite_poses(tracker_and_frames):
     assert all(abs(sum(h) - 1) < 1e-4 for h in shares.attention["rot"])
 
 
+@pytest.mark.slow
 def test_bad_inputs_are_refused(tracker_and_frames):
     trk, frames = tracker_and_frames
     fr = frames[0]
@@ -52,6 +54,7 @@ def test_bad_inputs_are_refused(tracker_and_frames):
         trk.reset(np.diag([2.0, 1, 1, 1]))
 
 
+@pytest.mark.slow
 def test_update_before_reset_and_stopped_haptics(tracker_and_frames):
     trk, frames = tracker_and_frames
     fresh = Tracker(trk.model, trk.tool, K=trk.K, image_hw=trk.image_hw)
@@ -63,6 +66,7 @@ def test_update_before_reset_and_stopped_haptics(tracker_and_frames):
     assert np.all(np.isfinite(out.T_cam_obj))
 
 
+@pytest.mark.slow
 def test_onnx_runtime_tracks_as_pytorch_does(tiny_data, tiny_run):
     from kinefuse.models.runtime import OnnxModule, onnx_available
 

@@ -34,6 +34,7 @@ def _centre_K(w, h, f=100.0):
     return np.array([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1.0]])
 
 
+@pytest.mark.slow
 def test_readme_example_with_the_principal_point_at_the_image_centre():
     """The README's Python example as written, on 640x480 frames with cx = W/2, cy = H/2."""
     from kinefuse.hand import load_hand
@@ -64,6 +65,7 @@ def test_readme_example_with_the_principal_point_at_the_image_centre():
     assert tracker.image_hw == (480, 640)
 
 
+@pytest.mark.slow
 def test_image_size_comes_from_the_first_frame_and_later_frames_must_match(trk, episode):
     _, frames = episode
     fr = frames[0]
@@ -91,6 +93,7 @@ def test_bad_intrinsics_are_refused_when_the_tracker_is_built(episode, K, match)
         Tracker.from_run(run, K=K)
 
 
+@pytest.mark.slow
 def test_principal_point_outside_the_image_is_refused(episode):
     run, frames = episode
     with pytest.raises(TrackerInputError, match="outside the 96x72"):
@@ -104,6 +107,7 @@ def test_principal_point_outside_the_image_is_refused(episode):
     assert check_K(_centre_K(96, 72), (72, 96)).shape == (3, 3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "kw, match",
     [
@@ -121,6 +125,7 @@ def test_bad_constructor_arguments(episode, kw, match):
         Tracker.from_run(run, K=frames[0]["K"], **kw)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "timestamp",
     [None, "0.5", np.array([0.1, 0.2]), True, float("inf"), [0.1]],
@@ -132,6 +137,7 @@ def test_bad_timestamps_are_typed_input_errors(trk, episode, timestamp):
     assert trk.clock.last is None
 
 
+@pytest.mark.slow
 def test_numpy_scalar_timestamps_are_accepted(trk, episode):
     fr = episode[1][0]
     trk.update(fr["rgb"], fr["depth"], _record(fr), np.float32(0.5))
@@ -140,6 +146,7 @@ def test_numpy_scalar_timestamps_are_accepted(trk, episode):
     assert trk.clock.last == 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "haptics, match",
     [
@@ -162,6 +169,7 @@ def test_ragged_haptic_field_is_an_input_error(trk, episode):
         trk.update(fr["rgb"], fr["depth"], bad, 0.0)
 
 
+@pytest.mark.slow
 def test_haptic_timestamps_in_the_future_are_refused(trk, episode):
     fr = episode[1][0]
     with pytest.raises(TrackerInputError, match="haptics_timestamp: .* after the frame"):
@@ -186,6 +194,7 @@ def test_bad_reset_arguments(trk, pose, match):
         trk.reset(pose)
 
 
+@pytest.mark.slow
 def test_pose_behind_the_camera_is_refused_at_reset(trk, episode):
     fr = episode[1][0]
     T = np.array(fr["T_cam_obj"], dtype=np.float64)
@@ -197,6 +206,7 @@ def test_pose_behind_the_camera_is_refused_at_reset(trk, episode):
     assert np.all(np.isfinite(out.T_cam_obj))
 
 
+@pytest.mark.slow
 def test_a_refused_frame_does_not_consume_its_timestamp(trk, episode):
     fr = episode[1][0]
     trk.update(fr["rgb"], fr["depth"], _record(fr), 0.0)

@@ -34,6 +34,7 @@ def _tracker(run, frames, **kw) -> Tracker:
     return t
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("z", [0.0011, 0.01, 0.04, 0.0499])
 @pytest.mark.parametrize("palm", [False, True])
 def test_reset_nearer_than_the_working_range_is_refused(tiny_run, episode, z, palm):
@@ -63,6 +64,7 @@ def test_reset_far_away_or_a_palm_in_millimetres_is_refused(tiny_run, episode):
     assert trk.T_cam_palm is None  # a refused reset changes nothing, the hand-eye transform included
 
 
+@pytest.mark.slow
 def test_registration_with_the_fingertips_behind_the_camera_is_refused(tiny_run, episode):
     frames, T_cam_palm = episode
     trk = _tracker(tiny_run, frames, T_cam_palm=T_cam_palm)
@@ -118,6 +120,7 @@ def test_huge_or_unphysical_haptic_values_are_refused(episode, field, value, mat
         _bad(frames[1], field, value).check(hand.n_joints, HapticRanges.of(hand))
 
 
+@pytest.mark.slow
 def test_huge_haptic_values_leave_no_trace(tiny_run, episode):
     """Each value of HUGE sent in turn, a valid update after each: refused, and every valid update gives the
     pose and status of a twin tracker that was never sent them (nothing left in the window or the clock)."""
@@ -135,6 +138,7 @@ def test_huge_haptic_values_leave_no_trace(tiny_run, episode):
         assert np.array_equal(a.T_cam_obj, b.T_cam_obj) and a.status == b.status
 
 
+@pytest.mark.slow
 def test_a_huge_joint_angle_leaves_no_trace_with_the_shipped_checkpoint(episode):
     """The case that raised on that update and the next 3 with kinefuse-cpu."""
     frames, T_cam_palm = episode
@@ -199,6 +203,7 @@ def test_principal_point_off_the_centre_is_refused(tiny_run, episode, K, hw, mat
     assert trk.image_hw is None and trk.clock.last is None
 
 
+@pytest.mark.slow
 def test_a_failure_inside_an_update_leaves_no_state_behind(tiny_run, episode, monkeypatch):
     import kinefuse.track.tracker as tracker_module
 
@@ -240,6 +245,7 @@ def painted(tmp_path_factory):
     return painted
 
 
+@pytest.mark.slow
 def test_a_tool_painted_out_of_the_image_is_not_recovered_as_ok(painted):
     """Without T_cam_palm (no hand, no recovery gate), a recovery seen on less than RECOVERY_MIN_VIS of its
     silhouette stays "unconfirmed", at most "uncertain", until an update sees the tool: on frames without the
@@ -259,6 +265,7 @@ def test_a_tool_painted_out_of_the_image_is_not_recovered_as_ok(painted):
     assert recovered  # the case: recoveries onto the empty image happen, and are not reported "ok"
 
 
+@pytest.mark.slow
 def test_an_unconfirmed_recovery_is_confirmed_once_the_tool_is_seen(painted):
     """The same track with the tool back in view from frame 8: its updates see the tool (vis >= 0.25) and
     report "ok" again."""

@@ -144,6 +144,7 @@ def _bad_update(rng, fr, t_next: float, t_last: float, n_joints: int):
     return (rgb, depth, rec, t_next, hts), what
 
 
+@pytest.mark.slow
 def test_random_bad_inputs_are_refused_and_leave_no_trace(tiny_run, episode):
     frames, palm = episode
     rng = np.random.default_rng(37)

@@ -23,6 +23,7 @@ def held_out(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["vonly-cpu", "kinefuse-cpu"])
 def test_shipped_focus_segments_held_out_frames_well_above_chance(held_out, name):
     model, _ = load_run(pretrained(name))
@@ -47,6 +48,7 @@ def test_shipped_focus_segments_held_out_frames_well_above_chance(held_out, name
     assert iou > 0.5 and iou > 5 * chance, (iou, chance)
 
 
+@pytest.mark.slow
 def test_hidden_pairs_cover_the_whole_tool_and_the_default_draws_the_same_pairs(held_out):
     """`hidden_share`: those pairs show none of the tool (its focus label is empty, the observed crop has no
     depth where the tool was); hidden_share 0 leaves every other pair exactly as it was."""

@@ -73,6 +73,7 @@ def family_run(family_data):
     return out, summary, rendered
 
 
+@pytest.mark.slow
 def test_each_pair_renders_and_scores_its_own_tool(family_data):
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.data.io import dataset_hand
@@ -117,6 +118,7 @@ def test_each_pair_renders_and_scores_its_own_tool(family_data):
         assert torch.allclose(sd[row], own["sdf"](p[row]))
 
 
+@pytest.mark.slow
 def test_a_family_run_records_every_tool(family_run):
     run, summary, rendered = family_run
     config = json.loads((run / "config.json").read_text())
@@ -127,6 +129,7 @@ def test_a_family_run_records_every_tool(family_run):
     assert np.isfinite(summary["best_val_add_cm"]) and np.isfinite(summary["last"]["loss"])
 
 
+@pytest.mark.slow
 def test_a_family_run_evaluates_on_an_unseen_tool(family_run, unseen_data, tiny_data, capsys):
     run = family_run[0]
     argv = ["evaluate", "--run", str(run), "--json", "--occlusion", "0"]
@@ -146,6 +149,7 @@ def test_a_family_run_evaluates_on_an_unseen_tool(family_run, unseen_data, tiny_
     assert json.loads(cap.out)["tool_seen"] is True and "tool evaluated: pencil (seen in training" in cap.err
 
 
+@pytest.mark.slow
 def test_the_tracker_of_a_family_run_needs_the_tool_named(family_run):
     from kinefuse.track import Tracker
 
@@ -155,6 +159,7 @@ def test_the_tracker_of_a_family_run_needs_the_tool_named(family_run):
     assert Tracker.from_run(family_run[0], K=K, tool=UNSEEN).tool is get_tool(UNSEEN)
 
 
+@pytest.mark.slow
 def test_a_one_tool_run_refuses_another_tool_without_any_tool(tiny_run, unseen_data, capsys):
     argv = ["evaluate", "--run", str(tiny_run), "--data", str(unseen_data), "--mode", "perframe"]
     argv += ["--frames", "1", "--occlusion", "0", "--json"]

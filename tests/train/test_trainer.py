@@ -33,6 +33,7 @@ def _cfg(data, out, **kw):
     return TrainConfig(**(base | kw))
 
 
+@pytest.mark.slow
 def test_the_refiner_overfits_one_fixed_batch(tiny_data):
     """The learning regression check: on one fixed batch of smoke-preset pairs, the predicted pose's ADD must
     fall by a large factor and the object focus must find the tool. A broken target, update convention,
@@ -73,6 +74,7 @@ def test_the_refiner_overfits_one_fixed_batch(tiny_data):
     assert out["mask_iou"].item() > 0.8
 
 
+@pytest.mark.slow
 def test_interrupted_and_resumed_run_matches_uninterrupted(tiny_data, tmp_path):
     straight = train(_cfg(tiny_data, tmp_path / "a"), progress=False)
     assert straight["finished"] and straight["steps"] == 4
@@ -89,6 +91,7 @@ def test_interrupted_and_resumed_run_matches_uninterrupted(tiny_data, tmp_path):
     assert cfg["data_manifest_sha256"] and cfg["git_revision"] and cfg["model"]["encoder"] == "kinefuse"
 
 
+@pytest.mark.slow
 def test_stage_two_loads_both_stages_and_freezes_the_backbone(tiny_data, tmp_path):
     train(_cfg(tiny_data, tmp_path / "v", encoder="vonly", steps=2), progress=False)
     train(_cfg(tiny_data, tmp_path / "h", stage="haptic", steps=2), progress=False)
