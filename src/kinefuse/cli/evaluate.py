@@ -86,6 +86,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "the last frame (Tracker(hand_motion=True); default off: from the last estimate, as the paper)",
     )
     p.add_argument(
+        "--contact-step",
+        action="store_true",
+        help="sequential mode: where the crop sees little of the tool, hold the carried estimate against the "
+        "refinement and put the touching fingertips on the tool's surface (Tracker(contact_step=True))",
+    )
+    p.add_argument(
         "--iterations",
         type=int,
         default=None,
@@ -143,8 +149,14 @@ def run(args: argparse.Namespace) -> int:
     from kinefuse.objects import config_tool_names, is_tool_family
 
     ratios = _ratios(args.occlusion)
-    if args.mode != "sequential" and (args.init != "truth" or args.recovery or args.hand_motion):
-        flag = "--recovery" if args.recovery else "--hand-motion" if args.hand_motion else "--init"
+    seq_flags = {
+        "--recovery": args.recovery,
+        "--hand-motion": args.hand_motion,
+        "--contact-step": args.contact_step,
+        "--init": args.init != "truth",
+    }
+    if args.mode != "sequential" and any(seq_flags.values()):
+        flag = next(f for f, on in seq_flags.items() if on)
         raise InputError(f"{flag}: only with --mode sequential")
     if args.mode != "sequential" and args.frames < 1:
         raise InputError(f"--frames {args.frames}: expected an integer >= 1 (frames scored)")
@@ -177,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
             init=args.init,
             recovery=args.recovery,
             hand_motion=args.hand_motion,
+            contact_step=args.contact_step,
             calibration=run_dir,
             hand=hand,
             iterations=args.iterations,
@@ -198,6 +211,7 @@ def run(args: argparse.Namespace) -> int:
                 "init": args.init,
                 "recovery": args.recovery,
                 "hand_motion": args.hand_motion,
+                "contact_step": args.contact_step,
                 "runtime": args.runtime,
             }
             if args.mode == "sequential"
@@ -213,6 +227,7 @@ def run(args: argparse.Namespace) -> int:
     if seq:
         how = f", init {args.init}, recovery {'on' if args.recovery else 'off'}"
         how += f", hand motion {'on' if args.hand_motion else 'off'}"
+        how += f", contact step {'on' if args.contact_step else 'off'}"
         how += f", {next(iter(res.values()))['iterations']} iteration(s) per update, {args.runtime} runtime"
         how += f", calibration {next(iter(res.values()))['calibration']}"
     print(

@@ -250,6 +250,7 @@ def track_episode(
     iterations: int | None = None,
     hand_motion: bool = False,
     runtime: str = "torch",
+    contact_step: bool = False,
 ) -> tuple[SequenceResult, list]:
     """Track one episode's frames with a `kinefuse.Tracker` (the exact, unfolded network): (errors, the
     TrackResult of every frame).
@@ -261,6 +262,7 @@ def track_episode(
         calibration: the `Calibration` (or run folder) of the score and status.
         hand_motion: start each update from the estimate carried by the fingertips' motion
             (`Tracker(hand_motion=True)`; False: from the last estimate, the paper's protocol).
+        contact_step: lean on the touching fingertips where vision is blind (`Tracker(contact_step=True)`).
         hand: the HandSpec of the episode (its fingertips give the registration's priors and the status's
             hand bound); the caller takes it from where it is recorded (`sequential`: the dataset's).
         iterations: refinement passes per update; None = the Tracker's default (the calibration's, else the
@@ -289,6 +291,7 @@ def track_episode(
         bf16=bf16,
         recovery=recovery,
         hand_motion=hand_motion,
+        contact_step=contact_step,
         calibration=calibration,
         zero_modalities=zero_modalities,
         fold_batchnorm=False,
@@ -370,6 +373,7 @@ def sequential(
     iterations: int | None = None,
     hand_motion: bool = False,
     runtime: str = "torch",
+    contact_step: bool = False,
 ) -> dict:
     """Tracking of every episode per occlusion ratio with `kinefuse.Tracker` (`track_episode`); errors
     averaged over frames and episodes. The defaults are the paper's protocol: open loop from the true first
@@ -388,6 +392,7 @@ def sequential(
         iterations: refinement passes per tracker update; None = the calibration's (the passes its thresholds
             were fitted for: 1 for the shipped checkpoints), else the paper's 2.
         hand_motion: carry the estimate with the fingertips' motion between updates (`Tracker`).
+        contact_step: lean on the touching fingertips where vision is blind (`Tracker`).
         runtime: what runs the network, "torch" (default) or "onnx" (`track_episode`).
 
     Returns:
@@ -443,6 +448,7 @@ def sequential(
                     init=init,
                     recovery=recovery,
                     hand_motion=hand_motion,
+                    contact_step=contact_step,
                     calibration=calibration,
                     zero_modalities=zero_modalities,
                     bf16=bf16,

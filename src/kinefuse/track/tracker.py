@@ -148,6 +148,10 @@ class Tracker:
         hand_motion: start each update's refinement from the estimate carried by the fingertips' rigid
             motion since the last update (`hand_motion`: the grasp holds the tool; needs T_cam_palm and
             haptic records; default); False = from the last estimate, as the paper's protocol.
+        contact_step: where the update's crop sees little of the tool, hold the hand-carried estimate
+            against the refinement and put the touching fingertips on the tool's surface
+            (`kinefuse.track.contact`), both by `blind_weight` (1 when vision sees none of the tool, 0 from
+            half of it on); needs T_cam_palm and haptic records; False = the refinement alone.
         calibration: a `kinefuse.track.confidence.Calibration`, or a run folder to read its tracking.json
             from; None = the documented default (with a CalibrationWarning). `from_run` reads the run's.
         zero_modalities: haptic modalities zeroed at inference (the ablations of `kinefuse evaluate
@@ -174,6 +178,7 @@ class Tracker:
         T_cam_palm: np.ndarray | None = None,
         recovery: bool = True,
         hand_motion: bool = True,
+        contact_step: bool = False,
         calibration=None,
         zero_modalities=(),
         fold_batchnorm: bool = True,
@@ -228,6 +233,7 @@ class Tracker:
         self.T_cam_palm = None if T_cam_palm is None else _check_palm(T_cam_palm)
         self.recovery = bool(recovery)
         self.hand_motion = bool(hand_motion)
+        self.contact_step = bool(contact_step)
         self._tips = None  # the last update's fingertips in the camera frame (K,3); None: not known
         self._register_next = False
         self._last_ok: np.ndarray | None = None
@@ -440,6 +446,7 @@ class Tracker:
         else:
             if self.hand_motion and tips is not None and self._tips is not None:
                 self.T = self._carried(hand_motion(self._tips, tips) @ self.T)
+            T_start = self.T
             step = refine_step(
                 self.model,
                 rgb,
@@ -455,8 +462,8 @@ class Tracker:
                 touch=self._touch,
             )
             poses, note = step.poses, step.note
-            self.T = step.T
             feats = None if note else self.tap.features()
+            self.T = step.T if note else self._lean_on_touch(T_start, step.T, feats, haptics, tips)
         t_h = time.perf_counter()
         if feats is None:  # a diverged refinement: the previous pose, score 0
             score, diverged, hand = 0.0, None, self._hand_checks(self.T[None])
@@ -525,7 +532,8 @@ class Tracker:
     def _fingertips(self, haptics: HapticRecord | None) -> np.ndarray | None:
         """This frame's fingertips in the camera frame (K,3) where the tracker knows T_cam_palm and the haptic
         record and uses them (the hand motion, the calibration's hand rules); else None."""
-        if not (self.calibration.uses_hand or self.hand_motion) or self.T_cam_palm is None or haptics is None:
+        uses = self.calibration.uses_hand or self.hand_motion or self.contact_step
+        if not uses or self.T_cam_palm is None or haptics is None:
             return None
         from kinefuse.track.register import fingertips_cam
 
@@ -596,6 +604,24 @@ class Tracker:
         from kinefuse.track.confidence import hand_features
 
         return score, float(self.calibration.diverged.p(feats, hand_features(*g))[0]), checks
+
+    def _lean_on_touch(self, T_start: np.ndarray, T_refined: np.ndarray, feats, haptics, tips) -> np.ndarray:
+        """With `contact_step`: the refinement's pose held back towards the update's start (the carried
+        estimate) and then put on the touching fingertips (`tips`: this frame's, camera frame), both by how
+        blind the crop is (`kinefuse.track.contact`); else, or without touching fingertips, the refinement's
+        pose."""
+        if not self.contact_step or tips is None:
+            return T_refined
+        from kinefuse.track.contact import blind_weight, contact_step, interpolate
+        from kinefuse.track.register import contact_tips
+
+        w = blind_weight(float(np.asarray(feats).reshape(-1)[FEATURES.index("vis")]))
+        touching = contact_tips(self.hand, haptics.joint_pos, haptics.contact, self.T_cam_palm, tips)
+        if w <= 0 or touching is None:
+            return T_refined
+        T = interpolate(T_refined, T_start, w)
+        T = contact_step(T, *touching, self.tool.surface, self.tool.length, weight=w)
+        return self._carried(T)
 
     def _carried(self, T: np.ndarray) -> np.ndarray:
         """The estimate carried by the hand's motion, T, where it stays in the tracker's working range; else
