@@ -79,6 +79,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="the gated dual-head refiner: a haptic-only head blended with the fused one by a learned gate",
     )
     p.add_argument(
+        "--readout",
+        default="mean",
+        choices=("mean", "split"),
+        help="how the heads pool the fused tokens: mean (one mean over visual and haptic tokens, the paper; "
+        "default) or split (the haptic tokens through output weights of their own: docs/training.md)",
+    )
+    p.add_argument(
         "--haptic-features",
         default="raw",
         choices=("raw", "touch"),
@@ -135,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         focus=args.focus,
         touch=args.haptic_features == "touch",
         gated=args.gated,
+        readout=args.readout,
         pairs=_pair_config(args),
     )
     if args.resume:

@@ -22,6 +22,7 @@ from kinefuse.haptic_layout import TAU as TAU_DEFAULT
 __all__ = ["RefinerConfig", "HAPTIC_CHANNELS", "TAU_DEFAULT", "FOCUS_MODES"]
 
 FOCUS_MODES = ("none", "seg")
+READOUTS = ("mean", "split")  # RefinerConfig.readout
 
 
 def _int_tuple(value, name: str) -> tuple[int, ...]:
@@ -66,6 +67,12 @@ class RefinerConfig:
         normalizer_per_joint: haptic statistics per joint and channel (True) or per channel only.
         gated: the gated dual-head variant (paper III-D, not used for its results): a haptic-only head and a
             per-sample confidence gate g blending fused and haptic-only updates, g * fused + (1 - g) * haptic.
+        readout: how the heads pool their tokens. "mean" (the paper): one mean over the fused sequence
+            [v; h] and one output layer, so the n_haptic tokens weigh n_haptic / (L + n_haptic) of it (4 of 68
+            at the cpu preset). "split": the visual and the haptic tokens are pooled apart, each mean through
+            its own output weights, summed before the head's nonlinearity (dt = tanh(W_v mean(z_v) +
+            W_h mean(z_h)) * n): the haptic tokens keep a readout of their own whatever their number, and a
+            V-only refiner, with no haptic tokens, is the same model as under "mean".
         focus: how the visual stream finds the tool in the observed crop. "seg" (the default of
             `from_preset`): a small segmentation network predicts the tool's mask from the rendered and
             observed crops (vision only; supervised by the simulator's mask in training) and the observed
@@ -100,6 +107,7 @@ class RefinerConfig:
     gated: bool = False
     focus: str = "none"
     touch: bool = False
+    readout: str = "mean"
 
     def __post_init__(self) -> None:
         from kinefuse.models.registry import get_encoder
@@ -196,6 +204,8 @@ class RefinerConfig:
         object.__setattr__(self, "masked_modalities", mods)
         if self.focus not in FOCUS_MODES:
             raise InputError(f"RefinerConfig.focus: {self.focus!r} (choose from {', '.join(FOCUS_MODES)})")
+        if self.readout not in READOUTS:
+            raise InputError(f"RefinerConfig.readout: {self.readout!r} (choose from {', '.join(READOUTS)})")
         if self.gated and self.encoder == "vonly":
             raise InputError(
                 "RefinerConfig.gated: the gated dual-head variant needs a haptic encoder, not vonly"

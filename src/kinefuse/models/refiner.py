@@ -1,7 +1,8 @@
 """The visuo-haptic refiner (paper section III-D): tokens [v; h], a translation head and a rotation head.
 
 Each head is one transformer encoder layer over the fused sequence, mean-pooled and projected:
-dt = tanh(W_t mean(z_trans)) * n (n = 1 cm per axis), dr6d = W_rot mean(z_rot) + [1,0,0,0,1,0] (so an
+dt = tanh(W_t mean(z_trans)) * n (n = 1 cm per axis; with `readout` "split" the visual and haptic
+tokens are pooled apart, tanh(W_v mean(z_v) + W_h mean(z_h))), dr6d = W_rot mean(z_rot) + [1,0,0,0,1,0] (so an
 untrained head outputs ~identity), and T' = egocentric_update(T~, dt, rot6d_to_matrix(dr6d)). V-only
 (encoder "vonly") is the same without haptic tokens.
 """
@@ -66,9 +67,16 @@ class Refiner(nn.Module):
         self.rot_head = TransformerLayer(D, H, ffn, cfg.dropout, norm_first=False)
         self.trans_out = nn.Linear(D, 3)
         self.rot_out = nn.Linear(D, 6)
-        for lin in (self.trans_out, self.rot_out):
+        outs = [self.trans_out, self.rot_out]
+        self.split_readout = cfg.readout == "split" and cfg.encoder != "vonly"
+        if self.split_readout:  # the haptic tokens' own output weights (no bias: the visual ones carry it)
+            self.trans_out_h = nn.Linear(D, 3, bias=False)
+            self.rot_out_h = nn.Linear(D, 6, bias=False)
+            outs += [self.trans_out_h, self.rot_out_h]
+        for lin in outs:
             nn.init.normal_(lin.weight, std=_OUT_INIT_STD / D**0.5)
-            nn.init.zeros_(lin.bias)
+            if lin.bias is not None:
+                nn.init.zeros_(lin.bias)
         self.register_buffer("rot6d_offset", torch.tensor(_ROT6D_IDENTITY), persistent=False)
         if cfg.gated:  # haptic-only branch (one layer over the haptic tokens) and the confidence gate
             self.haptic_head = TransformerLayer(D, H, ffn, cfg.dropout, norm_first=False)
@@ -138,8 +146,8 @@ class Refiner(nn.Module):
         zt, wt = self.trans_head(z, need_weights=return_attention)
         zr, wr = self.rot_head(z, need_weights=return_attention)
         with torch.autocast(device_type=z.device.type, enabled=False):
-            dt = torch.tanh(self.trans_out(zt.float().mean(1))) * self.cfg.trans_norm_m
-            dr6d = self.rot_out(zr.float().mean(1)) + self.rot6d_offset
+            dt = torch.tanh(self._readout(zt, self.trans_out, "trans_out_h")) * self.cfg.trans_norm_m
+            dr6d = self._readout(zr, self.rot_out, "rot_out_h") + self.rot6d_offset
             T = T_hyp.to(dt.device)
             T_new = egocentric_update(T, dt.to(T.dtype), rot6d_to_matrix(dr6d.to(T.dtype)))
         out = {"dt": dt, "dr6d": dr6d, "T_new": T_new}
@@ -152,13 +160,26 @@ class Refiner(nn.Module):
             out["attn"] = {"trans": st, "rot": sr, "trans_keys": kt, "rot_keys": kr, "n_visual": L}
         return out
 
+    def _readout(self, z: torch.Tensor, out: nn.Linear, haptic_out: str) -> torch.Tensor:
+        """A head's pooled output: out(mean z) (`cfg.readout` "mean"), or out(mean z_v) + haptic_out(mean z_h)
+        ("split"), in float32."""
+        if not self.split_readout:
+            return out(z.float().mean(1))
+        L = self.n_visual_tokens
+        return out(z[:, :L].float().mean(1)) + getattr(self, haptic_out)(z[:, L:].float().mean(1))
+
+    def haptic_update(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The gated model's haptic-only branch on haptic tokens h (B,n_haptic,D): (dt B,3 m, dr6d B,6), the
+        update it proposes from touch alone (float32)."""
+        zh, _ = self.haptic_head(h)
+        with torch.autocast(device_type=h.device.type, enabled=False):
+            o = self.haptic_out(zh.float().mean(1))
+            return torch.tanh(o[:, :3]) * self.cfg.trans_norm_m, o[:, 3:] + self.rot6d_offset
+
     def _gate(self, z: torch.Tensor, fused: dict, T_hyp: torch.Tensor) -> dict:
         """Gated dual head: blend the fused update with a haptic-only one by a learned per-sample gate."""
-        zh, _ = self.haptic_head(z[:, self.n_visual_tokens :])
+        dt_h, dr_h = self.haptic_update(z[:, self.n_visual_tokens :])
         with torch.autocast(device_type=z.device.type, enabled=False):
-            o = self.haptic_out(zh.float().mean(1))
-            dt_h = torch.tanh(o[:, :3]) * self.cfg.trans_norm_m
-            dr_h = o[:, 3:] + self.rot6d_offset
             g = torch.sigmoid(self.gate(z.float().mean(1)))  # B,1
             dt = g * fused["dt"] + (1 - g) * dt_h
             dr6d = g * fused["dr6d"] + (1 - g) * dr_h

@@ -1,6 +1,11 @@
 """Stage 1 of the training schedule (`kinefuse train --stage haptic`, section III-E): the haptic encoder
 with a haptic-only pose head that predicts the tool's pose in the palm frame from the haptic tensor alone.
 
+A refiner with touch channels (`RefinerConfig.touch`) reads each fingertip against the pair's hypothesis, so
+its stage-1 head predicts what the refiner's heads predict: the correction that takes the hypothesis to the
+truth (the egocentric deltas, `correction_loss`), from touch alone. Stage 2 then starts from an encoder
+whose tokens already carry that correction.
+
 The head is training scaffolding: a stage-1 run saves the normaliser, the haptic encoder and this head, and
 stage 2 (`--haptic-init`) takes only the encoder and the normaliser from it.
 """
@@ -14,7 +19,7 @@ from torch import nn
 from kinefuse.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
 from kinefuse.geometry.se3 import make_T, transform_points
 
-__all__ = ["HapticOnly", "HapticPoseHead", "haptic_stage_loss", "mean_palm_translation"]
+__all__ = ["HapticOnly", "HapticPoseHead", "correction_loss", "haptic_stage_loss", "mean_palm_translation"]
 
 
 class HapticPoseHead(nn.Module):
@@ -33,17 +38,32 @@ class HapticPoseHead(nn.Module):
 
 
 class HapticOnly(nn.Module):
-    """The refiner's normaliser and haptic encoder with the stage-1 head; saved as a stage-1 run."""
+    """The refiner's normaliser and haptic encoder with the stage-1 head; saved as a stage-1 run.
+
+    A gated refiner with touch channels has a haptic-only branch of its own that proposes the correction from
+    touch (`Refiner.haptic_update`): that branch is the stage-1 head, so stage 2 (`--haptic-init`) starts
+    with it trained, not only the encoder.
+    """
 
     def __init__(self, refiner: nn.Module) -> None:
         super().__init__()
         self.normalizer = refiner.normalizer
         self.haptic = refiner.haptic
-        self.head = HapticPoseHead(refiner.cfg.dim)
+        self.own_branch = bool(refiner.cfg.gated and refiner.cfg.touch)
+        if self.own_branch:
+            self.haptic_head, self.haptic_out = refiner.haptic_head, refiner.haptic_out
+        else:
+            self.head = HapticPoseHead(refiner.cfg.dim)
         self._refiner = [refiner]  # not a submodule: only the haptic pieces are trained and saved
 
     def forward(self, haptics: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.head(self._refiner[0].haptic_tokens(haptics))
+        """(translation in units of the 1 cm bound, 6D rotation) from the haptics alone."""
+        refiner = self._refiner[0]
+        tokens = refiner.haptic_tokens(haptics)
+        if not self.own_branch:
+            return self.head(tokens)
+        dt, dr6d = refiner.haptic_update(tokens)
+        return dt / refiner.cfg.trans_norm_m, dr6d
 
 
 def haptic_stage_loss(head_out, batch: dict, model_pts: torch.Tensor, t_mean: torch.Tensor, n: float) -> dict:
@@ -56,6 +76,20 @@ def haptic_stage_loss(head_out, batch: dict, model_pts: torch.Tensor, t_mean: to
     pts = model_pts.to(T).expand(T.shape[0], -1, -1)
     add = (transform_points(T_pred, pts) - transform_points(T, pts)).norm(dim=-1).mean() / n
     return {"pose": lt + lr, "add": add, "loss": lt + lr + add}
+
+
+def correction_loss(head_out, batch: dict, model_pts: torch.Tensor, n: float) -> dict:
+    """Stage-1 loss of a touch refiner: the refiner's pose loss on the hypothesis correction (translation in
+    units of n, 6D rotation; `kinefuse.train.losses.pose_loss`) plus the corrected pose's ADD (units of n)."""
+    from kinefuse.geometry import egocentric_update
+    from kinefuse.train.losses import add_loss, pose_loss
+
+    t_pred, r_pred = head_out
+    dt = t_pred * n
+    T_hyp, T_gt = batch["T_hyp"].to(dt), batch["T_gt"].to(dt)
+    pose = pose_loss(dt, r_pred, T_hyp, T_gt, n)
+    add = add_loss(egocentric_update(T_hyp, dt, rot6d_to_matrix(r_pred)), T_gt, model_pts, n)
+    return {"pose": pose, "add": add, "loss": pose + add}
 
 
 def mean_palm_translation(frames) -> torch.Tensor:

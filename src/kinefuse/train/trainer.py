@@ -33,7 +33,12 @@ from kinefuse.geometry.se3 import perturb_pose
 from kinefuse.models import checkpoint as mck
 from kinefuse.models.precision import cpu_has_bf16
 from kinefuse.train import checkpoint as ck
-from kinefuse.train.haptic_stage import HapticOnly, haptic_stage_loss, mean_palm_translation
+from kinefuse.train.haptic_stage import (
+    HapticOnly,
+    correction_loss,
+    haptic_stage_loss,
+    mean_palm_translation,
+)
 from kinefuse.train.losses import LossConfig, SurfaceSDF, ToolSDFs, batch_geometry, total_loss
 from kinefuse.train.pairs import HAND_POINTS, PairConfig, PairDataset, collate
 from kinefuse.train.schedule import ResumableBatchSampler, apply_schedule, param_groups
@@ -76,6 +81,8 @@ class TrainConfig:
             against the tool's surface at the pair's hypothesis); False: the paper's raw channels only.
         gated: the gated dual-head refiner (`RefinerConfig.gated`: a haptic-only head blended with the fused
             one by a learned per-sample gate).
+        readout: how the heads pool the fused tokens (`RefinerConfig.readout`: "mean" as the paper, or
+            "split", the haptic tokens through output weights of their own).
         patience: stop early after this many validations in a row without a better validation ADD (0 =
             never). Either way model.safetensors holds the weights of the best validation (checkpoint
             selection), train_state.pt the latest ones.
@@ -109,6 +116,7 @@ class TrainConfig:
     focus: str = "seg"
     touch: bool = False
     gated: bool = False
+    readout: str = "mean"
     loss: LossConfig = field(default_factory=LossConfig)
     pairs: PairConfig = field(default_factory=PairConfig)
 
@@ -145,6 +153,8 @@ class TrainConfig:
             raise InputError("--haptic-features touch: V-only reads no haptics (it stays vision-only)")
         if self.gated and self.encoder == "vonly":
             raise InputError("--gated: V-only has no haptic head to gate")
+        if self.readout != "mean" and self.encoder == "vonly":
+            raise InputError(f"--readout {self.readout}: V-only has no haptic tokens to read out")
         if self.haptic_init is not None and self.encoder == "vonly":
             raise InputError("--haptic-init: the V-only model has no haptic encoder")
 
@@ -293,8 +303,12 @@ def _load_init(model: nn.Module, cfg: TrainConfig) -> dict:
     loaded["init"] = len(take)
     if cfg.haptic_init is not None:
         hs = mck.read_weights(Path(cfg.haptic_init) / mck.MODEL_FILE)
-        take = {k: v for k, v in hs.items() if k.startswith(("haptic.", "normalizer."))}
-        missing = [k for k in own if k.startswith(("haptic.", "normalizer.")) and k not in take]
+        # the encoder and normaliser; a gated touch model's haptic-only branch too (its stage-1 head)
+        parts = ("haptic.", "normalizer.") + (
+            ("haptic_head.", "haptic_out.") if model.cfg.gated and model.cfg.touch else ()
+        )
+        take = {k: v for k, v in hs.items() if k.startswith(parts)}
+        missing = [k for k in own if k.startswith(parts) and k not in take]
         if missing:
             raise InputError(
                 f"--haptic-init {cfg.haptic_init}: no weights for {missing[0]} (another encoder?)"
@@ -531,6 +545,8 @@ def _build_model(
     torch.manual_seed(cfg.seed)
     # V-only refuses both fields, so they are given only when on
     extra = {k: True for k in ("touch", "gated") if getattr(cfg, k)}
+    if cfg.readout != "mean":
+        extra["readout"] = cfg.readout
     model = make_model(cfg.encoder, cfg.preset, hand, seed=cfg.seed, focus=cfg.focus, **extra)
     module: nn.Module = HapticOnly(model) if stage == "haptic" else model
 
@@ -547,7 +563,7 @@ def _build_model(
             fit_normalizer(model, frames)
         if stage == "finetune":
             loaded = _load_init(model, cfg)
-        if stage == "haptic":
+        if stage == "haptic" and not model.cfg.touch:  # a touch head predicts the correction: no offset
             module.head.t_mean.copy_(mean_palm_translation(frames))
     return model, module, loaded, (spe, total, frozen_until)
 
@@ -693,7 +709,11 @@ def _train_step(
     losses."""
     apply_schedule(opt, model if stage != "haptic" else module, step, total, cfg.warmup_steps, frozen_until)
     with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bool(bf16)):
-        if stage == "haptic":
+        if stage == "haptic" and model.cfg.touch:
+            losses = correction_loss(
+                train_module(batch["haptics"]), batch, batch_geometry(geom, batch)[0], cfg.loss.trans_norm_m
+            )
+        elif stage == "haptic":
             losses = haptic_stage_loss(
                 train_module(batch["haptics"]),
                 batch,
