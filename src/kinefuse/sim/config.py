@@ -10,7 +10,7 @@ from pathlib import Path
 from kinefuse.errors import InputError
 from kinefuse.sim import constants as C
 
-OCCLUDER_MODES = ("none", "physical")
+OCCLUDER_MODES = ("none", "physical", "windows")
 
 
 @dataclass(frozen=True)
@@ -23,7 +23,9 @@ class EpisodeConfig:
         tool_scale: a mesh file's units in metres (0.001 for millimetres); 1 for a built-in tool.
         tool_symmetry: a mesh file's symmetry, "none" or "axis"; None = "none" (a built-in has its own).
         frames: number of camera frames T (>= 1).
-        occluders: "none" (clean) or "physical" (static primitives between camera and tool).
+        occluders: "none" (clean), "physical" (static primitives between camera and tool) or "windows"
+            (no static primitive; a moving occluder that hides most of the tool in 1-2 windows of 1-2 s, the
+            hidden windows, docs/simulation.md).
         motion: motion source name in `kinefuse.sim.motions.MOTIONS`.
         width, height: image size, px, at render_scale 1 (D435i-like colour stream at 640x480).
         fps: camera rate, Hz; physics runs ceil(1 / (fps * 2 ms)) steps per frame.

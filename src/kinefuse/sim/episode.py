@@ -4,8 +4,10 @@ Sequence: build the scene (randomised from the seed), put the fingers open, clos
 SETTLE_TIME_S while the guide holds it (not recorded), then record `frames` camera frames, `substeps` physics
 steps apart. Each frame is captured after `mj_forward`, so poses, sensors and images belong to the same state.
 
-Random streams: `np.random.SeedSequence(seed).spawn(4)` -> scene randomisation, motion, depth noise, force
-noise; each stream is drawn in a fixed order, so the same config and seed give bitwise the same arrays.
+Random streams: `np.random.SeedSequence(seed).spawn(5)` -> scene randomisation, motion, depth noise, force
+noise, and the moving occluder of occluders="windows" (drawn from only there: the first four are those of
+`spawn(4)`, so the other modes draw exactly what they always drew); each stream is drawn in a fixed order, so
+the same config and seed give bitwise the same arrays.
 
 Drop: the episode ends early (arrays have T' < frames frames, attrs["dropped"] = 1, attrs["drop_frame"]) when
 the tool centre is farther than DROP_DISTANCE_M from its initial position or no hand-tool contact exists for
@@ -141,8 +143,8 @@ def simulate_episode(
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise InputError(f"seed: must be an int >= 0, got {seed!r}")
     t_start = time.perf_counter()
-    rng_scene, rng_motion, rng_depth, rng_force = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(4)
+    rng_scene, rng_motion, rng_depth, rng_force, rng_window = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(5)
     )
 
     hand = hand_of(config)
@@ -150,7 +152,16 @@ def simulate_episode(
     width, height = config.image_size
     dt = config.timestep_s
     scene = build_scene(
-        hand, tool, rng_scene, occluders=config.occluders, width=width, height=height, timestep_s=dt
+        hand,
+        tool,
+        rng_scene,
+        occluders=config.occluders,
+        width=width,
+        height=height,
+        timestep_s=dt,
+        window_rng=rng_window if config.occluders == "windows" else None,
+        frames=config.frames,
+        fps=config.fps,
     )
     m = scene.model
     d = mujoco.MjData(m)
@@ -196,6 +207,7 @@ def simulate_episode(
     dropped, drop_frame, no_contact = 0, -1, 0
     touching = np.zeros(T, bool)  # the grasp check: frames with any hand-tool contact
     n_frames = T
+    window = scene.window_occluder
     with SceneRenderer(m, width, height, scene.tool_visual_geoms) as renderer:
         for k in range(T):
             pen = 0.0
@@ -204,6 +216,8 @@ def simulate_episode(
                     motion.step(m, d, ((k - 1) * config.substeps + s) * dt)
                     mujoco.mj_step(m, d)
                     pen = max(pen, hand_tool_contacts(d, hand_mask, tool_mask)[0])
+            if window is not None:  # the moving occluder (visual only) on this frame's camera -> tool ray
+                _place_window(scene, d, k)
             mujoco.mj_forward(m, d)
             pen_now, n_contacts = hand_tool_contacts(d, hand_mask, tool_mask)
             out[S.PENETRATION_M][k] = max(pen, pen_now)
@@ -264,6 +278,17 @@ def simulate_episode(
         "sim_seconds": time.perf_counter() - t_start,
     }
     return out, attrs
+
+
+def _place_window(scene, d: mujoco.MjData, k: int) -> None:
+    """Set the moving occluder's mocap pose for frame k from the tool's current pose (its free joint's qpos:
+    the state after the last physics step)."""
+    q = d.qpos[scene.tool_qpos : scene.tool_qpos + 7]
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, q[3:7])
+    pos, quat = scene.window_occluder.pose(k, scene.cam_pos_world_m, q[:3], R.reshape(3, 3)[:, 2])
+    d.mocap_pos[scene.window_mocap] = pos
+    d.mocap_quat[scene.window_mocap] = quat
 
 
 def grasp_summary(touching: np.ndarray, contact: np.ndarray, hand) -> dict:

@@ -24,7 +24,15 @@ from kinefuse.errors import InputError
 from kinefuse.geometry import R_CV_FROM_MJCAM, K_from_fovy, fovy_from_fy
 from kinefuse.geometry.rot3 import matrix_to_quat_wxyz, rotvec_to_matrix, unit
 from kinefuse.sim import constants as C
-from kinefuse.sim.occluders import Occluder, add_occluders, describe, sample_occluders
+from kinefuse.sim.occluders import (
+    Occluder,
+    WindowOccluder,
+    add_occluders,
+    add_window_occluder,
+    describe,
+    sample_occluders,
+    sample_window_occluder,
+)
 
 PALM_POS_WORLD_M = (0.0, 0.0, 0.5)  # (m) palm link origin in the world
 PREGRASP_FRACTION = 0.5  # pre-grasp: non-first joints at lower + this * range (first joints at mid-range)
@@ -132,6 +140,8 @@ class Scene:
         tool_collision_geoms, tool_visual_geoms, hand_geoms: geom id arrays.
         tip_geoms: per finger, the collision geom ids of its tip link.
         tip_bodies: (F,) tip link body ids.
+        window_occluder: the moving occluder of occluders="windows" (None otherwise); window_mocap: its mocap
+            index (-1 without); cam_pos_world_m: (3,) the camera's position in the world (fixed), m.
     """
 
     model: mujoco.MjModel
@@ -156,6 +166,9 @@ class Scene:
     hand_geoms: np.ndarray = field(default=None)
     tip_geoms: tuple = ()
     tip_bodies: np.ndarray = field(default=None)
+    window_occluder: WindowOccluder | None = None
+    window_mocap: int = -1
+    cam_pos_world_m: np.ndarray = field(default=None)
 
 
 def _hand_spec(hand) -> mujoco.MjSpec:
@@ -173,21 +186,35 @@ def _hand_spec(hand) -> mujoco.MjSpec:
 
 
 def build_scene(
-    hand, tool, rng: np.random.Generator, *, occluders: str, width: int, height: int, timestep_s: float
+    hand,
+    tool,
+    rng: np.random.Generator,
+    *,
+    occluders: str,
+    width: int,
+    height: int,
+    timestep_s: float,
+    window_rng: np.random.Generator | None = None,
+    frames: int = 0,
+    fps: float = C.CAMERA_FPS_DEFAULT,
 ) -> Scene:
     """Build and compile the episode scene.
 
     The pieces are added in a fixed order, which is also the order of the draws from `rng`: options, the
     hand (fixed palm, links, drives, sensors), the tool, the lights, the floor, the wrist camera, the
-    occluders.
+    occluders. The moving occluder of "windows" draws from `window_rng` only, so the rest of a "windows"
+    scene is the clean ("none") scene of the same seed.
 
     Args:
         hand: HandSpec (its URDF is loaded into the MjSpec).
         tool: kinefuse.objects Tool.
         rng: numpy Generator for the per-episode randomisation (same state -> same scene).
-        occluders: "none" or "physical".
+        occluders: "none", "physical" (static primitives) or "windows" (no static primitive: the moving
+            occluder of the hidden windows, `kinefuse.sim.occluders.sample_window_occluder`).
         width, height: rendered image size, px (K follows: fy = 615 px * height / 480).
         timestep_s: physics step, s.
+        window_rng, frames, fps: "windows" only: the moving occluder's generator, the episode's length and
+            camera rate (its schedule).
 
     Returns:
         the Scene.
@@ -212,12 +239,31 @@ def build_scene(
     K, cam_pos, camera_draws = _add_camera(spec, palm, axes, tool_centre, width, height, rng)
 
     occ: list[Occluder] = []
+    window: WindowOccluder | None = None
+    cam_world = T_world_palm[:3, :3] @ cam_pos + T_world_palm[:3, 3]
     if occluders == "physical":
-        cam_world = T_world_palm[:3, :3] @ cam_pos + T_world_palm[:3, 3]
         occ = sample_occluders(rng, cam_world, T_world_tool0[:3, 3])
         add_occluders(spec, occ)
-    elif occluders != "none":
-        raise InputError(f"occluders: must be 'none' or 'physical', got {occluders!r}")
+    elif occluders not in ("none", "windows"):
+        raise InputError(f"occluders: must be 'none', 'physical' or 'windows', got {occluders!r}")
+    if occluders == "windows":
+        if window_rng is None:
+            raise InputError("occluders 'windows': build_scene needs window_rng, frames and fps")
+        verts = np.asarray(tool.mesh.vertices, dtype=np.float64)
+        window = sample_window_occluder(
+            window_rng,
+            cam_world,
+            T_world_tool0[:3, 3],
+            float(np.ptp(verts[:, 2])),
+            float(np.max(np.linalg.norm(verts[:, :2], axis=1))),
+            int(frames),
+            float(fps),
+            K,
+            width,
+            height,
+            T_world_tool0[:3, 2],
+        )
+        add_window_occluder(spec, window)
 
     try:
         model = spec.compile()
@@ -230,12 +276,18 @@ def build_scene(
         **look_draws,
         **light_draws,
         **floor_draws,
-        "occluders": describe(occ),
+        "occluders": describe(occ) + ([window.to_dict()] if window is not None else []),
     }
     scene = Scene(
         model, hand, tool, axes, T_world_palm, T_world_tool0, K, int(width), int(height), occ, randomisation
     )
+    scene.window_occluder = window
+    scene.cam_pos_world_m = cam_world
     _resolve_ids(scene)
+    if window is not None:
+        from kinefuse.sim.occluders import WINDOW_OCCLUDER
+
+        scene.window_mocap = int(model.body_mocapid[model.body(WINDOW_OCCLUDER).id])
     return scene
 
 
