@@ -1,7 +1,8 @@
 """Presets, all in one place (docs/architecture.md, "Presets"); one meaning per name:
 
 - `PRESETS` (`get_preset`): the refiner's size, smoke / cpu / paper (`kinefuse train --preset`, `make_model`).
-- `DATA_PRESETS`: whole datasets for `kinefuse generate --preset`: paper-data (the paper's).
+- `DATA_PRESETS`: whole datasets for `kinefuse generate --preset`: paper-data (the paper's), hard (held
+  motion with hidden windows).
 - `EXPERIMENT_PRESETS`: `kinefuse experiment --preset smoke|cpu|paper`: the refiner size of the same name, the
   dataset it generates (`PAPER_DATA`, `CPU_DATA`, a tiny one for smoke) and the lengths of its stages.
 """
@@ -67,6 +68,21 @@ DATA_PRESETS: dict[str, dict] = {
     # split from their own seed streams (3 and 6 episodes, a third of them occluded); the pencil, generate's
     # default tool.
     "paper-data": dict(episodes=21, frames=150, occluders="mixed", val_episodes=3, test_episodes=6),
+    # The hard benchmark (issue 31, docs/simulation.md "The hard benchmark"): the fingers alone hold and move
+    # the tool ("held"), 200-frame episodes (the paper tracks 149 steps), two thirds of each split with 1-2
+    # hidden windows (a moving occluder hides most of the tool for 1-2 s while the fingers keep moving it), a
+    # third clean; val and test from their own seed streams of the dataset seed 31 (no other preset's). The
+    # pencil unless --objects says otherwise. ~10 minutes with --workers 2 on the 2-core dev machine.
+    "hard": dict(
+        episodes=40,
+        frames=200,
+        occluders="mixed-windows",
+        occluded_fraction=2.0 / 3.0,
+        motion="held",
+        val_episodes=6,
+        test_episodes=8,
+        seed=31,
+    ),
 }
 
 

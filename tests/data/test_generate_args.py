@@ -104,3 +104,60 @@ def test_cli_bad_arguments_exit_2(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**9, 10**9 - 10**6, 10**6))
     code, err = run("--out", str(tmp_path / "small"), "--episodes", "3", "--frames", "150")
     assert code == 2 and "GB free" in err
+
+
+def test_plan_hard_preset():
+    """The hard benchmark: held motion, 200 frames, two thirds of each split with hidden windows and a third
+    clean, val and test on their own seed streams of the preset's dataset seed, the pencil."""
+    preset = DATA_PRESETS["hard"]
+    plan = plan_episodes(GenerateConfig(out="/tmp/x", **preset))
+    by = {s: [t for t in plan if t.split == s] for s in ("train", "val", "test")}
+    assert {s: len(v) for s, v in by.items()} == {
+        "train": preset["episodes"],
+        "val": preset["val_episodes"],
+        "test": preset["test_episodes"],
+    }
+    assert all(t.sim_config["frames"] == 200 and t.sim_config["motion"] == "held" for t in plan)
+    assert {t.tool for t in plan} == {"pencil"} and {t.occluders for t in plan} == {"none", "windows"}
+    for tasks in by.values():
+        windows = sum(t.occluders == "windows" for t in tasks)
+        assert windows == round(len(tasks) * 2 / 3) or windows == len(tasks) * 2 // 3
+        assert tasks[0].occluders == "none"  # spread evenly: clean, windows, windows, ...
+    seeds = {s: {t.seed for t in v} for s, v in by.items()}
+    assert not seeds["train"] & seeds["test"] and not seeds["val"] & seeds["test"]
+    assert plan[0].seed == episode_seed(31, "train", 0)
+
+
+def test_cli_hard_preset_takes_overrides(tmp_path, monkeypatch):
+    """`--preset hard` fills motion, occluders, their share and the seed; flags given win."""
+    import kinefuse.data.generate as G
+
+    seen = {}
+
+    def fake_generate(out, **kw):
+        seen.update(kw)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(G, "generate", fake_generate)
+    with pytest.raises(SystemExit):
+        main(["generate", "--preset", "hard", "--out", str(tmp_path / "h")])
+    assert (seen["motion"], seen["occluders"], seen["seed"], seen["frames"]) == (
+        "held",
+        "mixed-windows",
+        31,
+        200,
+    )
+    assert seen["occluded_fraction"] == pytest.approx(2 / 3) and seen["objects"] == ("pencil",)
+    with pytest.raises(SystemExit):
+        argv = ["generate", "--preset", "hard", "--out", str(tmp_path / "h"), "--objects", "marker"]
+        main(argv + ["--seed", "4", "--motion", "guided", "--occluded-fraction", "1"])
+    assert (seen["motion"], seen["seed"], seen["objects"], seen["occluded_fraction"]) == (
+        "guided",
+        4,
+        ("marker",),
+        1.0,
+    )
+    with pytest.raises(SystemExit):
+        main(["generate", "--preset", "paper-data", "--out", str(tmp_path / "p")])
+    assert (seen["motion"], seen["seed"], seen["occluders"]) == ("guided", 0, "mixed")
+    assert seen["occluded_fraction"] == pytest.approx(1 / 3)

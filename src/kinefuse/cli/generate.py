@@ -3,6 +3,7 @@
 Examples:
     kinefuse generate --out data/tiny --episodes 2 --frames 20 --width 160 --height 120
     kinefuse generate --preset paper-data --out data/paper --workers 2
+    kinefuse generate --preset hard --out data/hard --workers 2   # held motion, hidden windows
 """
 
 from __future__ import annotations
@@ -21,6 +22,9 @@ _DEFAULTS = dict(
     objects=("pencil",),
     val_episodes=0,
     test_episodes=0,
+    occluded_fraction=1.0 / 3.0,
+    motion="guided",
+    seed=0,
 )
 
 
@@ -35,14 +39,26 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--out", required=True, help="dataset folder (created; must be empty unless --resume)")
-    p.add_argument("--preset", choices=sorted(DATA_PRESETS), help="a whole dataset: paper-data (the paper's)")
+    p.add_argument(
+        "--preset",
+        choices=sorted(DATA_PRESETS),
+        help="a whole dataset: paper-data (the paper's) or hard (held motion, hidden windows; "
+        "docs/simulation.md, 'The hard benchmark'); flags given override the preset's",
+    )
     p.add_argument("--episodes", type=int, help="training episodes")
     p.add_argument("--frames", type=int, help="frames per episode")
     p.add_argument("--val-episodes", type=int, help="validation episodes (own seed stream); default 0")
     p.add_argument("--test-episodes", type=int, help="held-out test episodes (own seed stream); default 0")
-    p.add_argument("--occluders", choices=OCCLUDER_CHOICES, help="none (default), physical, or mixed")
     p.add_argument(
-        "--occluded-fraction", type=float, default=1.0 / 3.0, help="with mixed: share of occluded episodes"
+        "--occluders",
+        choices=OCCLUDER_CHOICES,
+        help="none (default), physical (static primitives), mixed (a share physical, the rest clean), "
+        "windows (hidden windows: a moving occluder hides the tool 1-2 times per episode) or mixed-windows",
+    )
+    p.add_argument(
+        "--occluded-fraction",
+        type=float,
+        help="with mixed and mixed-windows: share of occluded episodes (default 1/3)",
     )
     p.add_argument(
         "--objects",
@@ -61,13 +77,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         choices=("none", "axis"),
         help="the mesh files' symmetry: none (default) or axis (round about the long axis)",
     )
-    p.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
+    p.add_argument("--seed", type=int, help="dataset seed (default 0, or the preset's)")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.add_argument("--width", type=int, default=640, help="image width, px (default 640)")
     p.add_argument("--height", type=int, default=480, help="image height, px (default 480)")
     p.add_argument("--fps", type=float, default=30.0, help="camera rate, Hz (default 30)")
-    p.add_argument("--motion", default="guided", help="motion source (default guided)")
+    p.add_argument("--motion", help="motion source: guided (default) or held")
     p.add_argument("--no-depth-noise", action="store_true", help="clean metric depth (no sensor model)")
     p.add_argument(
         "--hand-urdf", help="URDF of another hand (default: ours); docs/hand.md, 'Bring your own hand'"
@@ -116,6 +132,9 @@ def run(args: argparse.Namespace) -> int:
         "objects": tuple(s.strip() for s in args.objects.split(",")) if args.objects is not None else None,
         "val_episodes": args.val_episodes,
         "test_episodes": args.test_episodes,
+        "occluded_fraction": args.occluded_fraction,
+        "motion": args.motion,
+        "seed": args.seed,
     }
     values.update({k: v for k, v in given.items() if v is not None})
     for name in ("episodes", "frames"):
@@ -125,11 +144,9 @@ def run(args: argparse.Namespace) -> int:
         args.out,
         workers=args.workers,
         resume=args.resume,
-        seed=args.seed,
         width=args.width,
         height=args.height,
         fps=args.fps,
-        motion=args.motion,
         depth_noise=not args.no_depth_noise,
         hand_urdf=args.hand_urdf,
         hand_sensing=args.hand_sensing,
@@ -138,7 +155,6 @@ def run(args: argparse.Namespace) -> int:
         drop_retries=args.drop_retries,
         tool_scale=args.tool_scale,
         tool_symmetry=args.tool_symmetry,
-        occluded_fraction=args.occluded_fraction,
         shard=_shard(args.shard),
         **values,
     )

@@ -40,7 +40,9 @@ from kinefuse.errors import InputError
 
 SPLIT_STREAMS = {"train": 0, "val": 1, "test": 2}
 DEFAULT_DROP_RETRIES = 2  # an episode that drops the tool is simulated again with up to this many new seeds
-OCCLUDER_CHOICES = ("none", "physical", "mixed")
+OCCLUDER_CHOICES = ("none", "physical", "mixed", "windows", "mixed-windows")
+# what the occluded episodes of a mixed mode are (the others are clean)
+MIXED_OCCLUDED = {"mixed": "physical", "mixed-windows": "windows"}
 # Bytes per pixel and frame assumed by the free-space check: raw rgb 3 + depth 4 + mask 1 = 8 B/px; LZF on
 # simulated 640x480 frames measured 2.25 B/px (docs/benchmarks.md, "## generate"); this leaves a 1.8x margin.
 EST_BYTES_PER_PIXEL = 4.0
@@ -65,7 +67,8 @@ def retry_seed(episode_seed_: int, attempt: int) -> int:
 
 
 def is_occluded_index(index: int, fraction: float) -> bool:
-    """For "mixed": whether episode `index` of a split is occluded; spreads round(n * fraction) evenly."""
+    """For "mixed" and "mixed-windows": whether episode `index` of a split is occluded; spreads
+    round(n * fraction) evenly."""
     return int(np.floor((index + 1) * fraction + 1e-9)) > int(np.floor(index * fraction + 1e-9))
 
 
@@ -77,8 +80,10 @@ class GenerateConfig:
         out: dataset folder.
         episodes: training episodes (>= 1). val_episodes, test_episodes: episodes of those splits (>= 0).
         frames: frames per episode T (>= 1).
-        occluders: "none" (clean), "physical" (occluder primitives) or "mixed" (`occluded_fraction` of each
-            split's episodes physical, spread evenly).
+        occluders: "none" (clean), "physical" (occluder primitives), "mixed" (`occluded_fraction` of each
+            split's episodes physical, spread evenly, the others clean), "windows" (hidden windows: a moving
+            occluder hides most of the tool 1-2 times per episode, `kinefuse.sim.occluders`) or
+            "mixed-windows" (`occluded_fraction` of each split's episodes "windows", the others clean).
         objects: tools, used in turn (episode i of a split gets objects[i % len(objects)]): built-in names,
             procedural variants "variant:N" (`kinefuse.objects.variants`) or mesh files (.obj, .stl, .ply;
             stored as absolute paths). tool_scale: the mesh files' units in metres; tool_symmetry: their
@@ -233,7 +238,7 @@ class EpisodeTask:
     index: int
     seed: int
     tool: str
-    occluders: str  # "none" | "physical"
+    occluders: str  # "none" | "physical" | "windows"
     path: str
     sim_config: dict = field(default_factory=dict)
     drop_retries: int = 0
@@ -250,8 +255,8 @@ def plan_episodes(cfg: GenerateConfig) -> list[EpisodeTask]:
     tasks = []
     for split, n in (("train", cfg.episodes), ("val", cfg.val_episodes), ("test", cfg.test_episodes)):
         for i in range(n):
-            if cfg.occluders == "mixed":
-                occ = "physical" if is_occluded_index(i, cfg.occluded_fraction) else "none"
+            if cfg.occluders in MIXED_OCCLUDED:
+                occ = MIXED_OCCLUDED[cfg.occluders] if is_occluded_index(i, cfg.occluded_fraction) else "none"
             else:
                 occ = cfg.occluders
             spec = cfg.objects[i % len(cfg.objects)]
@@ -353,9 +358,9 @@ def episode_attrs(task: EpisodeTask, sim_attrs: dict, hand: dict) -> dict:
     occ = sim_attrs.pop(S.ATTR_OCCLUDERS, [])
     if isinstance(occ, str):
         occ = json.loads(occ)
-    if task.occluders == "physical" and not occ:
+    if task.occluders in ("physical", "windows") and not occ:
         raise RuntimeError(
-            f"episode {task.episode_id}: the simulator placed no occluder in a physical episode"
+            f"episode {task.episode_id}: the simulator placed no occluder in a {task.occluders} episode"
         )
     attrs = dict(hand)
     for key in (S.ATTR_HAND_NAME, S.ATTR_HAND_URDF_SHA256):
