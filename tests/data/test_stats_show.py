@@ -126,3 +126,37 @@ def test_check_and_index(fake_dataset, capsys):
     p.write_bytes(bytes(data))
     assert main(["data", "check", str(fake_dataset)]) == 2
     assert "train_00002.h5" in capsys.readouterr().err
+
+
+def test_stats_hidden_windows(fake_episode, tmp_path, capsys):
+    """The hidden windows (>= 30 frames below a quarter visible) counted from each episode's visible
+    fraction, whatever made them, and the windows the moving occluder of occluders="windows" was scheduled
+    for, from its description."""
+    root = tmp_path / "ds"
+    root.mkdir()
+    vis = [np.ones(80), np.ones(80), np.ones(60)]
+    vis[0][20:60] = 0.0  # 40 frames
+    vis[1][10:30] = 0.1  # 20 frames: too short for a window
+    vis[1][40:71] = 0.2  # 31 frames
+    vis[2][5:40] = 0.0  # 35 frames, in an episode without the moving occluder
+    for i, v in enumerate(vis):
+        arrays, attrs = fake_episode(seed=i, T=len(v))
+        arrays[S.VISIBLE_FRACTION] = v.astype(np.float32)
+        if i < 2:
+            windows = [{"enter": 10, "cover": 19, "uncover": 59, "exit": 68}] * (i + 1)
+            attrs[S.ATTR_OCCLUDERS] = json.dumps([{"kind": "box", "moving": "windows", "windows": windows}])
+        attrs.update({S.ATTR_SPLIT: "test", S.ATTR_EPISODE_INDEX: i, S.ATTR_EPISODE_ID: f"test_{i:05d}"})
+        io.write_episode(root / f"test_{i:05d}.h5", arrays, attrs)
+    io.write_manifest(root, generate_args={"test": True})
+    hw = dataset_stats(root)["test"]["hidden_windows"]
+    assert (hw["windows"], hw["episodes_with_windows"], hw["hidden_frames"]) == (3, 3, 106)
+    assert hw["mean_frames"] == pytest.approx(106 / 3) and (hw["min_frames_seen"], hw["max_frames_seen"]) == (
+        31,
+        40,
+    )
+    assert hw["hidden_share"] == pytest.approx(106 / 220) and hw["longest_hidden_run_frames"] == 40
+    assert (hw["moving_occluder_episodes"], hw["scheduled_windows"]) == (2, 3)
+    assert main(["data", "stats", str(root)]) == 0
+    assert "hidden windows (>= 30 frames with visible fraction < 0.25): 3 in 3 of 3 episodes" in (
+        capsys.readouterr().err
+    )

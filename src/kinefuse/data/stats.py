@@ -16,6 +16,28 @@ from kinefuse import schema as S
 from kinefuse.data import io
 
 VIS_BINS = np.linspace(0.0, 1.0, 11)  # visible-fraction histogram edges
+# A hidden window: a run of at least HIDDEN_MIN_FRAMES frames with visible_fraction < HIDDEN_VISIBLE_MAX (most
+# of the tool hidden for 1 s at 30 Hz). The data decides, whatever made it: `kinefuse data stats` and
+# `kinefuse evaluate --mode sequential` count the same windows (`hidden_windows`).
+HIDDEN_VISIBLE_MAX = 0.25
+HIDDEN_MIN_FRAMES = 30
+
+
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, end) of every maximal run of True in a 1-D boolean array, end exclusive."""
+    edges = np.flatnonzero(np.diff(np.r_[0, np.asarray(mask, bool).astype(np.int8), 0]))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def hidden_windows(
+    visible_fraction: np.ndarray,
+    visible_max: float = HIDDEN_VISIBLE_MAX,
+    min_frames: int = HIDDEN_MIN_FRAMES,
+) -> list[tuple[int, int]]:
+    """The hidden windows of one episode: (start, end) frames, end exclusive, of every run of at least
+    `min_frames` frames with visible_fraction < `visible_max`."""
+    runs = true_runs(np.asarray(visible_fraction, dtype=np.float64) < visible_max)
+    return [(a, b) for a, b in runs if b - a >= min_frames]
 
 
 def rotation_range_deg(T_cam_obj: np.ndarray) -> float:
@@ -76,6 +98,11 @@ class _Acc:
         self.handover_guide: dict[str, float] = {}
         self.tool_tips_hist = np.zeros(3, dtype=np.int64)  # motion-recorded fingertips on the tool itself
         self.tool_tips_episodes = 0
+        self.windows: list[int] = []  # lengths (frames) of the hidden windows, `hidden_windows`
+        self.window_episodes = 0
+        self.longest_hidden = 0  # the longest run of frames with visible_fraction < HIDDEN_VISIBLE_MAX
+        self.scheduled_windows = 0  # windows the moving occluder of occluders="windows" was scheduled for
+        self.moving_episodes = 0
 
     def add(self, attrs: dict, low: dict[str, np.ndarray]) -> None:
         T = low[S.JOINT_POS].shape[0]
@@ -92,6 +119,15 @@ class _Acc:
         self.rot.append(rotation_range_deg(low[S.T_CAM_OBJ]))
         self.trans.append(translation_range_cm(low[S.T_CAM_OBJ]))
         self.vis += np.histogram(np.clip(low[S.VISIBLE_FRACTION], 0, 1), bins=VIS_BINS)[0]
+        vis = low[S.VISIBLE_FRACTION]
+        wins = hidden_windows(vis)
+        self.windows += [b - a for a, b in wins]
+        self.window_episodes += bool(wins)
+        runs = true_runs(np.asarray(vis) < HIDDEN_VISIBLE_MAX)
+        self.longest_hidden = max([self.longest_hidden] + [b - a for a, b in runs])
+        moving = [o for o in S.occluder_list(attrs) if isinstance(o, dict) and o.get("moving") == "windows"]
+        self.moving_episodes += bool(moving)
+        self.scheduled_windows += sum(len(o.get("windows", [])) for o in moving)
         names, jf = _finger_groups(attrs, low[S.JOINT_POS].shape[1])
         contact = low[S.CONTACT].astype(bool)
         n_tips = np.zeros(T, dtype=np.int64)
@@ -157,7 +193,27 @@ class _Acc:
             "dropped_share": self.dropped / max(self.episodes, 1),
             "fingertips_in_contact_share": _shares_012(self.tips_hist),
             "tool_support": self._support(),
+            "hidden_windows": self._hidden(),
             "max_penetration_mm": self.pen_max * 1000.0,
+        }
+
+    def _hidden(self) -> dict:
+        """The hidden windows (`hidden_windows`: >= HIDDEN_MIN_FRAMES frames with visible_fraction <
+        HIDDEN_VISIBLE_MAX) and what the moving occluder was scheduled for."""
+        n = np.asarray(self.windows, dtype=np.float64)
+        return {
+            "visible_max": HIDDEN_VISIBLE_MAX,
+            "min_frames": HIDDEN_MIN_FRAMES,
+            "windows": len(self.windows),
+            "episodes_with_windows": self.window_episodes,
+            "mean_frames": float(n.mean()) if n.size else None,
+            "min_frames_seen": int(n.min()) if n.size else None,
+            "max_frames_seen": int(n.max()) if n.size else None,
+            "hidden_frames": int(n.sum()),
+            "hidden_share": float(n.sum()) / max(self.frames, 1),
+            "longest_hidden_run_frames": int(self.longest_hidden),
+            "moving_occluder_episodes": self.moving_episodes,
+            "scheduled_windows": self.scheduled_windows,
         }
 
     def _support(self) -> dict:
@@ -220,7 +276,12 @@ def dataset_stats(root: str | os.PathLike, verify: bool = True) -> dict:
         guide_force_max_N / guide_torque_max_Nm: the bound of the guide's wrench on the tool when "guided" is
         used, else None; motion_external_force_max_N, motion_handover, tool_fingertips_share ({"0", "1",
         "2+"} of fingertips on the tool itself) and tool_fingertips_episodes: what motions such as "held"
-        record in sim_attrs["motion"], else None / 0), max_penetration_mm.
+        record in sim_attrs["motion"], else None / 0), hidden_windows (windows: runs of >= 30 frames with
+        visible_fraction < 0.25, `hidden_windows`; episodes_with_windows; mean_frames, min_frames_seen,
+        max_frames_seen of their lengths (None without any); hidden_frames and hidden_share: frames inside
+        them, and their share of all frames; longest_hidden_run_frames: the longest run below 0.25 of any
+        length; moving_occluder_episodes and scheduled_windows: episodes with the moving occluder of
+        occluders="windows" and the windows it was scheduled for), max_penetration_mm.
 
     Raises:
         InputError: naming the file when the manifest or an episode is missing or invalid.
@@ -293,6 +354,23 @@ def format_stats(stats: dict) -> str:
                 f"  fingertips on the tool itself ({sup['tool_fingertips_episodes']} episodes record it): "
                 f"none {tt['0']:.1%}, one {tt['1']:.1%}, two or more {tt['2+']:.1%} of their frames"
             )
+        hw = s["hidden_windows"]
+        line = (
+            f"  hidden windows (>= {hw['min_frames']} frames with visible fraction < {hw['visible_max']:g}): "
+            f"{hw['windows']} in {hw['episodes_with_windows']} of {s['episodes']} episodes"
+        )
+        if hw["windows"]:
+            line += (
+                f", mean {hw['mean_frames']:.1f} frames ({hw['min_frames_seen']}-{hw['max_frames_seen']}), "
+                f"{hw['hidden_share']:.1%} of frames inside them"
+            )
+        line += f"; longest run below {hw['visible_max']:g}: {hw['longest_hidden_run_frames']} frames"
+        if hw["moving_occluder_episodes"]:
+            line += (
+                f"; the moving occluder scheduled {hw['scheduled_windows']} windows in "
+                f"{hw['moving_occluder_episodes']} episodes"
+            )
+        lines.append(line)
         lines.append(
             f"  dropped episodes: {s['dropped_episodes']} ({s['dropped_share']:.0%}); "
             f"max penetration {s['max_penetration_mm']:.2f} mm"
