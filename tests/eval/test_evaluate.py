@@ -166,7 +166,8 @@ def test_loss_summary_counts_where_the_diverged_frames_are():
     assert m["diverged_by_status"] == {"ok": 1, "uncertain": 2, "lost": 1} and m["diverged_no_evidence"] == 1
     assert m["lost_precision"] == 0.5 and m["lost_recall"] == 0.25
     assert m["diverged_events"] == 2 and m["diverged_events_flagged"] == 1  # frames 1-3 (caught) and 5
-    assert ev._runs(np.array([1, 1, 0, 1, 0, 0, 1], bool)) == [(0, 2), (3, 4), (6, 7)] and ev._runs([]) == []
+    assert ev.true_runs(np.array([1, 1, 0, 1, 0, 0, 1], bool)) == [(0, 2), (3, 4), (6, 7)]
+    assert ev.true_runs([]) == []
 
 
 def test_evaluate_cli_on_a_trained_run(tiny_data, tiny_run, capsys):

@@ -8,7 +8,9 @@ model). Sequential tracking is by default the paper's protocol, open loop from t
 together: the Tracker as shipped). Its table adds the loss-of-track figures: status "lost" against true
 divergence (position > 5 cm or long-axis angle > 45 deg) per frame, and with `--init register` the share of
 episodes registered within 10 % of the tool's diameter (ADD-S) and the time per registration
-(docs/tracking.md).
+(docs/tracking.md). Below it, for the hidden windows of the data (>= 30 frames with visible fraction < 0.25,
+e.g. `kinefuse generate --preset hard`): the error at the end of the windows and inside them, and the frames
+needed to re-acquire after each (docs/evaluation.md).
 
 The tool is the dataset's (its manifest's record), and the output says which it is and whether the model saw
 it in training. A run trained on a family of tools (a dataset of several, docs/training.md) evaluates on any
@@ -40,6 +42,41 @@ def _ratios(text: str) -> tuple[float, ...]:
 
 def _pct(x: float | None) -> str:
     return "n/a" if x is None else f"{x:.0%}"
+
+
+def _num(x: float | None, width: int, digits: int) -> str:
+    return f"{'n/a':>{width}}" if x is None else f"{x:>{width}.{digits}f}"
+
+
+def window_table(res: dict) -> list[str]:
+    """The hidden-window lines of a sequential evaluation's table (one row per occlusion ratio): error at the
+    end of the windows and inside them, frames to re-acquire, windows re-acquired / not / open at the end."""
+    from kinefuse.data.stats import HIDDEN_MIN_FRAMES, HIDDEN_VISIBLE_MAX
+    from kinefuse.eval.sequential import REACQUIRE_AXIS_DEG, REACQUIRE_HOLD_FRAMES, REACQUIRE_POS_CM
+
+    first = next(iter(res.values()))
+    head = (
+        f"hidden windows (>= {HIDDEN_MIN_FRAMES} frames with visible fraction < {HIDDEN_VISIBLE_MAX:g}): "
+        f"{first['windows']} in {first['window_episodes']} episodes"
+    )
+    if not first["windows"]:
+        return [head]
+    lines = [
+        head + f"; re-acquired: <= {REACQUIRE_POS_CM:g} cm and <= {REACQUIRE_AXIS_DEG:g} deg of long axis "
+        f"on {REACQUIRE_HOLD_FRAMES} frames in a row",
+        f"{'occl.':>6} {'end cm':>8} {'end axis':>8} {'in cm':>8} {'in axis':>8} {'reacq fr':>8} "
+        f"{'max fr':>6} {'reacq.':>7} {'never':>5} {'open':>4}",
+    ]
+    for r, m in res.items():
+        lines.append(
+            f"{float(r):>6.0%} {_num(m['window_end_cm'], 8, 3)} {_num(m['window_end_axis_deg'], 8, 2)} "
+            f"{_num(m['window_pos_cm'], 8, 3)} {_num(m['window_axis_deg'], 8, 2)} "
+            f"{_num(m['reacquire_frames'], 8, 1)} "
+            f"{m['reacquire_frames_max'] if m['reacquire_frames_max'] is not None else 'n/a':>6} "
+            f"{m['windows_reacquired']:>3}/{m['windows']:<3} {m['windows_not_reacquired']:>5} "
+            f"{m['windows_open_at_end']:>4}"
+        )
+    return lines
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -245,4 +282,7 @@ def run(args: argparse.Namespace) -> int:
             cells += f" {_pct(m['register_success']):>6} {m['register_ms'] / 1e3:>6.2f}"
         label = "unref." if r == "hypothesis" else r if args.mode == "components" else f"{float(r):.0%}"
         print(f"{label:>6} {cells}", file=sys.stderr)
+    if seq:
+        for line in window_table(res):
+            print(line, file=sys.stderr)
     return 0

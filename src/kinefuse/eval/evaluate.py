@@ -12,7 +12,9 @@ refinement iterations, the previous estimate kept when the refinement is non-fin
 moved more than 5 cm.
 
 Errors: position (cm), angular (deg, symmetry-aware), ADD and ADD-S (cm), ADD-S AUC (0-10 cm, %). Sequential
-results also score the Tracker's status against true divergence (`lost_precision`, `lost_recall`).
+results also score the Tracker's status against true divergence (`lost_precision`, `lost_recall`), and where
+the data hides most of the tool for a while (hidden windows, `kinefuse.data.stats.hidden_windows`) the error
+at the end of each window and the frames to re-acquire after it (`kinefuse.eval.sequential.window_summary`).
 """
 
 from __future__ import annotations
@@ -22,8 +24,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from kinefuse import schema as S
 from kinefuse.data.augment import EVAL_SEED, eval_occlusion_rng, occlude_frame, occluded_frames
 from kinefuse.data.dataset import episode_frames
+from kinefuse.data.stats import hidden_windows, true_runs
 from kinefuse.data.touch import touch_reader
 from kinefuse.errors import InputError
 from kinefuse.eval.sequential import (
@@ -31,6 +35,8 @@ from kinefuse.eval.sequential import (
     DIVERGE_POS_CM,
     SequenceResult,
     track_sequence,
+    window_errors,
+    window_summary,
 )
 from kinefuse.geometry.metrics import (
     add_auc,
@@ -300,12 +306,6 @@ def track_episode(
     return seq, results
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """(start, end) of every maximal run of True in a 1-D boolean array, end exclusive."""
-    edges = np.flatnonzero(np.diff(np.r_[0, np.asarray(mask, np.int8), 0]))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
-
-
 def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str) -> dict:
     """The Tracker's status against true divergence, registration and recovery figures of one ratio."""
     per_episode = [(r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG) for r in seqs]
@@ -319,7 +319,7 @@ def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str)
     events = [
         any(o.status == "lost" for o in log[a:b])
         for d, log in zip(per_episode, logs, strict=True)
-        for a, b in _runs(d)
+        for a, b in true_runs(d)
     ]
     out = {
         "diverged_frames": int(diverged.sum()),
@@ -404,7 +404,14 @@ def sequential(
         registration_ms_mean (every registration, first and recoveries), register_success (init "register":
         share of episodes whose first pose is within 10 % of the tool's diameter in ADD-S; else None),
         register_adds_cm, register_ms (the first registrations), curve_pos_cm, curve_ang_deg, curve_axis_deg
-        (mean error per step)}}.
+        (mean error per step), and the hidden windows of the tracked frames (runs of >= 30 frames with the
+        data's visible_fraction < 0.25, whatever the synthetic occlusion; `window_summary`): windows,
+        window_episodes, window_end_cm and window_end_axis_deg (error at each window's last frame, mean over
+        windows), window_pos_cm and window_axis_deg (mean over the frames inside windows), reacquire_frames
+        (mean frames after a window until position <= 1 cm and long axis <= 10 deg hold for 5 frames, over the
+        re-acquired windows), reacquire_frames_max, windows_reacquired, windows_not_reacquired (not before the
+        next window or the episode's end), windows_open_at_end, window_list (per window); the means are None
+        without windows}}.
     """
     import warnings
     from itertools import islice
@@ -427,10 +434,12 @@ def sequential(
 
         iterations = calibration.iterations or PAPER_ITERATIONS
     per_ratio: dict[float, list] = {r: [] for r in ratios}
+    windows: list[list[tuple[int, int]]] = []  # the hidden windows of each episode's tracked frames
     for k, ep in enumerate(tqdm(episodes, desc="sequential", disable=not progress, leave=False)):
         frames = list(islice(episode_frames(Path(ep["path"])), max_frames))  # decoded once for every ratio
         with EpisodeReader(Path(ep["path"])) as r:
             T_cam_palm = r.T_cam_palm
+            windows.append(hidden_windows(r.lowdim()[S.VISIBLE_FRACTION][: len(frames)]))
         for ratio in ratios:
             occluded = list(occluded_frames(frames, ratio, EVAL_SEED, k))
             per_ratio[ratio].append(
@@ -469,6 +478,7 @@ def sequential(
             curve_pos_cm=np.mean([r.pos_cm[:T] for r in results], axis=0).round(4).tolist(),
             curve_ang_deg=np.mean([r.ang_deg[:T] for r in results], axis=0).round(3).tolist(),
             curve_axis_deg=np.mean([r.axis_deg[:T] for r in results], axis=0).round(3).tolist(),
+            **window_summary([window_errors(r, w) for r, w in zip(results, windows, strict=True)]),
         )
         out[f"{ratio:.1f}"] = summary
     return out

@@ -4,6 +4,11 @@ Frame 0 starts from the ground-truth pose; afterwards each frame's estimate is t
 so errors accumulate. Synthetic rectangular occlusion is drawn per frame from a generator seeded by (seed,
 episode, frame, ratio), so every model sees exactly the same masks. The runner takes any `step` callable, so
 a trained refiner, a tracker or a test oracle plug in the same way.
+
+Hidden windows (`window_errors`, `window_summary`): where the data hides most of the tool for a while
+(`kinefuse.data.stats.hidden_windows`: >= 30 frames with visible_fraction < 0.25), the errors at the last
+frame of each window, inside it, and the frames until the estimate is back (re-acquired: position <= 1 cm and
+long axis <= 10 deg on 5 consecutive frames), from the per-frame errors of `track_sequence`.
 """
 
 from __future__ import annotations
@@ -27,6 +32,10 @@ from kinefuse.track.confidence import DIVERGED_AXIS_DEG, DIVERGED_POS_CM
 # 5 cm / 45 deg as the tracker's status "lost" reports (kinefuse.track.confidence).
 DIVERGE_POS_CM = DIVERGED_POS_CM  # (cm)
 DIVERGE_ANG_DEG = DIVERGED_AXIS_DEG  # (deg)
+# Re-acquired after a hidden window: both errors within these limits on REACQUIRE_HOLD_FRAMES frames in a row.
+REACQUIRE_POS_CM = 1.0  # (cm)
+REACQUIRE_AXIS_DEG = 10.0  # (deg) long-axis angle
+REACQUIRE_HOLD_FRAMES = 5
 
 # step(frame, T_hyp) -> T_est: frame is a dict with rgb, depth, K, haptics, ... (occlusion already applied)
 StepFn = Callable[[dict, np.ndarray], np.ndarray]
@@ -98,3 +107,101 @@ def track_sequence(
         axis_deg=None if axis is None else axis_error_deg(T_est, T_gt, axis),
         roll_deg=None if axis is None else roll_error_deg(T_est, T_gt, axis),
     )
+
+
+def reacquire_frames(
+    pos_cm: np.ndarray,
+    axis_deg: np.ndarray,
+    end: int,
+    stop: int | None = None,
+    pos_max_cm: float = REACQUIRE_POS_CM,
+    axis_max_deg: float = REACQUIRE_AXIS_DEG,
+    hold: int = REACQUIRE_HOLD_FRAMES,
+) -> int | None:
+    """Frames after a hidden window until the estimate is back: r - end for the first frame r >= end from
+    which position <= pos_max_cm and long-axis angle <= axis_max_deg hold on `hold` consecutive frames, all
+    before `stop` (the next window's start; None = the episode's end); 0 when the first frame after the window
+    already starts such a run; None when it never does (not re-acquired).
+
+    Args:
+        pos_cm, axis_deg: (T,) per-frame errors (`SequenceResult.pos_cm`, `.axis_deg`).
+        end: the window's end, exclusive (its first frame after).
+    """
+    stop = len(pos_cm) if stop is None else min(int(stop), len(pos_cm))
+    good = (np.asarray(pos_cm[:stop]) <= pos_max_cm) & (np.asarray(axis_deg[:stop]) <= axis_max_deg)
+    run = 0
+    for r in range(int(end), stop):
+        run = run + 1 if good[r] else 0
+        if run == hold:
+            return r - hold + 1 - int(end)
+    return None
+
+
+def window_errors(seq: SequenceResult, windows: list[tuple[int, int]]) -> list[dict]:
+    """Per hidden window (start, end exclusive) of one tracked episode: its frames, the errors at its last
+    frame (end_cm, end_axis_deg) and averaged over it (pos_cm, axis_deg), and `reacquire_frames` (None: not
+    re-acquired before the next window or the episode's end; open_at_end: the window lasts to the last
+    tracked frame, so there is nothing after it to re-acquire on). The long axis is the geodesic angle for a
+    tool without one."""
+    axis = seq.axis_deg if seq.axis_deg is not None else seq.ang_deg
+    T = len(seq.pos_cm)
+    out = []
+    for i, (a, b) in enumerate(windows):
+        a, b = int(a), min(int(b), T)
+        if b <= a:
+            continue
+        stop = windows[i + 1][0] if i + 1 < len(windows) else T
+        open_at_end = b >= T
+        out.append(
+            {
+                "start": a,
+                "end": b,
+                "frames": b - a,
+                "end_cm": float(seq.pos_cm[b - 1]),
+                "end_axis_deg": float(axis[b - 1]),
+                "pos_cm": float(np.mean(seq.pos_cm[a:b])),
+                "axis_deg": float(np.mean(axis[a:b])),
+                "open_at_end": open_at_end,
+                "reacquire_frames": None if open_at_end else reacquire_frames(seq.pos_cm, axis, b, stop),
+            }
+        )
+    return out
+
+
+def window_summary(per_episode: list[list[dict]]) -> dict:
+    """The hidden-window figures of a set of episodes from their `window_errors` lists.
+
+    Returns:
+        windows, window_episodes (episodes with at least one); window_end_cm, window_end_axis_deg (means over
+        windows of the error at their last frame); window_pos_cm, window_axis_deg (means over all frames
+        inside windows); reacquire_frames (mean over the re-acquired windows), reacquire_frames_max;
+        windows_reacquired, windows_not_reacquired, windows_open_at_end (counts); window_list (every window
+        with its episode's position in the list). Means are None without windows (or without a re-acquired
+        one).
+    """
+    wins = [dict(w, episode=k) for k, ws in enumerate(per_episode) for w in ws]
+
+    def mean(key: str, rows: list[dict], weight: bool = False) -> float | None:
+        if not rows:
+            return None
+        x = np.array([r[key] for r in rows], dtype=np.float64)
+        if weight:  # a mean over frames: each window weighs its length
+            return float(np.average(x, weights=[r["frames"] for r in rows]))
+        return float(x.mean())
+
+    closed = [w for w in wins if not w["open_at_end"]]
+    back = [w for w in closed if w["reacquire_frames"] is not None]
+    return {
+        "windows": len(wins),
+        "window_episodes": sum(bool(ws) for ws in per_episode),
+        "window_end_cm": mean("end_cm", wins),
+        "window_end_axis_deg": mean("end_axis_deg", wins),
+        "window_pos_cm": mean("pos_cm", wins, weight=True),
+        "window_axis_deg": mean("axis_deg", wins, weight=True),
+        "reacquire_frames": mean("reacquire_frames", back),
+        "reacquire_frames_max": max((w["reacquire_frames"] for w in back), default=None),
+        "windows_reacquired": len(back),
+        "windows_not_reacquired": len(closed) - len(back),
+        "windows_open_at_end": len(wins) - len(closed),
+        "window_list": wins,
+    }
