@@ -330,7 +330,8 @@ def bench_simulate(
 
     Args:
         frames: frames per episode. episodes: episodes timed (after one untimed 2-frame warm-up).
-        occluders: "none" or "physical". width, height: image size, px. seed: first episode seed.
+        occluders: "none", "physical" or "windows". width, height: image size, px. seed: first episode
+            seed.
 
     Returns:
         dict: frames_per_s (wall clock), s_per_frame, frames_per_cpu_s (this process's CPU time, all threads:
