@@ -138,7 +138,7 @@ def test_units_check(tmp_path, capsys, unit, scale, hint):
     [
         ("spoon", "--objects 'spoon': not a built-in tool (pencil, screwdriver, marker) nor a mesh file"),
         ("missing.stl", "--objects missing.stl: no such mesh file"),
-        ("notes.txt", "nor a mesh file (.obj, .stl, .ply)"),
+        ("notes.txt", "nor a mesh file (.obj, .stl, .ply, .glb, .gltf)"),
     ],
 )
 def test_bad_objects(tmp_path, capsys, objects, message):
@@ -191,7 +191,7 @@ def test_a_mesh_named_like_a_built_in_is_refused(tmp_path, capsys):
     stl = write_capsule(tmp_path / "pencil.stl")
     argv = ["generate", "--objects", str(stl), "--tool-scale", "0.001", "--out", str(tmp_path / "d")]
     assert main([*argv, "--episodes", "1", "--frames", "2"]) == 2
-    assert "its tool name 'pencil' (the file's stem) is a built-in tool's" in _one_line_error(capsys)
+    assert "its tool name 'pencil' (from the file's name) is a built-in tool's" in _one_line_error(capsys)
 
 
 def test_a_manifest_without_tool_records_finds_the_mesh_in_the_episodes(capsule_data, tmp_path):

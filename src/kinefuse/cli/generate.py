@@ -47,8 +47,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--objects",
         help="comma-separated tools, used in turn: built-in names (pencil, screwdriver, marker), "
-        "procedural variants variant:N (N >= 0, a seeded tool family) or mesh files (.obj, .stl, .ply); "
-        "default pencil. docs/dataset.md, 'Bring your own tool' and 'A family of tools'",
+        "procedural variants variant:N (N >= 0, a seeded tool family) or mesh files (.obj, .stl, .ply, .glb, "
+        ".gltf); default pencil. docs/dataset.md, 'Bring your own tool' and 'A family of tools'",
     )
     p.add_argument(
         "--tool-scale",

@@ -56,8 +56,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     e.add_argument(
         "--tool",
         default=None,
-        help="the environment's tool: a built-in name or a mesh file (.obj/.stl/.ply, metres); default: a "
-        "tracker checkpoint's, else the pencil",
+        help="the environment's tool: a built-in name or a mesh file (.obj/.stl/.ply/.glb/.gltf, metres); "
+        "default: a tracker checkpoint's, else the pencil",
     )
     e.add_argument("--occlusion", type=float, default=0.0, help="synthetic occlusion ratio (tracker sources)")
     e.add_argument("--episodes", type=int, default=5, help="episodes per seed")

@@ -130,8 +130,8 @@ class ToolTipReorientEnv(gym.Env):
         pose_source: where the observed tool pose comes from: a spec string ("gt", "noise:CM,DEG",
             "tracker:CHECKPOINT") or a `kinefuse.control.pose_sources.PoseSource`.
         occlusion: synthetic occlusion ratio of the tool's image region, for a tracker pose source.
-        tool: what `generate --objects` takes: a built-in tool name or a mesh file (.obj/.stl/.ply, metres;
-            `kinefuse.objects.resolve_tool`), a tool record (a run's config.json "tool_record" or a
+        tool: what `generate --objects` takes: a built-in tool name or a mesh file (.obj/.stl/.ply/.glb/.gltf,
+            metres; `kinefuse.objects.resolve_tool`), a tool record (a run's config.json "tool_record" or a
             manifest's, `kinefuse.objects.tool_from_record`), or a `Tool`. `tool_record` keeps its record
             (None for a Tool object that is not a built-in), which a tracker pose source checks.
         hand_urdf: the hand's URDF (None: ours), or use `hand`.

@@ -80,10 +80,11 @@ class GenerateConfig:
         occluders: "none" (clean), "physical" (occluder primitives) or "mixed" (`occluded_fraction` of each
             split's episodes physical, spread evenly).
         objects: tools, used in turn (episode i of a split gets objects[i % len(objects)]): built-in names,
-            procedural variants "variant:N" (`kinefuse.objects.variants`) or mesh files (.obj, .stl, .ply;
-            stored as absolute paths). tool_scale: the mesh files' units in metres; tool_symmetry: their
-            symmetry ("none" or "axis"; None = "none"). Every tool is loaded and units-checked here
-            (`kinefuse.objects.resolve_tool`); names (a mesh's file stem) must differ.
+            procedural variants "variant:N" (`kinefuse.objects.variants`) or mesh files (.obj, .stl, .ply,
+            .glb, .gltf; stored as absolute paths). tool_scale: the mesh files' units in metres;
+            tool_symmetry: their symmetry ("none" or "axis"; None = "none"). Every tool is loaded and
+            units-checked here (`kinefuse.objects.resolve_tool`); names (from a mesh's file name,
+            `kinefuse.objects.mesh_file.default_tool_name`) must differ.
         seed: dataset seed (>= 0); see `episode_seed`.
         workers: processes (>= 1).
         resume: continue an interrupted or partial run in `out`.
@@ -151,8 +152,8 @@ class GenerateConfig:
             tool = resolve_tool(spec, *self.tool_options(spec))
             if is_mesh_spec(spec) and is_builtin_name(tool.name):
                 raise InputError(
-                    f"--objects {spec}: its tool name {tool.name!r} (the file's stem) is a built-in tool's; "
-                    "rename the mesh file"
+                    f"--objects {spec}: its tool name {tool.name!r} (from the file's name) is a built-in "
+                    "tool's; rename the mesh file"
                 )
             if tool.name in names:
                 raise InputError(

@@ -1,8 +1,12 @@
 """Tool meshes for a MuJoCo scene built with `mujoco.MjSpec`.
 
 Collision: one mesh geom per convex part (MuJoCo collides the convex hull of a mesh, so the parts are
-exactly what it uses). Visual: the watertight mesh split into one open mesh per face colour (MuJoCo colours a
-geom with a single rgba), as non-colliding, massless geoms. Mesh vertices are in the object frame (metres);
+exactly what it uses). Visual: the mesh split into one open mesh per face colour (MuJoCo colours a geom with
+a single rgba), as non-colliding, massless geoms; the faces a UV texture covers (`tool.textures`) are one mesh
+per texture instead, with MuJoCo texture coordinates, a 2-D texture and a material; faces of more than
+`MAX_FLAT_COLOURS` colours (a vertex-coloured scan) are baked into one texture of a `FACE_TEXELS` square of
+texels per face, so that a mesh of thousands of colours is one geom, not thousands. The built-in tools have
+neither: their meshes are one per face colour. Mesh vertices are in the object frame (metres);
 MuJoCo re-centres each mesh internally and compensates in the geom frame, so a geom at the body origin
 puts the vertices exactly where they are in the object frame: the body frame is the object frame.
 """
@@ -21,17 +25,26 @@ if TYPE_CHECKING:  # annotations only: Tool.add_to_spec calls this module, so no
 
 COLLISION_GROUP = 3  # MuJoCo geom group of the collision parts (hidden in the viewer by default)
 VISUAL_GROUP = 1  # geom group of the coloured visual meshes
+MAX_FLAT_COLOURS = 16  # more face colours than this (outside textures) are baked into one texture
+FACE_TEXELS = 2  # a baked face colour is a square of this many texels a side (mipmaps keep it unmixed)
+WHITE = np.ones(4)
 
 
 @dataclass(frozen=True)
 class MjMesh:
-    """One mesh asset. vertices (V, 3) float64 m, object frame; faces (F, 3) int32; rgba (4,) in [0, 1]."""
+    """One mesh asset. vertices (V, 3) float64 m, object frame; faces (F, 3) int32; rgba (4,) in [0, 1].
+
+    A textured mesh also has texcoords (V, 2) float32 in MuJoCo's convention (u to the right, v down from the
+    image's top row) and image (H, W, 3) uint8, row 0 at the top; its rgba is white (the texture as it is).
+    """
 
     name: str
     vertices: np.ndarray
     faces: np.ndarray
     rgba: np.ndarray
     collision: bool
+    texcoords: np.ndarray | None = None
+    image: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.vertices.ndim != 2 or self.vertices.shape[1] != 3 or len(self.vertices) < 4:
@@ -40,12 +53,18 @@ class MjMesh:
             raise InputError(f"mesh {self.name!r}: faces must be (F>0, 3), got {self.faces.shape}")
         if self.faces.min() < 0 or self.faces.max() >= len(self.vertices):
             raise InputError(f"mesh {self.name!r}: face indices out of range")
+        if (self.texcoords is None) != (self.image is None):
+            raise InputError(f"mesh {self.name!r}: texcoords and image go together")
+        if self.texcoords is not None and self.texcoords.shape != (len(self.vertices), 2):
+            raise InputError(f"mesh {self.name!r}: texcoords must be (V, 2), got {self.texcoords.shape}")
 
 
 def mjspec_meshes(tool: Tool, prefix: str = "") -> list[MjMesh]:
-    """The tool's mesh assets: its convex parts (collision=True) then one visual mesh per face colour.
+    """The tool's mesh assets: its convex parts (collision=True), then the visual meshes: one per face
+    colour (or the baked colours, see the module's docstring), then one per texture.
 
-    Names are `{prefix}{tool.name}_{part}` for collision parts and `{prefix}{tool.name}_visual{k}`.
+    Names are `{prefix}{tool.name}_{part}` for collision parts, `{prefix}{tool.name}_visual{k}` (or
+    `_visual_colours`, baked) and `{prefix}{tool.name}_texture{j}`.
     """
     out = []
     base = f"{prefix}{tool.name}"
@@ -59,12 +78,23 @@ def mjspec_meshes(tool: Tool, prefix: str = "") -> list[MjMesh]:
                 True,
             )
         )
-    colors = np.asarray(tool.mesh.visual.face_colors)
+    faces, colors = tool.mesh.faces, np.asarray(tool.mesh.visual.face_colors)
+    if tool.textures:  # the faces no texture covers
+        flat = np.ones(len(faces), dtype=bool)
+        for tex in tool.textures:
+            flat[tex.face_index] = False
+        faces, colors = faces[flat], colors[flat]
     uniq, inv = np.unique(colors, axis=0, return_inverse=True)
     inv = inv.ravel()
+    groups = []
     for k, color in enumerate(uniq):
-        faces = tool.mesh.faces[inv == k]
-        used, local = np.unique(faces, return_inverse=True)
+        used, local = np.unique(faces[inv == k], return_inverse=True)
+        groups.append((color, used, local))
+    # MuJoCo needs 4 vertices a mesh: a colour on fewer (a lone triangle) is baked with the rest
+    if len(uniq) > MAX_FLAT_COLOURS or any(len(used) < 4 for _, used, _ in groups):
+        out.append(_baked_colours(f"{base}_visual_colours", tool.mesh.vertices, faces, colors))
+        groups = []
+    for k, (color, used, local) in enumerate(groups):
         out.append(
             MjMesh(
                 f"{base}_visual{k}",
@@ -74,7 +104,42 @@ def mjspec_meshes(tool: Tool, prefix: str = "") -> list[MjMesh]:
                 False,
             )
         )
+    for j, tex in enumerate(tool.textures):
+        uv = np.asarray(tex.uv, dtype=np.float64)
+        out.append(
+            MjMesh(
+                f"{base}_texture{j}",
+                np.asarray(tool.mesh.vertices[tex.vertex_index], dtype=np.float64),
+                np.asarray(tex.faces, dtype=np.int32),
+                WHITE.copy(),
+                False,
+                texcoords=np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1).astype(np.float32),
+                image=np.asarray(tex.image, dtype=np.uint8),
+            )
+        )
     return out
+
+
+def _baked_colours(name: str, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray) -> MjMesh:
+    """One textured mesh drawing each face in its flat colour: three vertices of its own per face, all at
+    the centre of its FACE_TEXELS square in a square texture of the colours."""
+    n = len(faces)
+    grid = int(np.ceil(np.sqrt(n)))
+    size = grid * FACE_TEXELS
+    image = np.zeros((grid, grid, 3), dtype=np.uint8)
+    row, col = np.divmod(np.arange(n), grid)
+    image[row, col] = colors[:, :3]
+    image = np.repeat(np.repeat(image, FACE_TEXELS, axis=0), FACE_TEXELS, axis=1)
+    centre = np.stack([(col + 0.5) * FACE_TEXELS / size, (row + 0.5) * FACE_TEXELS / size], axis=1)
+    return MjMesh(
+        name,
+        np.asarray(vertices, dtype=np.float64)[faces.ravel()],
+        np.arange(3 * n, dtype=np.int32).reshape(n, 3),
+        WHITE.copy(),
+        False,
+        texcoords=np.repeat(centre, 3, axis=0).astype(np.float32),
+        image=np.ascontiguousarray(image),
+    )
 
 
 def add_to_spec(
@@ -104,7 +169,7 @@ def add_to_spec(
     for mesh in mjspec_meshes(tool, prefix):
         if (mesh.collision and not collision) or (not mesh.collision and not visual):
             continue
-        spec.add_mesh(
+        asset = spec.add_mesh(
             name=mesh.name,
             uservert=mesh.vertices.ravel().tolist(),
             userface=mesh.faces.ravel().tolist(),
@@ -112,6 +177,8 @@ def add_to_spec(
             if mesh.collision
             else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,
         )
+        if mesh.texcoords is not None:
+            asset.usertexcoord = mesh.texcoords.ravel().tolist()
         if mesh.collision:
             geom = body.add_geom(
                 name=mesh.name,
@@ -133,5 +200,21 @@ def add_to_spec(
                 rgba=mesh.rgba.tolist(),
                 group=VISUAL_GROUP,
             )
+            if mesh.image is not None:
+                geom.material = _add_texture(spec, mesh)
         geoms.append(geom)
     return geoms
+
+
+def _add_texture(spec, mesh: MjMesh) -> str:
+    """Add `mesh.image` as a 2-D texture and a material showing it; returns the material's name."""
+    import mujoco
+
+    h, w = mesh.image.shape[:2]
+    tex = spec.add_texture(
+        name=f"{mesh.name}_texture", type=mujoco.mjtTexture.mjTEXTURE_2D, width=w, height=h, nchannel=3
+    )
+    tex.data = np.ascontiguousarray(mesh.image, dtype=np.uint8).tobytes()
+    mat = spec.add_material(name=f"{mesh.name}_material")
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
+    return mat.name

@@ -1,6 +1,6 @@
 """A tool named by the user, and what a dataset and a trained model record about it.
 
-A tool is named by a *spec*: a built-in name (`TOOL_NAMES`) or a mesh file (.obj, .stl, .ply) with a scale
+A tool is named by a *spec*: a built-in name (`TOOL_NAMES`) or a mesh file (`MESH_SUFFIXES`) with a scale
 from the file's units to metres and a symmetry. `resolve_tool(spec, scale, symmetry)` gives the `Tool`
 (loaded once per process) after a units check: a mesh whose longest extent, after `scale`, is not that of a
 hand-held tool (`PLAUSIBLE_LENGTH_M`) is refused with the scale that would fix it.
@@ -26,7 +26,7 @@ from kinefuse.errors import InputError
 from kinefuse.objects.tool import SYMMETRIES, Tool
 
 RECORD_VERSION = 1
-MESH_SUFFIXES = (".obj", ".stl", ".ply")
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf")
 #: longest extent (m) of a hand-held tool: outside it the mesh is almost surely not in metres
 PLAUSIBLE_LENGTH_M = (0.01, 0.6)
 #: scales suggested by the units check: millimetres, centimetres, inches, metres
@@ -44,8 +44,8 @@ def check_tool_spec(spec: str, flag: str = "--objects") -> str:
     as its absolute path.
 
     Raises:
-        InputError: neither a built-in name, a variant nor an existing .obj/.stl/.ply file (one line naming
-            `flag`).
+        InputError: neither a built-in name, a variant nor an existing mesh file (`MESH_SUFFIXES`; one line
+            naming `flag`).
     """
     from kinefuse.objects import TOOL_NAMES, is_builtin_name
     from kinefuse.objects.variants import MAX_VARIANT_SEED, VARIANT_PREFIX, is_variant_name
@@ -94,25 +94,16 @@ def units_check(length_m: float, scale: float, path: str, flag: str = "--tool-sc
     )
 
 
-def _raw_length(path: str) -> float | None:
-    """Longest extent of a mesh file in its own units; None when trimesh cannot read it (Tool.from_mesh then
-    says why)."""
-    import trimesh
-
-    try:
-        mesh = trimesh.load(path, force="mesh")
-        return float(np.max(mesh.extents))
-    except Exception:  # trimesh raises many types for unreadable files
-        return None
-
-
 @cache
 def _load_mesh_tool(path: str, scale: float, symmetry: str, size: int, mtime_ns: int) -> Tool:
+    from kinefuse.objects.mesh_file import read_mesh_file
+
     del size, mtime_ns  # part of the cache key only: a file rewritten since is loaded again
-    raw = _raw_length(path)
-    if raw is not None and np.isfinite(raw) and raw > 0:
+    loaded = read_mesh_file(path)  # read once: the units check and the tool both use it
+    raw = float(np.max(loaded.mesh.extents))
+    if np.isfinite(raw) and raw > 0:
         units_check(raw * scale, scale, path)
-    return Tool.from_mesh(path, symmetry=symmetry, scale=scale)
+    return Tool.from_mesh(loaded, symmetry=symmetry, scale=scale)
 
 
 def resolve_tool(spec: str, scale: float = 1.0, symmetry: str | None = None) -> Tool:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
-from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -24,6 +23,8 @@ DEFAULT_N_POINTS = 1000
 DEFAULT_RGBA = (0.6, 0.6, 0.6, 1.0)
 _MM = 1000.0  # millimetres per metre
 MAX_TOOL_SIZE_M = 1.0  # a tool longer than this is almost surely a mesh in millimetres
+MIN_THICKNESS_M = 1e-4  # a mesh thinner than this every way across (0.1 mm) is flat: no solid to hold
+MAX_FLAT_COLOURS = 16  # a mesh with more face colours than this has no one dominant colour
 
 
 def _vec3(value, name: str) -> np.ndarray:
@@ -84,6 +85,9 @@ class Tool:
         rgba: (4,) base colour in [0, 1] (the colour of the largest surface area).
         part_names: a name per convex part.
         seed: seed used to sample `model_points`.
+        textures: `kinefuse.objects.mesh_file.ToolTexture`s over some of the mesh's faces (a mesh file's UV
+            textures; none for the built-in tools): the simulator and the hypothesis renderer draw those
+            faces with the texture, the others with their face colour.
     """
 
     name: str
@@ -98,6 +102,7 @@ class Tool:
     rgba: np.ndarray
     part_names: tuple[str, ...] = field(default=())
     seed: int = 0
+    textures: tuple = field(default=())
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -126,6 +131,7 @@ class Tool:
         if len(names) != len(self.convex_parts):
             raise InputError(f"part_names of {self.name!r}: need one name per convex part")
         object.__setattr__(self, "part_names", tuple(names))
+        object.__setattr__(self, "textures", _checked_textures(self.name, self.mesh, self.textures))
         object.__setattr__(self, "model_points", _readonly(pts))
         object.__setattr__(self, "tip_point", _readonly(self.tip_point))
         object.__setattr__(self, "axis", _readonly(axis))
@@ -148,6 +154,7 @@ class Tool:
         rgba=None,
         n_points: int = DEFAULT_N_POINTS,
         seed: int = 0,
+        textures: tuple = (),
     ) -> Tool:
         """Derive model points, diameter and base colour from a mesh already in the object frame."""
         if int(n_points) < 1:
@@ -168,12 +175,13 @@ class Tool:
             rgba=np.asarray(rgba, dtype=np.float64),
             part_names=tuple(part_names),
             seed=int(seed),
+            textures=tuple(textures),
         )
 
     @classmethod
     def from_mesh(
         cls,
-        path: str | Path,
+        path,
         name: str | None = None,
         symmetry: str = "none",
         axis=None,
@@ -185,14 +193,17 @@ class Tool:
         rgba=None,
         n_slabs: int = 8,
     ) -> Tool:
-        """Load a user's mesh file (STL, OBJ, PLY, GLB, ...) and bring it into the object frame.
+        """Load a user's mesh file (OBJ with MTL and texture, PLY, GLB/GLTF, STL, ...) into the object frame.
 
-        The mesh is scaled by `scale` (use 0.001 for a file in millimetres), rotated so that its long axis
-        is +z and the tip is at the +z end, and translated so that the bounding-box centre is the origin.
+        The file is read as it comes (`kinefuse.objects.mesh_file.read_mesh_file`: a scene's parts merged,
+        UV textures, vertex and face colours kept), scaled by `scale` (use 0.001 for a file in millimetres),
+        rotated so that its long axis is +z and the tip is at the +z end, and translated so that the
+        bounding-box centre is the origin.
 
         Args:
-            path: mesh file.
-            name: tool name; default the file's stem.
+            path: mesh file (or a `MeshFile` already read from one).
+            name: tool name; default the file's stem, or for a scan's generic file name (textured.obj,
+                model.obj, ...) the folder it is in (`mesh_file.default_tool_name`).
             symmetry: "none" or "axis" (continuous symmetry about the long axis).
             axis: (3,) long axis in the file's frame; default the direction of largest spread of the surface.
             tip_point: (3,) a point at or near the tip in the file's frame (after `scale`), used only to
@@ -201,74 +212,71 @@ class Tool:
                 of the vertices within 0.1 mm of the +z end).
             n_points: number of model points; seed: their sampling seed.
             scale: factor applied to the file's coordinates to get metres.
-            rgba: base colour (4,) in [0, 1]; default the file's dominant face colour, or grey.
+            rgba: base colour (4,) in [0, 1], also the colour of faces the file leaves uncoloured; default
+                the file's dominant face colour (the area-weighted mean colour of a textured or
+                many-coloured mesh), or grey.
             n_slabs: the convex parts are the hulls of this many slabs cut across the long axis (a single
-                part when the mesh is convex).
+                part when the mesh is convex); for a mesh that is not watertight, too (an approximation:
+                each slab's hull also fills the concavities inside it).
 
         Raises:
-            InputError: missing or unreadable file, empty mesh, a tool larger than 1 m (probably millimetres),
-                bad arguments.
+            InputError: missing or unreadable file, a missing or unreadable material file or texture, empty
+                mesh, NaN or inf vertices, a flat or degenerate mesh, a tool larger than 1 m (probably
+                millimetres), bad arguments.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(f"mesh path {str(path)!r}: file does not exist")
+        from kinefuse.objects.mesh_file import MeshFile, default_tool_name, read_mesh_file
+
         if symmetry not in SYMMETRIES:
             raise InputError(f"symmetry: must be one of {SYMMETRIES}, got {symmetry!r}")
         if not (np.isfinite(scale) and scale > 0):
             raise InputError(f"scale: must be a positive number, got {scale}")
         if int(n_slabs) < 1:
             raise InputError(f"n_slabs: must be >= 1, got {n_slabs}")
-        try:
-            # unprocessed first: processing drops the faces of a NaN or inf vertex without a word, leaving
-            # a different mesh (or a wrong size)
-            raw = trimesh.load(path, force="mesh", process=False)
-            mesh = trimesh.load(path, force="mesh")
-        except Exception as exc:  # trimesh raises many types for unreadable files
-            raise InputError(f"mesh path {str(path)!r}: cannot be read as a mesh ({exc})") from None
-        bad = getattr(raw, "vertices", np.zeros((0, 3)))
-        bad = np.nonzero(~np.all(np.isfinite(np.asarray(bad, np.float64)), axis=1))[0]
-        if bad.size:
-            raise InputError(
-                f"mesh path {str(path)!r}: vertex {int(bad[0]) + 1} (of {len(raw.vertices)}) is NaN or inf"
-            )
-        if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0 or len(mesh.vertices) < 4:
-            raise InputError(f"mesh path {str(path)!r}: contains no triangles")
-        if not np.all(np.isfinite(mesh.vertices)):
-            raise InputError(f"mesh path {str(path)!r}: has NaN or inf vertices")
-        mesh = mesh.copy()
+        if rgba is not None:
+            rgba = np.asarray(rgba, dtype=np.float64)
+            if rgba.shape != (4,) or np.any(rgba < 0) or np.any(rgba > 1):
+                raise InputError("rgba: expected 4 values in [0, 1]")
+        loaded = path if isinstance(path, MeshFile) else read_mesh_file(path)
+        path, where = loaded.path, loaded.where
+        mesh = loaded.mesh.copy()
         mesh.apply_scale(float(scale))
         size = float(np.max(mesh.extents))
         if size > MAX_TOOL_SIZE_M:
             raise InputError(
-                f"mesh path {str(path)!r}: is {size:.3g} m long after scale={scale}; a tool larger than "
+                f"{where}: is {size:.3g} m long after scale={scale}; a tool larger than "
                 f"{MAX_TOOL_SIZE_M} m is probably in millimetres (pass scale=0.001)"
             )
         if size <= 0:
-            raise InputError(f"mesh path {str(path)!r}: has zero size")
+            raise InputError(f"{where}: has zero size")
+        if not float(mesh.area) > 0:
+            raise InputError(f"{where}: every triangle is degenerate (zero area)")
         if not mesh.is_watertight:
             warnings.warn(
                 f"mesh {str(path)!r} is not watertight: signed distances and collision parts are approximate",
                 stacklevel=2,
             )
+        colours = np.asarray(mesh.visual.face_colors, dtype=np.uint8).copy()
         if rgba is None:
-            rgba = _dominant_rgba(mesh) if mesh.visual.kind == "face" else DEFAULT_RGBA
-        else:
-            rgba = np.asarray(rgba, dtype=np.float64)
-            if rgba.shape != (4,) or np.any(rgba < 0) or np.any(rgba > 1):
-                raise InputError("rgba: expected 4 values in [0, 1]")
-        if mesh.visual.kind != "face":
-            mesh.visual.face_colors = np.round(np.asarray(rgba) * 255).astype(np.uint8)
+            rgba = _file_rgba(mesh, loaded.coloured, bool(loaded.textures))
+        colours[~loaded.coloured] = np.round(np.asarray(rgba) * 255).astype(np.uint8)
+        mesh.visual.face_colors = colours
 
         T = _frame_from_mesh(mesh, axis, tip_point)
         mesh.apply_transform(T)
         center = mesh.bounds.mean(axis=0)
         mesh.apply_translation(-center)
-        parts = _slab_hulls(mesh, int(n_slabs))
+        thickness = float(np.min(mesh.extents))
+        if thickness < MIN_THICKNESS_M:
+            raise InputError(
+                f"{where}: is flat ({thickness * 1000:.3g} mm thick after scale={scale}); a tool needs a "
+                f"volume, at least {MIN_THICKNESS_M * 1000:g} mm across every way"
+            )
+        parts = _slab_hulls(trimesh.Trimesh(mesh.vertices, mesh.faces, process=False), int(n_slabs))
         z = mesh.vertices[:, 2]
         near_tip = mesh.vertices[z >= z.max() - 1e-4]
         tip = np.array([near_tip[:, 0].mean(), near_tip[:, 1].mean(), z.max()])
         return cls.build(
-            name or path.stem,
+            name or default_tool_name(path),
             mesh,
             parts,
             symmetry=symmetry,
@@ -277,6 +285,7 @@ class Tool:
             rgba=rgba,
             n_points=n_points,
             seed=seed,
+            textures=loaded.textures,
         )
 
     # ------------------------------------------------------------------ queries
@@ -379,7 +388,36 @@ class Tool:
             "n_model_points": len(self.model_points),
             "model_points_seed": self.seed,
             "convex_parts": list(self.part_names),
+            **({"textures": [t.source for t in self.textures]} if self.textures else {}),
         }
+
+
+def _checked_textures(name: str, mesh: trimesh.Trimesh, textures) -> tuple:
+    from kinefuse.objects.mesh_file import ToolTexture
+
+    textures = tuple(textures or ())
+    for tex in textures:
+        if not isinstance(tex, ToolTexture):
+            raise InputError(f"textures of {name!r}: expected ToolTexture, got {type(tex).__name__}")
+        if tex.face_index.max() >= len(mesh.faces) or tex.vertex_index.max() >= len(mesh.vertices):
+            raise InputError(f"textures of {name!r}: texture {tex.source!r} indexes past the mesh")
+    return textures
+
+
+def _file_rgba(mesh: trimesh.Trimesh, coloured: np.ndarray, textured: bool) -> np.ndarray:
+    """The default base colour of a mesh file's tool: grey when the file has no colour; the colour covering
+    the largest area of the coloured faces; for a textured mesh or one of more than MAX_FLAT_COLOURS face
+    colours (no one colour dominates), their area-weighted mean colour."""
+    if not coloured.any():
+        return np.asarray(DEFAULT_RGBA, dtype=np.float64)
+    colors = np.asarray(mesh.visual.face_colors)[coloured].astype(np.float64)
+    area = mesh.area_faces[coloured]
+    if textured or len(np.unique(colors, axis=0)) > MAX_FLAT_COLOURS:
+        mean = (area[:, None] * colors).sum(axis=0) / max(area.sum(), 1e-300) / 255.0
+        return np.clip(mean, 0.0, 1.0)
+    sub = trimesh.Trimesh(mesh.vertices, mesh.faces[coloured], process=False)
+    sub.visual.face_colors = colors.astype(np.uint8)
+    return _dominant_rgba(sub)
 
 
 def _dominant_rgba(mesh: trimesh.Trimesh) -> np.ndarray:

@@ -18,8 +18,8 @@ class EpisodeConfig:
     """One simulated episode.
 
     Attributes:
-        tool: a built-in tool name (`kinefuse.objects.TOOL_NAMES`) or a mesh file (.obj, .stl, .ply;
-            `kinefuse.objects.resolve_tool`).
+        tool: a built-in tool name (`kinefuse.objects.TOOL_NAMES`) or a mesh file (.obj, .stl, .ply, .glb,
+            .gltf; `kinefuse.objects.resolve_tool`).
         tool_scale: a mesh file's units in metres (0.001 for millimetres); 1 for a built-in tool.
         tool_symmetry: a mesh file's symmetry, "none" or "axis"; None = "none" (a built-in has its own).
         frames: number of camera frames T (>= 1).

@@ -415,6 +415,10 @@ def _add_tool(spec: mujoco.MjSpec, tool, T_world_tool0: np.ndarray, rng: np.rand
             g.group = C.GROUP_TOOL_VISUAL
             rgba = np.asarray(g.rgba, dtype=np.float64)
             rgba[:3] = (1.0 - colour_mix) * rgba[:3] + colour_mix * colour_target
+            if g.material:  # a textured mesh's own material (objects.mjspec): the same draws on it
+                mat = spec.material(g.material)
+                mat.rgba, mat.specular, mat.shininess = rgba.tolist(), specular, shininess
+                continue
             mat = spec.add_material(
                 name=f"{C.TOOL_MATERIAL}_{g.name}", rgba=rgba.tolist(), specular=specular, shininess=shininess
             )
