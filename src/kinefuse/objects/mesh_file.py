@@ -193,7 +193,9 @@ def _check_gltf(path: Path, where: str) -> None:
             uri = item.get("uri") if isinstance(item, dict) else None
             if not isinstance(uri, str) or not uri or uri.startswith("data:"):
                 continue
-            target = path.parent / unquote(uri)
+            target = path.parent / uri
+            if not target.exists():  # a URI escapes spaces and the like (%20)
+                target = path.parent / unquote(uri)
             if key == "images":
                 _check_image(where, target, path.name)
             elif not target.is_file():
