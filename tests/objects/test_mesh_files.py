@@ -338,3 +338,12 @@ def test_resolve_tool_reads_a_mesh_file_once(tmp_path, monkeypatch):
         warnings.simplefilter("ignore", UserWarning)
         tool = resolve_tool(str(tmp_path / "once.obj"))
     assert tool.name == "once" and len(calls) == 1
+
+
+def test_cli_warnings_are_one_line():
+    """A scan that is not watertight warns; the command line prints it as one line, not Python's two."""
+    from kinefuse.cli.main import _one_line_warnings
+
+    with _one_line_warnings("generate"):
+        text = warnings.formatwarning("mesh 'x.obj' is not watertight", UserWarning, "tool.py", 1)
+    assert text == "kinefuse generate: warning: mesh 'x.obj' is not watertight\n"

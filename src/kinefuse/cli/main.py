@@ -12,6 +12,8 @@ import argparse
 import errno
 import importlib
 import sys
+import warnings
+from contextlib import contextmanager
 
 # OSErrors about a file that are the user's environment, not a bug: reported in one line with exit code 2
 _USER_ERRNOS = frozenset(
@@ -60,13 +62,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@contextmanager
+def _one_line_warnings(command: str):
+    """Warnings shown as `kinefuse CMD: warning: MESSAGE`, one line (Python's default adds the source line
+    that warned, which reads like a traceback)."""
+    saved = warnings.formatwarning
+    warnings.formatwarning = lambda message, *_args, **_kw: f"kinefuse {command}: warning: {message}\n"
+    try:
+        yield
+    finally:
+        warnings.formatwarning = saved
+
+
 def main(argv: list[str] | None = None) -> int:
     from kinefuse.errors import InputError
 
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        with _one_line_warnings(args.command):
+            return int(args._run(args) or 0)
     except InputError as exc:
         print(f"kinefuse {args.command}: error: {exc}", file=sys.stderr)
         return 2

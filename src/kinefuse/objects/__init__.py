@@ -1,4 +1,5 @@
-"""Tool objects: watertight meshes in the object frame, model points, diameter, tip, symmetry.
+"""Tool objects: meshes in the object frame (watertight for the built-ins; a user's file as it comes,
+`objects/mesh_file.py`), model points, diameter, tip, symmetry, textures.
 
 Object frame: origin at the bounding-box centre, long axis +z, tip at the +z end; metres. Signed distances
 are positive inside. See docs/objects.md.

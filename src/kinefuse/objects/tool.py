@@ -1,4 +1,4 @@
-"""The `Tool` record: a watertight mesh in the object frame and what the tracker and losses derive from it.
+"""The `Tool` record: a mesh in the object frame and what the tracker and losses derive from it.
 
 Object frame: origin at the centre of the mesh's axis-aligned bounding box, long axis +z, tip at the +z end.
 All lengths in metres. Signed distances are positive inside the solid, negative outside (trimesh's
@@ -73,8 +73,9 @@ class Tool:
 
     Attributes:
         name: identifier, e.g. "pencil".
-        mesh: watertight trimesh, object frame (origin at the bounding-box centre, long axis +z, tip at the
-            +z end); `mesh.visual.face_colors` holds per-face RGBA (uint8). Treat as read-only.
+        mesh: trimesh, object frame (origin at the bounding-box centre, long axis +z, tip at the +z end),
+            watertight for the built-in tools (a mesh file's may not be); `mesh.visual.face_colors` holds
+            per-face RGBA (uint8). Treat as read-only.
         convex_parts: convex trimesh pieces (same frame) whose union approximates the solid; for collision.
         model_points: (N, 3) float64 surface samples, fixed seed; for ADD/ADD-S and losses.
         diameter: largest distance between two mesh vertices, m.
@@ -252,7 +253,8 @@ class Tool:
             raise InputError(f"{where}: every triangle is degenerate (zero area)")
         if not mesh.is_watertight:
             warnings.warn(
-                f"mesh {str(path)!r} is not watertight: signed distances and collision parts are approximate",
+                f"mesh {str(path)!r} is not watertight: signed distances and collision parts are approximate "
+                f"(collision: the convex hulls of {int(n_slabs)} slabs across the long axis)",
                 stacklevel=2,
             )
         colours = np.asarray(mesh.visual.face_colors, dtype=np.uint8).copy()

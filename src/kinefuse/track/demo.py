@@ -153,7 +153,11 @@ def checkpoints_tool(checkpoints: dict[str, str], tool_spec: str | None = None):
         for name, rec in fixed.items():
             diff = tool_difference(rec, record, f"--{name} was trained on")
             if diff is not None:
-                raise InputError(f"--tool {tool_spec}: {diff}")
+                raise InputError(
+                    f"--tool {tool_spec}: {diff}; the demo tracks with checkpoints of the tool it simulates: "
+                    "generate and train runs on this tool and pass them as --vonly RUN --kinefuse RUN "
+                    "(docs/objects.md, 'Bring your own tool')"
+                )
         return record
     if not fixed:
         raise InputError("--tool: every checkpoint was trained on several tools; name the tool to simulate")
