@@ -293,6 +293,24 @@ def test_a_gltf_with_its_image_beside_it(tmp_path):
     }
 
 
+def test_material_files_are_found_as_trimesh_finds_them(tmp_path):
+    """Options before a texture's name, a path from another machine, several MTLs on one line: all found; a
+    texture the mesh has no coordinates for is not used, with a warning."""
+    obj = _obj_with_material(tmp_path, "newmtl material_0\nmap_Kd -s 1 1 1 C:\\scans\\material_0.png\n")
+    assert len(_load(obj).textures) == 1
+    (tmp_path / "other.mtl").write_text("newmtl unused\nKd 1 1 1\n")
+    text = obj.read_text().replace("mtllib material.mtl", "mtllib material.mtl other.mtl")
+    obj.write_text(text)
+    assert len(_load(obj).textures) == 1
+    obj.write_text("\n".join(line for line in text.splitlines() if not line.startswith("vt")) + "\n")
+    with pytest.warns(UserWarning, match="material_0.png' its material names is not used"):
+        assert _load_keeping_warnings(obj).textures == ()
+
+
+def _load_keeping_warnings(path) -> Tool:
+    return Tool.from_mesh(path)
+
+
 def test_flat_and_degenerate_meshes(tmp_path):
     plane = trimesh.creation.box([0.02, 0.1, 1e-4])
     plane.vertices[:, 2] = 0.0  # a closed box squashed flat: a surface with no volume

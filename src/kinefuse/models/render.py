@@ -1,8 +1,9 @@
 """Hypothesis rendering: the object alone at a pose hypothesis, straight into a crop window (MuJoCo).
 
-A MuJoCo scene holds only the tool's visual meshes (one per face colour, `objects.mjspec.add_to_spec`) on
-a mocap body, and a camera at the world origin whose axes are OpenCV's (x right, y down, looking along +z), so
-the world frame IS the OpenCV camera frame and `T_cam_obj` is the body pose. Each render sets the camera's
+A MuJoCo scene holds only the tool's visual meshes (one per face colour, and a mesh file's UV textures as
+MuJoCo textures sampled at the mesh's texture coordinates: `objects.mjspec.add_to_spec`) on a mocap body,
+and a camera at the world origin whose axes are OpenCV's (x right, y down, looking along +z), so the world
+frame IS the OpenCV camera frame and `T_cam_obj` is the body pose. Each render sets the camera's
 intrinsics to the crop's K_crop (MuJoCo's `cam_intrinsic` with `cam_sensorsize` = the crop size in pixels, so
 lengths are pixels): one `mjr_render` gives RGB and depth together. Works with MUJOCO_GL=egl (CPU llvmpipe or
 a GPU) and osmesa.

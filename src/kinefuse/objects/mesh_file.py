@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import struct
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import unquote
@@ -147,26 +148,52 @@ def _check_image(where: str, image: Path, named_in: str) -> None:
         ) from None
 
 
-def _check_obj(path: Path, where: str) -> None:
+def _named_file(folder: Path, name: str, last_word: bool = True) -> Path | None:
+    """The file an OBJ or MTL line names, or None: the name as written, else (`last_word`) its last word
+    (after options such as `-s 1 1 1`), else either's file name in `folder` (a path from another machine)."""
+    name = name.strip().replace("\\", "/")
+    words = name.split()
+    candidates = [name, *(words[-1:] if last_word else [])]
+    candidates += [Path(c).name for c in candidates]
+    for c in candidates:
+        if c and (folder / c).is_file():
+            return folder / c
+    return None
+
+
+def _check_obj(path: Path, where: str) -> dict[str, Path]:
     """The material files an OBJ names (`mtllib`) and the textures they name (`map_Kd`) exist and read:
-    trimesh would load the mesh without them, untextured, with a warning at most."""
+    trimesh would load the mesh without them, untextured, with a warning at most. Returns the texture of each
+    material that has one, by material name."""
     try:
         text = path.read_text(errors="replace")
     except OSError as exc:
         raise InputError(f"{where}: cannot be read ({exc.strerror})") from None
+    textures: dict[str, Path] = {}
     for line in text.splitlines():
         if not line.startswith("mtllib"):
             continue
-        name = line[len("mtllib") :].strip()
-        if not name:
+        rest = line[len("mtllib") :].strip()
+        if not rest:
             continue
-        mtl = path.parent / name
-        if not mtl.is_file():
-            raise InputError(f"{where}: the material file {str(mtl)!r} it names (mtllib) does not exist")
-        for mline in mtl.read_text(errors="replace").splitlines():
-            words = mline.split()
-            if len(words) >= 2 and words[0].lower() == "map_kd":
-                _check_image(where, mtl.parent / words[-1].replace("\\", "/"), mtl.name)
+        one = _named_file(path.parent, rest, last_word=False)
+        mtls = [one] if one else [_named_file(path.parent, w, False) for w in rest.split()]  # several names
+        if not all(mtls):
+            raise InputError(
+                f"{where}: the material file {str(path.parent / rest)!r} it names (mtllib) does not exist"
+            )
+        for mtl in mtls:
+            material = ""
+            for mline in mtl.read_text(errors="replace").splitlines():
+                words = mline.split()
+                if len(words) >= 2 and words[0].lower() == "newmtl":
+                    material = mline.strip()[len(words[0]) :].strip()
+                elif len(words) >= 2 and words[0].lower() == "map_kd":
+                    named = mline.strip()[len(words[0]) :].strip()
+                    image = _named_file(mtl.parent, named) or mtl.parent / words[-1].replace("\\", "/")
+                    _check_image(where, image, mtl.name)
+                    textures[material] = image
+    return textures
 
 
 def _gltf_json(path: Path) -> dict | None:
@@ -227,13 +254,18 @@ def _image_array(image) -> np.ndarray:
     return np.asarray(image, dtype=np.uint8).copy()
 
 
-def _part_look(g: trimesh.Trimesh):
-    """(face colours (F, 4) uint8 or None, (uv, image key, image) or None) of one part."""
+def _part_look(g: trimesh.Trimesh, named: dict[str, Path]):
+    """(face colours (F, 4) uint8 or None, (uv, image key, image) or None) of one part; `named`: the texture
+    files of an OBJ's materials, for those trimesh does not find (options before the name, a Windows path)."""
+    from PIL import Image
+
     visual = g.visual
     kind = getattr(visual, "kind", None)
     if kind == "texture":
         material = getattr(visual, "material", None)
         image = _material_image(material)
+        if image is None and getattr(material, "name", None) in named:
+            image = Image.open(named[material.name])
         uv = getattr(visual, "uv", None)
         if image is not None and uv is not None and len(uv) == len(g.vertices) and np.all(np.isfinite(uv)):
             return None, (np.asarray(uv, dtype=np.float64), id(image), image)
@@ -246,12 +278,14 @@ def _part_look(g: trimesh.Trimesh):
     return None, None
 
 
-def _check_references(path: Path, where: str) -> None:
+def _check_references(path: Path, where: str) -> dict[str, Path]:
+    """Check the files a mesh file names; returns the textures an OBJ's materials name."""
     suffix = path.suffix.lower()
     if suffix == ".obj":
-        _check_obj(path, where)
-    elif suffix in (".gltf", ".glb"):
+        return _check_obj(path, where)
+    if suffix in (".gltf", ".glb"):
         _check_gltf(path, where)
+    return {}
 
 
 def read_mesh_file(path: str | Path) -> MeshFile:
@@ -264,7 +298,7 @@ def read_mesh_file(path: str | Path) -> MeshFile:
     where = f"mesh path {str(path)!r}"
     if not path.is_file():
         raise InputError(f"{where}: file does not exist")
-    _check_references(path, where)
+    named_textures = _check_references(path, where)
     try:
         # unprocessed first: processing drops the faces of a NaN or inf vertex without a word, leaving a
         # different mesh (or a wrong size)
@@ -292,7 +326,7 @@ def read_mesh_file(path: str | Path) -> MeshFile:
         v = np.asarray(g.vertices, dtype=np.float64)
         if not np.array_equal(transform, np.eye(4)):
             v = trimesh.transform_points(v, transform)
-        fc, tex = _part_look(g)
+        fc, tex = _part_look(g, named_textures)
         nf = len(g.faces)
         vertices.append(v)
         faces.append(np.asarray(g.faces, dtype=np.int64) + n_v)
@@ -308,6 +342,13 @@ def read_mesh_file(path: str | Path) -> MeshFile:
         n_f += nf
     if n_f == 0 or n_v < 4:
         raise InputError(f"{where}: contains no triangles")
+    if named_textures and not textured:  # named, found and readable, yet not applied
+        first = str(next(iter(named_textures.values())))
+        warnings.warn(
+            f"{where}: the texture {first!r} its material names is not used (the mesh has no valid texture "
+            "coordinates): the mesh is drawn in flat colours",
+            stacklevel=3,
+        )
     V = np.vstack(vertices)
     F = np.vstack(faces)
     # the geometry merges coinciding vertices (exactly equal), in order of first appearance
