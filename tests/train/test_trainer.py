@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file
@@ -152,3 +153,29 @@ def test_bad_arguments_are_one_line_errors(tiny_data, tmp_path, capsys):
         ]
     )
     assert rc == 2
+
+
+@pytest.mark.slow
+def test_touch_stage_one_is_validated_and_gives_stage_two_its_encoder(tiny_data, tmp_path):
+    """A touch refiner's stage 1 predicts the hypothesis correction and is scored on held-out frames (its
+    metrics carry the validation ADD before and after); stage 2 with the split readout loads its encoder."""
+    h = _cfg(tiny_data, tmp_path / "h", stage="haptic", steps=2, touch=True, val_every=2, val_frames=3)
+    train(h, progress=False)
+    rows = [json.loads(r) for r in (tmp_path / "h" / "metrics.jsonl").read_text().splitlines()]
+    assert rows[-1]["val_add_cm_unrefined"] > 0 and np.isfinite(rows[-1]["val_add_cm"])
+    train(_cfg(tiny_data, tmp_path / "v", encoder="vonly", steps=2), progress=False)
+    ft = _cfg(
+        tiny_data,
+        tmp_path / "f",
+        steps=2,
+        init=str(tmp_path / "v"),
+        haptic_init=str(tmp_path / "h"),
+        touch=True,
+        readout="split",
+    )
+    train(ft, progress=False)
+    f, hs = (load_file(tmp_path / d / MODEL_FILE) for d in ("f", "h"))
+    assert "trans_out_h.weight" in f and load_config(tmp_path / "f")["model"]["readout"] == "split"
+    assert torch.equal(f["normalizer.mean"], hs["normalizer.mean"])
+    with pytest.raises(InputError, match="--readout split: V-only"):
+        _cfg(tiny_data, tmp_path / "x", encoder="vonly", readout="split")

@@ -23,7 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--occlusion", type=float, default=0.3, help="synthetic occlusion of the tool region (0.3)"
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated episode")
-    p.add_argument("--frames", type=int, default=150, help="frames to simulate (default 150)")
+    p.add_argument("--frames", type=int, default=200, help="frames to simulate (default 200)")
     p.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
     p.add_argument("--vonly", default="vonly-cpu", help="V-only checkpoint name or run folder")
     p.add_argument("--kinefuse", default="kinefuse-cpu", help="KineFuse checkpoint name or run folder")

@@ -1,6 +1,7 @@
 """`kinefuse demo` and `kinefuse track`: track an episode; write a table, a video, a plot, a Rerun recording.
 
-The demo simulates a new occluded in-hand reorientation episode (physical occluders, plus seeded synthetic
+The demo simulates a new episode of the hard benchmark (`kinefuse generate --preset hard`: the fingers alone
+hold and turn the tool, and a moving occluder hides it for 1-2 s, 1-2 times; plus seeded synthetic
 occlusion of `--occlusion` of the tool's region), tracks it with the shipped V-only and KineFuse checkpoints
 from the true first pose, and writes into OUT: `tracking.mp4` (side by side; `tracking.png` is one frame of
 it), `errors.png`, `tracking.rrd` and `summary.json`.
@@ -27,6 +28,9 @@ from kinefuse.track.pretrained import pretrained
 from kinefuse.track.tracker import Tracker
 
 DEMO_CHECKPOINTS = {"vonly": "vonly-cpu", "kinefuse": "kinefuse-cpu"}
+# The episode of the demo: the hard benchmark's (config.DATA_PRESETS["hard"]): held motion, hidden windows.
+DEMO_MOTION = "held"
+DEMO_OCCLUDERS = "windows"
 
 
 def frames_of(arrays: dict) -> list[dict]:
@@ -206,7 +210,7 @@ def run_demo(
     out: str | Path = "out/demo-track",
     occlusion: float = 0.3,
     seed: int = 0,
-    frames: int = 150,
+    frames: int = 200,
     width: int = 640,
     height: int = 480,
     checkpoints: dict[str, str] | None = None,
@@ -232,7 +236,8 @@ def run_demo(
         EpisodeConfig(
             tool=spec,
             frames=frames,
-            occluders="physical",
+            occluders=DEMO_OCCLUDERS,
+            motion=DEMO_MOTION,
             width=width,
             height=height,
             tool_scale=scale,
@@ -243,11 +248,12 @@ def run_demo(
     )
     t_sim = time.perf_counter() - t0
     log(
-        f"simulated {len(arrays['rgb'])} frames ({attrs['object_name']}, physical occluders, seed {seed}) "
+        f"simulated {len(arrays['rgb'])} frames ({attrs['object_name']}, {DEMO_MOTION} motion, hidden windows, "
+        f"seed {seed}) "
         f"in {t_sim:.1f} s; synthetic occlusion {occlusion:.0%}"
     )
     fr = list(occluded_frames(frames_of(arrays), occlusion, seed, 0))
-    title = f"{occlusion:.0%} synthetic + physical occlusion, seed {seed}"
+    title = f"hidden windows + {occlusion:.0%} synthetic occlusion, seed {seed}"
     tool = tool_from_record(record, "the demo's tool")  # named: a checkpoint of several tools needs it
     summary = track_and_report(checkpoints, fr, arrays["T_cam_palm"], Path(out), title, log, tool=tool)
     summary.update(

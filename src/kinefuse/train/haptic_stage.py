@@ -19,7 +19,14 @@ from torch import nn
 from kinefuse.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
 from kinefuse.geometry.se3 import make_T, transform_points
 
-__all__ = ["HapticOnly", "HapticPoseHead", "correction_loss", "haptic_stage_loss", "mean_palm_translation"]
+__all__ = [
+    "HapticOnly",
+    "HapticPoseHead",
+    "correction_loss",
+    "haptic_stage_loss",
+    "mean_palm_translation",
+    "validate_correction",
+]
 
 
 class HapticPoseHead(nn.Module):
@@ -90,6 +97,36 @@ def correction_loss(head_out, batch: dict, model_pts: torch.Tensor, n: float) ->
     pose = pose_loss(dt, r_pred, T_hyp, T_gt, n)
     add = add_loss(egocentric_update(T_hyp, dt, rot6d_to_matrix(r_pred)), T_gt, model_pts, n)
     return {"pose": pose, "add": add, "loss": pose + add}
+
+
+@torch.no_grad()
+def validate_correction(module: HapticOnly, frames, tool, hand, n_frames: int, seed: int = 0) -> dict:
+    """Held-out score of a touch stage 1: ADD (cm) and long-axis angle (deg) of `n_frames` validation frames'
+    hypotheses (the trainer's ranges, fixed seeds) before and after the haptic-only correction; one pass, so
+    the "after one iteration" figure is the same. Keys as `kinefuse.train.trainer.validate`'s."""
+    from kinefuse.geometry import egocentric_update
+    from kinefuse.geometry.metrics import add_cm, axis_error_deg
+    from kinefuse.train.pairs import PairConfig, PairDataset, collate
+
+    pairs = PairDataset(frames, tool, hand, 8, 1.0, PairConfig(render=False), touch=True)
+    idx = np.unique(np.linspace(0, len(frames) - 1, min(n_frames, len(frames))).astype(int))
+    b = collate([pairs[(int(i), seed * 1_000_003 + k)] for k, i in enumerate(idx)])
+    was = module.training
+    module.eval()
+    t, r = module(b["haptics"].float())
+    module.train(was)
+    n = module._refiner[0].cfg.trans_norm_m
+    T = egocentric_update(b["T_hyp"], (t * n).double(), rot6d_to_matrix(r.double())).numpy()
+    H, G = b["T_hyp"].numpy(), b["T_gt"].numpy()
+    pts = tool.model_points
+    after = float(np.mean(add_cm(T, G, pts)))
+    return {
+        "val_add_cm_unrefined": float(np.mean(add_cm(H, G, pts))),
+        "val_add_cm_it1": after,
+        "val_add_cm": after,
+        "val_axis_deg_unrefined": float(np.mean(axis_error_deg(H, G, tool.axis))),
+        "val_axis_deg": float(np.mean(axis_error_deg(T, G, tool.axis))),
+    }
 
 
 def mean_palm_translation(frames) -> torch.Tensor:

@@ -38,6 +38,7 @@ from kinefuse.train.haptic_stage import (
     correction_loss,
     haptic_stage_loss,
     mean_palm_translation,
+    validate_correction,
 )
 from kinefuse.train.losses import LossConfig, SurfaceSDF, ToolSDFs, batch_geometry, total_loss
 from kinefuse.train.pairs import HAND_POINTS, PairConfig, PairDataset, collate
@@ -441,10 +442,15 @@ def train(
             for k, v in row.items():
                 if k != "step":
                     writer.add_scalar(f"train/{k}", v, step)
-            if stage != "haptic" and (step % cfg.val_every == 0 or step == total):
-                row.update(validate(model, val_frames, val_tool, cfg.val_frames, bool(bf16), hand=hand))
+            # a touch stage 1 (one tool) is scored on its correction
+            scored = stage != "haptic" or (model.cfg.touch and hasattr(val_tool, "model_points"))
+            if scored and (step % cfg.val_every == 0 or step == total):
+                if stage == "haptic":
+                    row.update(validate_correction(module, val_frames, val_tool, hand, cfg.val_frames))
+                else:
+                    row.update(validate(model, val_frames, val_tool, cfg.val_frames, bool(bf16), hand=hand))
                 module.train()
-                _select(row, step, best, model, run_dir, config, writer, bar)
+                _select(row, step, best, module if stage == "haptic" else model, run_dir, config, writer, bar)
                 early_stopped = bool(cfg.patience) and best["bad"] >= cfg.patience
             _append_metrics(run_dir, row)
             if step % cfg.ckpt_every == 0 or step == stop_at or early_stopped:
