@@ -35,6 +35,7 @@ def test_bench_track_times_the_requested_iterations():
     out = bench_track("smoke", Namespace(quick=True, iterations=1))
     assert out["iterations"] == 1 and out["kinefuse/fp32/hz"] > 0 and out["vonly/bf16/median_ms"] > 0
     assert out["vonly/bf16/runtime"] == "torch" and out["kinefuse/fp32-torch/runtime"] == "torch"
+    assert out["kinefuse-touch/fp32/hz"] > 0 and "kinefuse-touch/bf16/hz" not in out
     with pytest.raises(InputError, match="--iterations 0"):
         bench_track("smoke", Namespace(quick=True, iterations=0))
 

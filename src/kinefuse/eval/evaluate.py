@@ -48,6 +48,7 @@ from kinefuse.geometry.metrics import (
     roll_error_deg,
 )
 from kinefuse.geometry.se3 import perturb_pose
+from kinefuse.track.confidence import LOST_AXIS_DEG, LOST_POS_CM
 
 DEFAULT_OCCLUSION = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9)
 INITS = ("truth", "register")
@@ -332,6 +333,10 @@ def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str)
         "diverged_by_status": {s: int(np.sum(diverged & (status == s))) for s in ("ok", "uncertain", "lost")},
         "diverged_no_evidence": int(np.sum(diverged & blind)),
         "diverged_frames_share": float(diverged.mean()),
+        # beyond the task tolerance (the calibration's "lost": 2 cm or 20 deg of long axis)
+        "off_tolerance_share": float(
+            np.mean(np.concatenate([(r.pos_cm > LOST_POS_CM) | (r.axis_deg > LOST_AXIS_DEG) for r in seqs]))
+        ),
         "diverged_share_axis": float(np.mean([d.any() for d in per_episode])),
         "lost_precision": tp / int(lost.sum()) if lost.any() else None,
         "lost_recall": tp / int(diverged.sum()) if diverged.any() else None,
@@ -399,7 +404,8 @@ def sequential(
         {ratio: {iterations, pos_cm, ang_deg, axis_deg, roll_deg, add_cm, adds_cm, adds_auc, n, diverged_share
         (episodes whose position passed 5 cm or geodesic angle 45 deg), diverged_at (list, None = never),
         diverged_share_axis (the same with the long-axis angle), diverged_frames_share (frames with position
-        > 5 cm or long-axis angle > 45 deg), diverged_frames and lost_frames (counts), diverged_by_status
+        > 5 cm or long-axis angle > 45 deg), off_tolerance_share (frames beyond 2 cm or 20 deg of long axis,
+        the task tolerance), diverged_frames and lost_frames (counts), diverged_by_status
         (diverged frames per reported status), diverged_no_evidence (diverged frames scored 0),
         lost_precision, lost_recall (status "lost" against those frames; None without any), diverged_events
         (runs of consecutive diverged frames within an episode) and diverged_events_flagged (those with

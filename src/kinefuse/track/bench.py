@@ -22,6 +22,13 @@ import numpy as np
 WARMUP = 5
 # (tag, bf16, runtime): the default, PyTorch in fp32, bf16 autocast
 CONFIGURATIONS = (("fp32", False, None), ("fp32-torch", False, "torch"), ("bf16", True, None))
+# the refiners timed: name, encoder, RefinerConfig overrides, the configurations (tags) it is timed in;
+# "kinefuse-touch" reads the touch channels (recomputed every pass) with the split readout
+MODELS = (
+    ("vonly", "vonly", {}, ("fp32", "fp32-torch", "bf16")),
+    ("kinefuse", "kinefuse", {}, ("fp32", "fp32-torch", "bf16")),
+    ("kinefuse-touch", "kinefuse", {"touch": True, "readout": "split"}, ("fp32",)),
+)
 
 
 def shipped_calibration():
@@ -80,9 +87,11 @@ def bench_track(preset: str, args) -> dict:
     }
     calibration = shipped_calibration()
     trackers = {}
-    for enc in ("vonly", "kinefuse"):
-        model = make_model(enc, preset, hand).to(device)
+    for enc, encoder, overrides, tags in MODELS:
+        model = make_model(encoder, preset, hand, **overrides).to(device)
         for tag, bf16, runtime in CONFIGURATIONS:
+            if tag not in tags:
+                continue
             if tag == "fp32-torch" and trackers[f"{enc}/fp32"].runtime == "torch":
                 continue  # the default is PyTorch here already (no onnxruntime, or CUDA)
             # recovery off: this times the update itself (fresh weights score "lost", and a registration
