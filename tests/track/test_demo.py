@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from kinefuse.cli.main import main
@@ -113,3 +114,12 @@ def test_demo_tool_of_one_tool_and_family_checkpoints(tiny_run, tmp_path, capsys
     assert main([*argv, "--tool", "marker"]) == 0
     assert json.loads((out / "summary.json").read_text())["frames"] == 3
     capsys.readouterr()
+
+
+def test_the_still_shows_the_end_of_the_first_hidden_stretch():
+    from kinefuse.track.offline import still_index
+
+    seen = [50] * 30 + [0] * 10 + [50] * 20 + [0] * 5
+    frames = [{"mask": np.ones(k, dtype=np.uint8)} for k in seen]
+    assert still_index(frames, len(frames)) == 39
+    assert still_index([{"mask": None}] * 60, 60) == 35 and still_index(frames[:10], 10) == 9

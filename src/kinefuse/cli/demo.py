@@ -25,8 +25,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated episode")
     p.add_argument("--frames", type=int, default=200, help="frames to simulate (default 200)")
     p.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
-    p.add_argument("--vonly", default="vonly-cpu", help="V-only checkpoint name or run folder")
-    p.add_argument("--kinefuse", default="kinefuse-cpu", help="KineFuse checkpoint name or run folder")
+    p.add_argument("--vonly", default="vonly-held-cpu", help="V-only checkpoint name or run folder")
+    p.add_argument("--kinefuse", default="kinefuse-held-cpu", help="KineFuse checkpoint name or run folder")
     p.add_argument(
         "--tool",
         help="tool to simulate: a built-in name, variant:N or a mesh file (default the checkpoints'; needed "

@@ -27,7 +27,10 @@ from kinefuse.track.offline import (
 from kinefuse.track.pretrained import pretrained
 from kinefuse.track.tracker import Tracker
 
-DEMO_CHECKPOINTS = {"vonly": "vonly-cpu", "kinefuse": "kinefuse-cpu"}
+DEMO_CHECKPOINTS = {
+    "vonly": "vonly-held-cpu",
+    "kinefuse": "kinefuse-held-cpu",
+}  # trained on the hard benchmark
 # The episode of the demo: the hard benchmark's (config.DATA_PRESETS["hard"]): held motion, hidden windows.
 DEMO_MOTION = "held"
 DEMO_OCCLUDERS = "windows"

@@ -160,10 +160,21 @@ def write_video(results: dict, frames: list[dict], tool, path: Path) -> Path:
         for p in panels:
             vw.write(cv2.cvtColor(p, cv2.COLOR_RGB2BGR))
         vw.release()
-    cv2.imwrite(
-        str(Path(path).with_suffix(".png")), cv2.cvtColor(panels[min(35, len(panels) - 1)], cv2.COLOR_RGB2BGR)
-    )
+    still = panels[still_index(frames, len(panels))]
+    cv2.imwrite(str(Path(path).with_suffix(".png")), cv2.cvtColor(still, cv2.COLOR_RGB2BGR))
     return Path(path)
+
+
+def still_index(frames: list[dict], n: int) -> int:
+    """The frame the video's still (`tracking.png`) shows: the last frame of the first stretch where the
+    least of the tool is seen (its mask's pixels), after the first 20; frame 35 without masks."""
+    if n <= 20 or any(f.get("mask") is None for f in frames[:n]):
+        return min(35, n - 1)
+    seen = np.array([int(np.count_nonzero(f["mask"])) for f in frames[:n]])
+    k = 20 + int(np.argmin(seen[20:]))
+    while k + 1 < n and seen[k + 1] == seen[k]:
+        k += 1
+    return k
 
 
 def write_error_plot(results: dict, path: Path, title: str) -> Path:
