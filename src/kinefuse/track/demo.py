@@ -251,9 +251,8 @@ def run_demo(
     )
     t_sim = time.perf_counter() - t0
     log(
-        f"simulated {len(arrays['rgb'])} frames ({attrs['object_name']}, {DEMO_MOTION} motion, hidden windows, "
-        f"seed {seed}) "
-        f"in {t_sim:.1f} s; synthetic occlusion {occlusion:.0%}"
+        f"simulated {len(arrays['rgb'])} frames ({attrs['object_name']}, {DEMO_MOTION} motion, hidden "
+        f"windows, seed {seed}) in {t_sim:.1f} s; synthetic occlusion {occlusion:.0%}"
     )
     fr = list(occluded_frames(frames_of(arrays), occlusion, seed, 0))
     title = f"hidden windows + {occlusion:.0%} synthetic occlusion, seed {seed}"
