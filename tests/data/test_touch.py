@@ -105,14 +105,19 @@ def test_a_touch_model_trains_evaluates_and_tracks(touch_run, tiny_data):
     full = model.refine(*args, fr["haptics"].numpy(), tool, **kw)[0]
     no_touch = model.refine(*args, fr["haptics"].numpy(), tool, zero_modalities=("touch",), **kw)[0]
     assert not np.allclose(full, no_touch)
-    # the Tracker with and without the hand-eye transform (without it the channels are zeros)
+    # the Tracker reads touch through the hand-eye transform, and refuses to track without it (its channels
+    # would be zeros: a refiner trained with touch is lost without it)
     for T_cam_palm in (fr["T_cam_palm"].numpy().astype(np.float64), None):
         trk = Tracker(
             model, tool, hand, fr["K"].numpy().astype(np.float64), T_cam_palm=T_cam_palm, runtime="torch"
         )
         trk.reset(fr["T_cam_obj"].numpy().astype(np.float64))
-        r = trk.update(fr["rgb"].numpy(), fr["depth"].numpy(), haptic_record(fr["haptics"].numpy()), 0.0)
-        assert np.all(np.isfinite(r.T_cam_obj))
+        args = (fr["rgb"].numpy(), fr["depth"].numpy(), haptic_record(fr["haptics"].numpy()), 0.0)
+        if T_cam_palm is None:
+            with pytest.raises(InputError, match="T_cam_palm"):
+                trk.update(*args)
+            continue
+        assert np.all(np.isfinite(trk.update(*args).T_cam_obj))
 
 
 @pytest.mark.slow

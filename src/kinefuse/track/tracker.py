@@ -357,6 +357,11 @@ class Tracker:
         """
         if self.T is None and not self._register_next:
             raise TrackerInputError("update: call reset(T_cam_obj) first")
+        if self.model.cfg.touch and self.T_cam_palm is None:
+            raise TrackerInputError(
+                "T_cam_palm: this refiner reads each fingertip against its estimate (touch channels) through "
+                "the hand-eye transform; pass Tracker(..., T_cam_palm=...) or reset(..., T_cam_palm=...)"
+            )
         if self._register_next and haptics is None:
             raise TrackerInputError("haptics: reset(None) registers from the fingertips: this frame has none")
         t0 = time.perf_counter()
