@@ -115,6 +115,11 @@ def test_sequential_with_registration_and_recovery(tiny_data, tiny_run, capsys):
     assert sum(m["diverged_by_status"].values()) == m["diverged_frames"] >= m["diverged_no_evidence"]
     assert 0 <= m["diverged_events_flagged"] <= m["diverged_events"] <= m["diverged_frames"]
     assert "reg ok" in cap.err and "lost R" in cap.err and "caught" in cap.err
+    # what the status promises: computed with recovery on as off
+    for k in ("ok_precision", "diverged_not_ok", "events_caught", "false_lost"):
+        assert m[k] is None or 0.0 <= m[k] <= 1.0
+    assert 0 <= m["loss_events_caught"] <= m["loss_events"] <= m["diverged_events"]
+    assert "ok prec" in cap.err and "div not ok" in cap.err and "false lost" in cap.err
     assert (
         main(
             ["evaluate", "--run", str(tiny_run), "--data", str(tiny_data), "--mode", "perframe", "--recovery"]

@@ -45,6 +45,34 @@ def test_smoke_demo_writes_every_output(tiny_run, tmp_path, capsys):
         assert 0 <= m["roll_deg_mean"] <= m["ang_deg_mean"] + 1e-9
     # the trackers know the simulated hand-eye transform: the hand's checks and recovery's priors are on
     assert all(m["hand_checks"] and m["iterations"] >= 1 for m in s["models"].values())
+    # the status share: of the updates, those "ok", and of those the share within the task tolerance
+    assert "ok share" in table and "ok within 2 cm, 20 deg axis" in table and table == s["table"] + "\n"
+    for m in s["models"].values():
+        assert m["ok_share"] == m["status_counts"].get("ok", 0) / 6
+        assert m["ok_precision"] is None or 0.0 <= m["ok_precision"] <= 1.0
+
+
+def test_demo_ok_share_and_precision_are_the_evaluations():
+    """The demo's ok share and precision on synthetic tracks: the evaluation's ok_precision
+    (`kinefuse.eval.sequential.status_figures`), None without an "ok" or without ground truth."""
+    import numpy as np
+
+    from kinefuse.eval.sequential import status_figures
+    from kinefuse.track.demo import ok_figures, ok_table
+
+    pos = np.array([0.5, 2.0, 2.5, 0.1, 9.0, 0.3])
+    axis = np.array([3.0, 20.0, 1.0, 25.0, 90.0, 0.0])
+    status = ["ok", "ok", "ok", "ok", "uncertain", "lost"]
+    r = {"pos_cm": pos, "axis_deg": axis, "status": status}
+    m = ok_figures(r)
+    assert m == {"ok_share": 4 / 6, "ok_precision": 0.5}
+    assert m["ok_precision"] == status_figures([pos], [axis], [status], [[""] * 6])["ok_precision"]
+    assert ok_figures({**r, "status": ["lost"] * 6}) == {"ok_share": 0.0, "ok_precision": None}
+    blind = ok_figures({**r, "pos_cm": np.full(6, np.nan), "axis_deg": np.full(6, np.nan)})
+    assert blind == {"ok_share": 4 / 6, "ok_precision": None}  # no ground truth (a recording)
+    lines = ok_table({"vonly": m, "kinefuse": blind}).splitlines()
+    assert lines[0].split()[:3] == ["model", "ok", "share"]
+    assert lines[1].split() == ["vonly", "67%", "50%"] and lines[2].split() == ["kinefuse", "67%", "n/a"]
 
 
 @pytest.mark.slow

@@ -3,7 +3,8 @@
 Simulates a new occluded in-hand reorientation episode of the checkpoints' tool (from their config.json: the
 pencil for the shipped ones, a user's mesh for runs trained on one), tracks it with the V-only and KineFuse
 checkpoints (shipped by default; `--tool` names another tool, needed when both were trained on several),
-prints a table (position and angular error per model, Hz) and writes a
+prints a table (position and angular error per model, Hz; below it the share of "ok" updates and of those
+within 2 cm and 20 deg of long axis) and writes a
 side-by-side video, an error-versus-step plot and a Rerun recording (`rerun DIR/tracking.rrd`). Two
 checkpoints trained on different tools are refused.
 """

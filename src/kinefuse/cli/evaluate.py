@@ -8,7 +8,10 @@ model). Sequential tracking is by default the paper's protocol, open loop from t
 together: the Tracker as shipped). Its table adds the loss-of-track figures: status "lost" against true
 divergence (position > 5 cm or long-axis angle > 45 deg) per frame, and with `--init register` the share of
 episodes registered within 10 % of the tool's diameter (ADD-S) and the time per registration
-(docs/tracking.md). Below it, for the hidden windows of the data (>= 30 frames with visible fraction < 0.25,
+(docs/tracking.md). Below it, what the status promises a controller acting on it: the share of "ok" updates
+and of those within 2 cm and 20 deg of long axis, of the diverged updates not "ok", of the losses (>= 10
+diverged updates in a row) caught within 15 updates, and of the updates within tolerance reported "lost"
+(docs/evaluation.md). Then, for the hidden windows of the data (>= 30 frames with visible fraction < 0.25,
 e.g. `kinefuse generate --preset hard`): the error at the end of the windows and inside them, and the frames
 needed to re-acquire after each (docs/evaluation.md).
 
@@ -75,6 +78,45 @@ def window_table(res: dict) -> list[str]:
             f"{m['reacquire_frames_max'] if m['reacquire_frames_max'] is not None else 'n/a':>6} "
             f"{m['windows_reacquired']:>3}/{m['windows']:<3} {m['windows_not_reacquired']:>5} "
             f"{m['windows_open_at_end']:>4}"
+        )
+    return lines
+
+
+def status_table(res: dict) -> list[str]:
+    """The lines of what the status promises (one row per occlusion ratio, a target row above):
+    `kinefuse.eval.sequential.status_figures`' ok share and ok precision, diverged updates not "ok", loss
+    events caught (caught / events; "by recov.": the events a re-registration started) and "lost" within
+    tolerance."""
+    from kinefuse.eval.sequential import (
+        DIVERGE_ANG_DEG,
+        DIVERGE_POS_CM,
+        EVENT_CATCH_UPDATES,
+        LOSS_EVENT_MIN_UPDATES,
+        STATUS_TARGETS,
+        TOLERANCE_AXIS_DEG,
+        TOLERANCE_POS_CM,
+    )
+
+    def target(key: str) -> str:
+        op, bound = STATUS_TARGETS[key]
+        return f"{op} {bound:.0%}"
+
+    lines = [
+        f"status: ok within <= {TOLERANCE_POS_CM:g} cm and <= {TOLERANCE_AXIS_DEG:g} deg of long axis, "
+        f"diverged > {DIVERGE_POS_CM:g} cm or > {DIVERGE_ANG_DEG:g} deg, losses of >= "
+        f"{LOSS_EVENT_MIN_UPDATES} diverged updates caught by 'lost' or a successful re-registration within "
+        f"{EVENT_CATCH_UPDATES} updates",
+        f"{'occl.':>6} {'ok':>5} {'ok prec':>8} {'div not ok':>10} {'caught':>7} {'events':>7} "
+        f"{'by recov.':>9} {'false lost':>10}",
+        f"{'target':>6} {'':>5} {target('ok_precision'):>8} {target('diverged_not_ok'):>10} "
+        f"{target('events_caught'):>7} {'':>7} {'':>9} {target('false_lost'):>10}",
+    ]
+    for r, m in res.items():
+        lines.append(
+            f"{float(r):>6.0%} {m['status_share']['ok']:>5.0%} {_pct(m['ok_precision']):>8} "
+            f"{_pct(m['diverged_not_ok']):>10} {_pct(m['events_caught']):>7} "
+            f"{m['loss_events_caught']:>3}/{m['loss_events']:<3} {m['loss_events_from_recovery']:>9} "
+            f"{_pct(m['false_lost']):>10}"
         )
     return lines
 
@@ -298,6 +340,6 @@ def run(args: argparse.Namespace) -> int:
         label = "unref." if r == "hypothesis" else r if args.mode == "components" else f"{float(r):.0%}"
         print(f"{label:>6} {cells}", file=sys.stderr)
     if seq:
-        for line in window_table(res):
+        for line in status_table(res) + window_table(res):
             print(line, file=sys.stderr)
     return 0

@@ -12,7 +12,9 @@ refinement iterations, the previous estimate kept when the refinement is non-fin
 moved more than 5 cm.
 
 Errors: position (cm), angular (deg, symmetry-aware), ADD and ADD-S (cm), ADD-S AUC (0-10 cm, %). Sequential
-results also score the Tracker's status against true divergence (`lost_precision`, `lost_recall`), and where
+results also score the Tracker's status against true divergence (`lost_precision`, `lost_recall`) and as a
+controller acting on it needs (`ok_precision`, `diverged_not_ok`, `events_caught`, `false_lost`:
+`kinefuse.eval.sequential.status_figures`), and where
 the data hides most of the tool for a while (hidden windows, `kinefuse.data.stats.hidden_windows`) the error
 at the end of each window and the frames to re-acquire after it (`kinefuse.eval.sequential.window_summary`).
 """
@@ -31,9 +33,9 @@ from kinefuse.data.stats import hidden_windows, true_runs
 from kinefuse.data.touch import touch_reader
 from kinefuse.errors import InputError
 from kinefuse.eval.sequential import (
-    DIVERGE_ANG_DEG,
-    DIVERGE_POS_CM,
     SequenceResult,
+    diverged_updates,
+    status_figures,
     track_sequence,
     window_errors,
     window_summary,
@@ -311,8 +313,9 @@ def track_episode(
 
 
 def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str) -> dict:
-    """The Tracker's status against true divergence, registration and recovery figures of one ratio."""
-    per_episode = [(r.pos_cm > DIVERGE_POS_CM) | (r.axis_deg > DIVERGE_ANG_DEG) for r in seqs]
+    """The Tracker's status against true divergence, what the status promises (`status_figures`),
+    registration and recovery figures of one ratio."""
+    per_episode = [diverged_updates(r.pos_cm, r.axis_deg) for r in seqs]
     diverged = np.concatenate(per_episode)
     status = np.array([o.status for log in logs for o in log])
     lost = status == "lost"
@@ -343,6 +346,12 @@ def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str)
         "diverged_events": len(events),
         "diverged_events_flagged": int(sum(events)),
         "status_share": {s: float(np.mean(status == s)) for s in ("ok", "uncertain", "lost")},
+        **status_figures(
+            [r.pos_cm for r in seqs],
+            [r.axis_deg for r in seqs],
+            [[o.status for o in log] for log in logs],
+            [[o.note for o in log] for log in logs],
+        ),
         "score_mean": float(np.mean([o.score for log in logs for o in log])),
         "recovered": int(sum(o.note == "recovered" for log in logs for o in log)),
         "recovery_failed": int(sum("recovery failed" in o.note for log in logs for o in log)),
@@ -409,8 +418,10 @@ def sequential(
         (diverged frames per reported status), diverged_no_evidence (diverged frames scored 0),
         lost_precision, lost_recall (status "lost" against those frames; None without any), diverged_events
         (runs of consecutive diverged frames within an episode) and diverged_events_flagged (those with
-        "lost" on at least one of their frames), status_share,
-        score_mean, runtime, recovered, recovery_failed, kept_previous
+        "lost" on at least one of their frames), status_share, what the status promises
+        (`kinefuse.eval.sequential.status_figures`: ok_precision, ok_updates, diverged_not_ok, events_caught,
+        loss_events, loss_events_caught, loss_events_from_recovery, false_lost, tolerance_updates;
+        computed whatever the flags), score_mean, runtime, recovered, recovery_failed, kept_previous
         (refinements refused by the keep-previous rule or the jump guard), registrations,
         registration_ms_mean (every registration, first and recoveries), register_success (init "register":
         share of episodes whose first pose is within 10 % of the tool's diameter in ADD-S; else None),

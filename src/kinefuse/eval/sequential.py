@@ -9,6 +9,12 @@ Hidden windows (`window_errors`, `window_summary`): where the data hides most of
 (`kinefuse.data.stats.hidden_windows`: >= 30 frames with visible_fraction < 0.25), the errors at the last
 frame of each window, inside it, and the frames until the estimate is back (re-acquired: position <= 1 cm and
 long axis <= 10 deg on 5 consecutive frames), from the per-frame errors of `track_sequence`.
+
+What the status promises (`status_figures`, issue 33): the tracker's per-update status scored as a
+controller acting on it needs it: "ok" within the task tolerance (2 cm, 20 deg of long axis), a diverged
+estimate (5 cm or 45 deg of long axis) not "ok", losses (>= 10 diverged updates in a row) caught by a "lost"
+or a successful re-registration (one that has not diverged) within 15 updates, and few "lost" within
+tolerance.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kinefuse.data.stats import true_runs
 from kinefuse.geometry.metrics import (
     add_cm,
     adds_cm,
@@ -26,7 +33,7 @@ from kinefuse.geometry.metrics import (
     position_error_cm,
     roll_error_deg,
 )
-from kinefuse.track.confidence import DIVERGED_AXIS_DEG, DIVERGED_POS_CM
+from kinefuse.track.confidence import DIVERGED_AXIS_DEG, DIVERGED_POS_CM, LOST_AXIS_DEG, LOST_POS_CM
 
 # Divergence thresholds of the report: an episode diverges once either error passes its limit; the same
 # 5 cm / 45 deg as the tracker's status "lost" reports (kinefuse.track.confidence).
@@ -36,6 +43,21 @@ DIVERGE_ANG_DEG = DIVERGED_AXIS_DEG  # (deg)
 REACQUIRE_POS_CM = 1.0  # (cm)
 REACQUIRE_AXIS_DEG = 10.0  # (deg) long-axis angle
 REACQUIRE_HOLD_FRAMES = 5
+# What the status promises: the task tolerance (both errors within it; the calibration's "lost" labels), a
+# loss event (a run of diverged updates at least this long) and how soon it must be caught ("lost", or a note
+# with "recovered" on an update that has not diverged, among its first EVENT_CATCH_UPDATES updates, 0.5 s at
+# 30 Hz).
+TOLERANCE_POS_CM = LOST_POS_CM  # (cm)
+TOLERANCE_AXIS_DEG = LOST_AXIS_DEG  # (deg) long-axis angle
+LOSS_EVENT_MIN_UPDATES = 10
+EVENT_CATCH_UPDATES = 15
+# the targets of issue 33, (comparison, bound) per `status_figures` share
+STATUS_TARGETS = {
+    "ok_precision": (">=", 0.97),
+    "diverged_not_ok": (">=", 0.90),
+    "events_caught": (">=", 0.80),
+    "false_lost": ("<=", 0.02),
+}
 
 # step(frame, T_hyp) -> T_est: frame is a dict with rgb, depth, K, haptics, ... (occlusion already applied)
 StepFn = Callable[[dict, np.ndarray], np.ndarray]
@@ -204,4 +226,82 @@ def window_summary(per_episode: list[list[dict]]) -> dict:
         "windows_not_reacquired": len(closed) - len(back),
         "windows_open_at_end": len(wins) - len(closed),
         "window_list": wins,
+    }
+
+
+def diverged_updates(pos_cm: np.ndarray, axis_deg: np.ndarray) -> np.ndarray:
+    """(T,) bool: the updates whose position error passes DIVERGE_POS_CM or long axis DIVERGE_ANG_DEG."""
+    return (np.asarray(pos_cm) > DIVERGE_POS_CM) | (np.asarray(axis_deg) > DIVERGE_ANG_DEG)
+
+
+def within_tolerance(pos_cm: np.ndarray, axis_deg: np.ndarray) -> np.ndarray:
+    """(T,) bool: the updates within the task tolerance, position <= TOLERANCE_POS_CM and long-axis angle <=
+    TOLERANCE_AXIS_DEG (NaN errors, no ground truth: never)."""
+    return (np.asarray(pos_cm) <= TOLERANCE_POS_CM) & (np.asarray(axis_deg) <= TOLERANCE_AXIS_DEG)
+
+
+def loss_events(diverged: np.ndarray, min_updates: int = LOSS_EVENT_MIN_UPDATES) -> list[tuple[int, int]]:
+    """(start, end exclusive) of every run of at least `min_updates` consecutive diverged updates."""
+    return [(a, b) for a, b in true_runs(diverged) if b - a >= min_updates]
+
+
+def event_caught(status, notes, diverged, start: int, within: int = EVENT_CATCH_UPDATES) -> bool:
+    """Whether a loss event starting at update `start` is caught on one of the updates start .. start +
+    within - 1 (fewer at the episode's end): status "lost", or a successful re-registration, a note
+    containing "recovered" on an update that has not diverged (`diverged`: the episode's
+    `diverged_updates`). A re-registration whose pose has diverged is the loss, not its catch: on the hard
+    benchmark's test split every loss event of the shipped tracker at 50 % occlusion starts on one."""
+    stop = int(start) + int(within)
+    if any(s == "lost" for s in status[start:stop]):
+        return True
+    return any(
+        "recovered" in n and not d for n, d in zip(notes[start:stop], diverged[start:stop], strict=True)
+    )
+
+
+def _share(hits: int, n: int) -> float | None:
+    return hits / n if n else None
+
+
+def status_figures(pos_cm: list, axis_deg: list, status: list, notes: list) -> dict:
+    """What the status promises, over a set of tracked episodes (one entry per episode in each list: the
+    per-update position error (cm), long-axis angle (deg), status and TrackResult note).
+
+    Returns:
+        ok_precision: of the updates reported "ok", the share `within_tolerance` (None without "ok");
+        ok_updates (count). diverged_not_ok: of the `diverged_updates`, the share reported "uncertain" or
+        "lost" (None without any). events_caught: of the `loss_events` (runs of >= LOSS_EVENT_MIN_UPDATES
+        diverged updates within an episode), the share `event_caught` (None without any); loss_events,
+        loss_events_caught, loss_events_from_recovery (counts: the events whose first update is a
+        re-registration, noted "recovered": the recovery itself put the estimate off). false_lost: of the
+        updates within tolerance, the share reported "lost" (None without any); tolerance_updates (count).
+    """
+    within, diverged, stat, caught, from_recovery = [], [], [], [], 0
+    for pos, axis, st, nt in zip(pos_cm, axis_deg, status, notes, strict=True):
+        st = np.asarray(st, dtype=object)
+        if not (len(pos) == len(axis) == len(st) == len(nt)):
+            raise ValueError(
+                f"status_figures: {len(pos)} errors, {len(axis)} angles, {len(st)} statuses, {len(nt)} notes"
+            )
+        d = diverged_updates(pos, axis)
+        within.append(within_tolerance(pos, axis))
+        diverged.append(d)
+        stat.append(st)
+        events = loss_events(d)
+        caught += [event_caught(list(st), list(nt), d, a) for a, _ in events]
+        from_recovery += sum("recovered" in nt[a] for a, _ in events)
+    w = np.concatenate(within) if within else np.zeros(0, bool)
+    d = np.concatenate(diverged) if diverged else np.zeros(0, bool)
+    s = np.concatenate(stat) if stat else np.zeros(0, object)
+    ok, lost = s == "ok", s == "lost"
+    return {
+        "ok_precision": _share(int(np.sum(ok & w)), int(ok.sum())),
+        "ok_updates": int(ok.sum()),
+        "diverged_not_ok": _share(int(np.sum(d & ~ok)), int(d.sum())),
+        "events_caught": _share(int(sum(caught)), len(caught)),
+        "loss_events": len(caught),
+        "loss_events_caught": int(sum(caught)),
+        "loss_events_from_recovery": int(from_recovery),
+        "false_lost": _share(int(np.sum(w & lost)), int(w.sum())),
+        "tolerance_updates": int(w.sum()),
     }

@@ -54,6 +54,40 @@ def frames_of(arrays: dict) -> list[dict]:
     ]
 
 
+def ok_figures(r: dict) -> dict:
+    """The status share of one model's track (`track_frames`' entry): ok_share, the share of updates reported
+    "ok", and ok_precision, the share of those within the task tolerance (position <= LOST_POS_CM and
+    long-axis angle <= LOST_AXIS_DEG: `kinefuse.eval.sequential.status_figures`' definition); None without
+    an "ok" update or without ground truth."""
+    from kinefuse.track.confidence import LOST_AXIS_DEG, LOST_POS_CM
+
+    status = np.asarray(r["status"], dtype=object)
+    ok = status == "ok"
+    pos, axis = np.asarray(r["pos_cm"], dtype=np.float64), np.asarray(r["axis_deg"], dtype=np.float64)
+    truth = bool(len(pos)) and bool(np.all(np.isfinite(pos)) and np.all(np.isfinite(axis)))
+    within = (pos <= LOST_POS_CM) & (axis <= LOST_AXIS_DEG)
+    return {
+        "ok_share": float(ok.mean()) if ok.size else None,
+        "ok_precision": float(np.mean(within[ok])) if truth and ok.any() else None,
+    }
+
+
+def ok_table(models: dict) -> str:
+    """The status lines of the summary: per model, the share of "ok" updates and their precision."""
+    from kinefuse.track.confidence import LOST_AXIS_DEG, LOST_POS_CM
+
+    def pct(x: float | None) -> str:
+        return "n/a" if x is None else f"{x:.0%}"
+
+    lines = [
+        f"{'model':<12} {'ok share':>8} {f'ok within {LOST_POS_CM:g} cm, {LOST_AXIS_DEG:g} deg axis':>26}"
+    ]
+    lines += [
+        f"{name:<12} {pct(m['ok_share']):>8} {pct(m['ok_precision']):>26}" for name, m in models.items()
+    ]
+    return "\n".join(lines)
+
+
 def track_and_report(
     checkpoints: dict[str, str],
     frames: list[dict],
@@ -78,8 +112,9 @@ def track_and_report(
     and its table is appended to the summary's table.
 
     `T_init` starts the tracks (default: frame 0's true pose). Every model's summary has the proxy metrics
-    (`kinefuse.track.proxy`: jitter, failures with jumps over `jump_mm`, status counts); the error means are
-    None for frames without ground truth.
+    (`kinefuse.track.proxy`: jitter, failures with jumps over `jump_mm`, status counts) and the share of "ok"
+    updates and their precision (`ok_figures`, also a second table below the errors); the error means and
+    the precision are None for frames without ground truth.
     """
     from kinefuse.track.proxy import FAILURE_JUMP_MM, proxy_metrics
 
@@ -122,12 +157,14 @@ def track_and_report(
                 "hand_checks": trackers[name].T_cam_palm is not None,  # the status's hand and contact rules
                 "recovered": int(sum("recovered" in n for n in r.get("note", ()))),
                 **proxy_metrics(r["T"], r["status"], jump_mm),
+                **ok_figures(r),
             }
             for name, r in results.items()
         },
         "files": {k: str(v) for k, v in files.items()},
-        "table": table,
     }
+    table = f"{table}\n\n{ok_table(summary['models'])}"
+    summary["table"] = table
     if tag_plate is not None:
         from kinefuse.track.apriltag import tag_report
 
