@@ -39,6 +39,7 @@ from kinefuse.eval.sequential import (
     track_sequence,
     window_errors,
     window_summary,
+    within_tolerance,
 )
 from kinefuse.geometry.metrics import (
     add_auc,
@@ -50,7 +51,6 @@ from kinefuse.geometry.metrics import (
     roll_error_deg,
 )
 from kinefuse.geometry.se3 import perturb_pose
-from kinefuse.track.confidence import LOST_AXIS_DEG, LOST_POS_CM
 
 DEFAULT_OCCLUSION = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9)
 INITS = ("truth", "register")
@@ -338,7 +338,7 @@ def _loss_summary(seqs: list[SequenceResult], logs: list[list], tool, init: str)
         "diverged_frames_share": float(diverged.mean()),
         # beyond the task tolerance (the calibration's "lost": 2 cm or 20 deg of long axis)
         "off_tolerance_share": float(
-            np.mean(np.concatenate([(r.pos_cm > LOST_POS_CM) | (r.axis_deg > LOST_AXIS_DEG) for r in seqs]))
+            np.mean(np.concatenate([~within_tolerance(r.pos_cm, r.axis_deg) for r in seqs]))
         ),
         "diverged_share_axis": float(np.mean([d.any() for d in per_episode])),
         "lost_precision": tp / int(lost.sum()) if lost.any() else None,
