@@ -18,6 +18,8 @@ from kinefuse.geometry.rot3 import matrix_to_quat_wxyz, quat_wxyz_from_z_to
 from kinefuse.sim import constants as C
 
 KINDS = ("box", "cylinder", "sphere")
+# MuJoCo geom options of every occluder: seen by the camera, never touching the hand or the tool, massless
+VISUAL_ONLY = dict(contype=0, conaffinity=0, group=C.GROUP_OCCLUDER, mass=0.0, density=0.0)
 OCCLUDER_RADIUS_RANGE_M = (0.008, 0.04)  # (m) characteristic half-size at size level 0 and 1
 OCCLUDER_COUNT_RANGE = (1, 2)  # occluders per occluded episode (inclusive)
 OCCLUDER_DEPTH_FRACTION = (0.45, 0.75)  # position along the camera -> tool segment (0 = camera, 1 = tool)
@@ -149,11 +151,7 @@ def add_occluders(spec, occluders: list[Occluder]) -> None:
             pos=list(o.pos_world_m),
             quat=list(o.quat_wxyz),
             rgba=list(o.rgba),
-            contype=0,
-            conaffinity=0,
-            group=C.GROUP_OCCLUDER,
-            mass=0.0,
-            density=0.0,
+            **VISUAL_ONLY,
         )
 
 
@@ -382,9 +380,5 @@ def add_window_occluder(spec, occ: WindowOccluder) -> None:
         type=mujoco.mjtGeom.mjGEOM_BOX,
         size=list(occ.size_m),
         rgba=list(occ.rgba),
-        contype=0,
-        conaffinity=0,
-        group=C.GROUP_OCCLUDER,
-        mass=0.0,
-        density=0.0,
+        **VISUAL_ONLY,
     )
