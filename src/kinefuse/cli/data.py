@@ -1,4 +1,5 @@
-"""`kinefuse data show|stats|check|index|export`: look at a dataset folder (docs/dataset.md), export to ROS 2.
+"""`kinefuse data show|stats|check|index|merge|export`: look at a dataset folder (docs/dataset.md), merge
+dataset folders, export to ROS 2.
 
 Examples:
     kinefuse data show data/tiny --episode 0 --out sheet.png
@@ -6,6 +7,7 @@ Examples:
     kinefuse data stats data/tiny --json
     kinefuse data check data/tiny          # manifest checksums and full validation of every file
     kinefuse data index data/merged        # rebuild manifest.json from the files (e.g. after merging shards)
+    kinefuse data merge data/hard data/d120 --out data/hard+d120   # one folder, each episode under a prefix
     kinefuse data export data/tiny --episode test_00000 --format mcap --out test_00000.mcap  # ROS 2
 """
 
@@ -21,7 +23,7 @@ from tqdm import tqdm
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "data",
-        help="show, summarise, check, index or export (ROS 2) a dataset folder",
+        help="show, summarise, check, index, merge or export (ROS 2) dataset folders",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -46,6 +48,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="machine-readable result on stdout")
     s = cmds.add_parser("index", help="rebuild manifest.json by scanning the episode files")
     s.add_argument("dir", help="dataset folder")
+    s = cmds.add_parser("merge", help="merge dataset folders into a new one (episodes hard-linked, prefixed)")
+    s.add_argument("dirs", nargs="+", help="two or more dataset folders")
+    s.add_argument("--out", required=True, help="the merged folder (new or empty)")
+    s.add_argument("--prefix", nargs="+", help="one per folder (default: each folder's name)")
     s = cmds.add_parser("export", help="one episode as a ROS 2 recording (MCAP file or rosbag2 folder)")
     s.add_argument("dir", help="dataset folder (or one episode file)")
     s.add_argument("--episode", help="position in the manifest, episode id (train_00003) or file name")
@@ -99,6 +105,13 @@ def run(args: argparse.Namespace) -> int:
                 args.dir, args.episode, args.out, args.format, args.depth_encoding, args.tag_plate
             )
         print(f"wrote {out}", file=sys.stderr)
+    elif args.data_command == "merge":
+        from kinefuse.data.merge import merge_datasets
+
+        m = merge_datasets(args.dirs, args.out, args.prefix)
+        c = m["counts"]["by_split"]
+        split_counts = ", ".join(f"{c[s]['episodes']} {s}" for s in c)
+        print(f"{args.out}: {m['counts']['episodes']} episodes ({split_counts}) merged", file=sys.stderr)
     elif args.data_command == "index":
         m = io.write_manifest(args.dir)
         print(f"{args.dir}: manifest of {m['counts']['episodes']} episodes written", file=sys.stderr)
