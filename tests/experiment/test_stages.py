@@ -61,3 +61,50 @@ def test_patterns_that_match_no_stage_are_reported(tmp_path):
     cache.run("train-a", {}, work)
     assert cache.unmatched() == ["evl-*"] and calls == ["eval-a"]
     assert StageCache(tmp_path, log=lambda m: None).unmatched() == []  # no selection: nothing to report
+
+
+def test_stage_time_adds_up_across_a_failed_and_a_resumed_call(tmp_path):
+    import time
+
+    import pytest
+
+    def fails(d):
+        time.sleep(0.2)
+        raise KeyboardInterrupt  # Ctrl-C in the middle of a stage
+
+    cache = StageCache(tmp_path, log=lambda m: None)
+    with pytest.raises(KeyboardInterrupt):
+        cache.run("train", {"lr": 1}, fails)
+    rec = cache.run("train", {"lr": 1}, _recording_work()[1])
+    assert len(rec["calls_s"]) == 2 and rec["calls_s"][0] >= 0.2
+    assert rec["wall_s"] == pytest.approx(sum(rec["calls_s"]), abs=0.02) and rec["wall_s"] >= 0.2
+    assert not (tmp_path / "train" / "calls.json").exists()  # the count is in the record now
+    with pytest.raises(KeyboardInterrupt):
+        cache.run("other", {"lr": 1}, fails)
+    rec = cache.run("other", {"lr": 2}, _recording_work()[1])  # other inputs: the failed call is not counted
+    assert len(rec["calls_s"]) == 1 and rec["wall_s"] < 0.2
+
+
+def test_a_killed_call_leaves_its_time_behind(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import sys, time\n"
+        "import kinefuse.experiment.stages as st\n"
+        "st.HEARTBEAT_S = 0.05\n"
+        "st.StageCache(sys.argv[1], log=lambda m: None).run('s', {}, lambda d: time.sleep(30))\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script, str(tmp_path)])
+    calls = tmp_path / "s" / "calls.json"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (
+        calls.is_file() and json.loads(calls.read_text() or "{}").get("calls_s", [0])[0] >= 0.3
+    ):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    rec = StageCache(tmp_path, log=lambda m: None).run("s", {}, _recording_work()[1])
+    assert len(rec["calls_s"]) == 2 and rec["calls_s"][0] >= 0.3

@@ -5,6 +5,12 @@ A stage is done when `DIR/<name>/stage.json` exists, its key (a hash of the stag
 code version of the inputs it depends on, upstream stage keys) matches, and every output it listed exists.
 The stage function itself should be resumable (training resumes from its checkpoint), so a killed run loses
 at most the work since the last checkpoint.
+
+Wall time adds up across resumes: while a stage runs, a heartbeat thread rewrites `DIR/<name>/calls.json`
+every `HEARTBEAT_S` seconds with each call's time so far (and the stage key), so a call that is killed leaves
+its time behind; the call that finishes the stage adds it up. The record's `wall_s` is the sum over every
+call with the same key (a changed key starts the count again), `calls_s` the calls one by one and
+`wall_s_this_call` the last.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ import os
 import platform
 import shlex
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -23,6 +30,8 @@ from pathlib import Path
 from kinefuse.fileio import atomic_write_json
 
 STAGE_FILE = "stage.json"
+CALLS_FILE = "calls.json"  # the time of each call so far, rewritten by the heartbeat (module docstring)
+HEARTBEAT_S = 10.0
 
 
 def stage_key(inputs: dict) -> str:
@@ -97,18 +106,72 @@ class StageCache:
         stage_dir.mkdir(parents=True, exist_ok=True)
         (stage_dir / STAGE_FILE).unlink(missing_ok=True)  # inputs changed or incomplete: redo
         self.log(f"[stage] {name}: running")
-        t0 = time.time()
-        outputs = fn(stage_dir)
+        key = stage_key(inputs)
+        with _CallClock(stage_dir / CALLS_FILE, key) as clock:
+            outputs = fn(stage_dir)
+        calls = clock.calls()
         rec = {
             "name": name,
-            "key": stage_key(inputs),
+            "key": key,
             "inputs": inputs,
             "outputs": list(outputs),
-            "wall_s": round(time.time() - t0, 2),
+            "wall_s": round(sum(calls), 2),
+            "wall_s_this_call": round(calls[-1], 2),
+            "calls_s": [round(c, 2) for c in calls],
             "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "command": " ".join(shlex.quote(a) for a in sys.argv),
             "machine": machine_info(),
         }
         atomic_write_json(stage_dir / STAGE_FILE, rec)
-        self.log(f"[stage] {name}: finished in {rec['wall_s']:.1f} s")
+        (stage_dir / CALLS_FILE).unlink(missing_ok=True)
+        done = f"finished in {rec['wall_s']:.1f} s"
+        if len(calls) > 1:
+            done += f" over {len(calls)} calls ({rec['wall_s_this_call']:.1f} s in this one)"
+        self.log(f"[stage] {name}: {done}")
         return rec
+
+
+class _CallClock:
+    """Times one call of a stage and keeps the times of the earlier calls with the same key in `path`,
+    rewritten every HEARTBEAT_S s by a daemon thread (so a killed call's time survives to within that)."""
+
+    def __init__(self, path: Path, key: str) -> None:
+        self.path, self.key = path, key
+        self.earlier = self._earlier()
+        self.t0 = time.monotonic()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, daemon=True)
+
+    def _earlier(self) -> list[float]:
+        try:
+            saved = json.loads(self.path.read_text())
+        except (OSError, json.JSONDecodeError):
+            return []
+        if not isinstance(saved, dict) or saved.get("key") != self.key:
+            return []  # other inputs: their time is not this stage's
+        calls = saved.get("calls_s")
+        ok = isinstance(calls, list) and all(isinstance(c, int | float) and c >= 0 for c in calls)
+        return [float(c) for c in calls] if ok else []
+
+    def calls(self) -> list[float]:
+        return [*self.earlier, time.monotonic() - self.t0]
+
+    def _write(self) -> None:
+        try:
+            atomic_write_json(self.path, {"key": self.key, "calls_s": [round(c, 2) for c in self.calls()]})
+        except OSError:  # a full disk must not fail the stage for its bookkeeping
+            pass
+
+    def _beat(self) -> None:
+        while not self._stop.wait(HEARTBEAT_S):
+            self._write()
+
+    def __enter__(self) -> _CallClock:
+        self._write()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._write()
