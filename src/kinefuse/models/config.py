@@ -38,7 +38,8 @@ class RefinerConfig:
     in `kinefuse.haptic_layout`).
 
     Attributes:
-        encoder: a name in the encoder registry (`kinefuse.models.registry`), "vonly" included.
+        encoder: a name in the encoder registry (`kinefuse.models.registry`), "vonly" included (checked when
+            the model is built).
         preset: name of the size preset these sizes came from (informational once built).
         crop_px: side S of the rendered/observed crops, px; must be 8 * tokens_side.
         tokens_side: side of the stride-8 visual token grid (L = tokens_side**2 visual tokens).
@@ -110,9 +111,8 @@ class RefinerConfig:
     readout: str = "mean"
 
     def __post_init__(self) -> None:
-        from kinefuse.models.registry import get_encoder
-
-        get_encoder(self.encoder)  # InputError naming the registered encoders
+        # the encoder name is checked where the model is built (`Refiner`, in `kinefuse.models.registry`):
+        # the registry imports the encoders, which read this config, so this module does not import it
         for name in (
             "crop_px",
             "tokens_side",

@@ -53,6 +53,7 @@ class Refiner(nn.Module):
     """
 
     def __init__(self, cfg: RefinerConfig) -> None:
+        entry = get_encoder(cfg.encoder)  # InputError naming the registered encoders
         super().__init__()
         self.cfg = cfg
         D, H = cfg.dim, cfg.heads
@@ -60,7 +61,7 @@ class Refiner(nn.Module):
         if cfg.encoder == "vonly":
             self.haptic, self.normalizer = None, None
         else:
-            self.haptic = get_encoder(cfg.encoder).haptic(cfg)
+            self.haptic = entry.haptic(cfg)
             self.normalizer = HapticNormalizer(cfg.n_joints, cfg.n_channels, cfg.normalizer_per_joint)
         ffn = max(1, round(cfg.ffn_mult * D))
         self.trans_head = TransformerLayer(D, H, ffn, cfg.dropout, norm_first=False)

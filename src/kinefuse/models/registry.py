@@ -2,8 +2,8 @@
 
 Adding an encoder is one module under `kinefuse/models/haptic/` (a `HapticEncoder` subclass) and one
 `register_encoder` line below, or one call from outside the package; everything that names encoders reads this
-registry: `RefinerConfig` validation, `make_model`, `kinefuse train` and `kinefuse experiment`, the experiment
-report. "vonly" (the visual refiner alone) is the entry without a haptic encoder.
+registry: `Refiner` (it checks its config's encoder), `make_model`, `kinefuse train`, `kinefuse experiment`,
+the experiment report. "vonly" (the visual refiner alone) is the entry without a haptic encoder.
 """
 
 from __future__ import annotations

@@ -14,14 +14,25 @@ puts the vertices exactly where they are in the object frame: the body frame is 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
+import trimesh
 
 from kinefuse.errors import InputError
 
-if TYPE_CHECKING:  # annotations only: Tool.add_to_spec calls this module, so no import back at run time
-    from kinefuse.objects.tool import Tool
+
+class _ToolLike(Protocol):
+    """What this module reads of a `kinefuse.objects.tool.Tool` (whose `add_to_spec` calls this module, so the
+    dependency points one way: tool -> mjspec)."""
+
+    name: str
+    mesh: trimesh.Trimesh
+    convex_parts: list[trimesh.Trimesh]
+    rgba: np.ndarray
+    part_names: tuple[str, ...]
+    textures: tuple
+
 
 COLLISION_GROUP = 3  # MuJoCo geom group of the collision parts (hidden in the viewer by default)
 VISUAL_GROUP = 1  # geom group of the coloured visual meshes
@@ -59,7 +70,7 @@ class MjMesh:
             raise InputError(f"mesh {self.name!r}: texcoords must be (V, 2), got {self.texcoords.shape}")
 
 
-def mjspec_meshes(tool: Tool, prefix: str = "") -> list[MjMesh]:
+def mjspec_meshes(tool: _ToolLike, prefix: str = "") -> list[MjMesh]:
     """The tool's mesh assets: its convex parts (collision=True), then the visual meshes: one per face
     colour (or the baked colours, see the module's docstring), then one per texture.
 
@@ -145,7 +156,7 @@ def _baked_colours(name: str, vertices: np.ndarray, faces: np.ndarray, colors: n
 def add_to_spec(
     spec,
     body,
-    tool: Tool,
+    tool: _ToolLike,
     prefix: str = "",
     density: float = 700.0,
     visual: bool = True,

@@ -17,6 +17,7 @@ from scipy.spatial.distance import pdist
 
 from kinefuse.errors import InputError
 from kinefuse.geometry.rot3 import rotation_to_z
+from kinefuse.objects.mjspec import add_to_spec as _add_to_spec
 
 SYMMETRIES = ("none", "axis")
 DEFAULT_N_POINTS = 1000
@@ -365,9 +366,7 @@ class Tool:
 
     def add_to_spec(self, spec, body, **kwargs) -> list:
         """Add the meshes and geoms to a mujoco.MjSpec body; see `kinefuse.objects.mjspec.add_to_spec`."""
-        from kinefuse.objects.mjspec import add_to_spec
-
-        return add_to_spec(spec, body, self, **kwargs)
+        return _add_to_spec(spec, body, self, **kwargs)
 
     def to_dict(self) -> dict:
         """JSON-ready summary for reports (no mesh arrays); lengths in metres."""
