@@ -596,11 +596,7 @@ def generate(
         )
     except TypeError as exc:
         raise InputError(f"generate: {exc}") from None
-    plan = plan_episodes(cfg)
-    k, n = cfg.shard
-    mine = [t for j, t in enumerate(plan) if j % n == k]
-    if not mine:
-        raise InputError(f"--shard {k}/{n}: no episodes for this shard ({len(plan)} in all)")
+    mine = _shard_episodes(cfg)
     if resume and not Path(cfg.out).is_dir():
         raise InputError(
             f"--resume: --out {cfg.out} does not exist, so there is nothing to resume; start it without "
@@ -610,52 +606,8 @@ def generate(
     args = cfg.generate_args()
     hand = hand_record_of(cfg)
     tools = cfg.tool_records()
-
-    known: dict[str, dict] = {}
-    if resume:
-        for p in out.iterdir():
-            if fileio.is_temp_file(p):
-                p.unlink(missing_ok=True)
-        if (out / io.MANIFEST_NAME).is_file():
-            old = io.read_manifest(out)
-            if old.get("generate_args") != args:
-                prev = old.get("generate_args") or {}
-                diff = sorted(a for a in set(args) | set(prev) if args.get(a) != prev.get(a))
-                raise InputError(
-                    f"--resume: {out} was generated with other arguments ({', '.join(diff)} differ); "
-                    "use the same arguments or another folder"
-                )
-            if isinstance(old.get("hand"), dict):
-                from kinefuse.hand import record_signature, signature_difference
-
-                diff = signature_difference(record_signature(old["hand"]), hand["signature"])
-                if diff is not None:
-                    raise InputError(f"--resume: {out} was generated with another hand ({diff})")
-            if isinstance(old.get("tools"), dict):
-                from kinefuse.objects import tool_difference
-
-                for name, rec in tools.items():
-                    diff = tool_difference(old["tools"].get(name, name), rec, "it was generated with")
-                    if diff is not None:
-                        raise InputError(f"--resume: {out}: {diff}")
-            known = {e["file"]: e for e in old["episodes"]}
-        planned = {Path(t.path).name for t in mine} | {io.MANIFEST_NAME}
-        # .cache holds derived data of the training code (kinefuse.train.cache), never episodes
-        extra = sorted(p.name for p in out.iterdir() if p.name not in planned and p.name != ".cache")
-        if extra:
-            raise InputError(
-                f"--resume: {out / extra[0]} is not part of this dataset; move it away or use another folder"
-            )
-
-    records: dict[str, dict] = {}
-    todo: list[EpisodeTask] = []
-    for t in mine:
-        rec = _existing_ok(t, known.get(Path(t.path).name)) if resume else None
-        if rec is not None:
-            records[rec["file"]] = rec
-        else:
-            Path(t.path).unlink(missing_ok=True)
-            todo.append(t)
+    known = _resumed_records(out, args, hand, tools, mine) if resume else {}
+    records, todo = _reused_and_todo(mine, known, resume)
     reused = len(records)
     _check_space(cfg, out, len(todo))
     io.write_manifest(out, args, list(records.values()), complete=not todo, hand=hand, tools=tools)
@@ -678,19 +630,7 @@ def generate(
         bar.update(cfg.frames)
 
     try:
-        if in_process if in_process is not None else cfg.workers == 1:
-            for t in todo:
-                finish(run_episode(t))
-        elif todo:
-            env = {
-                k: v
-                for k, v in os.environ.items()
-                if k in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "MUJOCO_EGL_DEVICE_ID")
-            }
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(min(cfg.workers, len(todo)), initializer=_init_worker, initargs=(env,)) as pool:
-                for result in pool.imap_unordered(run_episode, todo, chunksize=1):
-                    finish(result)
+        _run_episodes(cfg, todo, in_process, finish)
     finally:
         bar.close()
     wall = time.perf_counter() - t_start
@@ -709,3 +649,88 @@ def generate(
         "worker_max_rss_mb": max(stats["rss"].values(), default=0.0),
         "worker_rss_mb": sorted(stats["rss"].values()),
     }
+
+
+def _shard_episodes(cfg: GenerateConfig) -> list[EpisodeTask]:
+    """The planned episodes of this shard (`cfg.shard` k/n: episodes j with j % n == k)."""
+    plan = plan_episodes(cfg)
+    k, n = cfg.shard
+    mine = [t for j, t in enumerate(plan) if j % n == k]
+    if not mine:
+        raise InputError(f"--shard {k}/{n}: no episodes for this shard ({len(plan)} in all)")
+    return mine
+
+
+def _resumed_records(out: Path, args: dict, hand: dict, tools: dict, mine: list[EpisodeTask]) -> dict:
+    """--resume: drop temp files, check that `out` was generated with these arguments, this hand and these
+    tools and holds nothing else; return the manifest's episode records by file name (none without one)."""
+    known: dict[str, dict] = {}
+    for p in out.iterdir():
+        if fileio.is_temp_file(p):
+            p.unlink(missing_ok=True)
+    if (out / io.MANIFEST_NAME).is_file():
+        old = io.read_manifest(out)
+        if old.get("generate_args") != args:
+            prev = old.get("generate_args") or {}
+            diff = sorted(a for a in set(args) | set(prev) if args.get(a) != prev.get(a))
+            raise InputError(
+                f"--resume: {out} was generated with other arguments ({', '.join(diff)} differ); "
+                "use the same arguments or another folder"
+            )
+        if isinstance(old.get("hand"), dict):
+            from kinefuse.hand import record_signature, signature_difference
+
+            diff = signature_difference(record_signature(old["hand"]), hand["signature"])
+            if diff is not None:
+                raise InputError(f"--resume: {out} was generated with another hand ({diff})")
+        if isinstance(old.get("tools"), dict):
+            from kinefuse.objects import tool_difference
+
+            for name, rec in tools.items():
+                diff = tool_difference(old["tools"].get(name, name), rec, "it was generated with")
+                if diff is not None:
+                    raise InputError(f"--resume: {out}: {diff}")
+        known = {e["file"]: e for e in old["episodes"]}
+    planned = {Path(t.path).name for t in mine} | {io.MANIFEST_NAME}
+    # .cache holds derived data of the training code (kinefuse.train.cache), never episodes
+    extra = sorted(p.name for p in out.iterdir() if p.name not in planned and p.name != ".cache")
+    if extra:
+        raise InputError(
+            f"--resume: {out / extra[0]} is not part of this dataset; move it away or use another folder"
+        )
+    return known
+
+
+def _reused_and_todo(
+    mine: list[EpisodeTask], known: dict, resume: bool
+) -> tuple[dict[str, dict], list[EpisodeTask]]:
+    """The records of the episode files kept (complete and as planned, `resume` only) by file name, and the
+    episodes to simulate (their stale files removed)."""
+    records: dict[str, dict] = {}
+    todo: list[EpisodeTask] = []
+    for t in mine:
+        rec = _existing_ok(t, known.get(Path(t.path).name)) if resume else None
+        if rec is not None:
+            records[rec["file"]] = rec
+        else:
+            Path(t.path).unlink(missing_ok=True)
+            todo.append(t)
+    return records, todo
+
+
+def _run_episodes(cfg: GenerateConfig, todo: list[EpisodeTask], in_process: bool | None, finish) -> None:
+    """Simulate `todo`, in this process (default: when workers == 1) or a spawn pool of `cfg.workers`,
+    passing each episode's result to `finish` as it arrives."""
+    if in_process if in_process is not None else cfg.workers == 1:
+        for t in todo:
+            finish(run_episode(t))
+    elif todo:
+        env = {
+            k: v
+            for k, v in os.environ.items()
+            if k in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "MUJOCO_EGL_DEVICE_ID")
+        }
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(min(cfg.workers, len(todo)), initializer=_init_worker, initargs=(env,)) as pool:
+            for result in pool.imap_unordered(run_episode, todo, chunksize=1):
+                finish(result)
