@@ -149,8 +149,48 @@ def simulate_episode(
 
     hand = hand_of(config)
     tool = tool_of(config)
+    scene, m, d = _start_scene(config, hand, tool, rng_scene, rng_window)
+    T = config.frames
+    motion = make_motion(config.motion, scene, T / config.fps)
+    motion.reset(rng_motion)
+    reader = HapticReader(m, hand)
+    ft_sigma = float(rng_force.uniform(*C.FT_NOISE_STD_RANGE_N))
+    _settle(m, d, motion, config.timestep_s)
+
     width, height = config.image_size
-    dt = config.timestep_s
+    out = _episode_arrays(T, hand.n_joints, height, width, config.fps, reuse_buffers)
+    T_cam_palm, dropped, drop_frame, n_frames, touching = _record_frames(
+        config, scene, m, d, motion, reader, out, rng_depth, rng_force, ft_sigma
+    )
+    out = _finished_arrays(out, n_frames, seed, scene, T_cam_palm)
+
+    attrs = {
+        S.ATTR_HAND_NAME: hand.name,
+        S.ATTR_HAND_URDF_SHA256: _sha256(str(hand.urdf_path)),
+        S.ATTR_OBJECT_NAME: tool.name,
+        S.ATTR_OCCLUDERS: scene.randomisation["occluders"],
+        S.ATTR_SEED: int(seed),
+        S.ATTR_FPS: float(config.fps),
+        S.ATTR_DROPPED: int(dropped),
+        "drop_frame": int(drop_frame),
+        "frames": int(n_frames),
+        "max_penetration_m": float(out[S.PENETRATION_M].max()),
+        **grasp_summary(touching[:n_frames], out[S.CONTACT], hand),
+        "ft_noise_std_N": ft_sigma,
+        "contact_threshold_N": C.CONTACT_THRESHOLD_N,
+        "timestep_s": config.timestep_s,
+        "substeps": config.substeps,
+        "motion": motion.describe(),
+        "randomisation": scene.randomisation,
+        "sim_seconds": time.perf_counter() - t_start,
+    }
+    return out, attrs
+
+
+def _start_scene(config: EpisodeConfig, hand, tool, rng_scene, rng_window):
+    """The episode's scene (randomised from `rng_scene`; the moving occluder's from `rng_window`), its MjData
+    with the fingers open, forwarded. Returns (scene, model, data)."""
+    width, height = config.image_size
     scene = build_scene(
         hand,
         tool,
@@ -158,7 +198,7 @@ def simulate_episode(
         occluders=config.occluders,
         width=width,
         height=height,
-        timestep_s=dt,
+        timestep_s=config.timestep_s,
         window_rng=rng_window if config.occluders == "windows" else None,
         frames=config.frames,
         fps=config.fps,
@@ -168,28 +208,25 @@ def simulate_episode(
     d.qpos[scene.joint_qpos] = scene.axes.q_start
     d.ctrl[scene.actuator_ids] = scene.axes.q_start
     mujoco.mj_forward(m, d)
+    return scene, m, d
 
-    T = config.frames
-    duration = T / config.fps
-    motion = make_motion(config.motion, scene, duration)
-    motion.reset(rng_motion)
-    reader = HapticReader(m, hand)
-    ft_sigma = float(rng_force.uniform(*C.FT_NOISE_STD_RANGE_N))
-    hand_mask = np.zeros(m.ngeom, bool)
-    hand_mask[scene.hand_geoms] = True
-    tool_mask = np.zeros(m.ngeom, bool)
-    tool_mask[scene.tool_collision_geoms] = True
-    cam_id = m.camera(C.CAMERA).id
 
+def _settle(m: mujoco.MjModel, d: mujoco.MjData, motion, dt: float) -> None:
+    """Close the fingers on the tool before the first frame (not recorded): SETTLE_TIME_S, or the motion's
+    own `settle_s`, of physics steps at negative motion times."""
     n_settle = int(round(getattr(motion, "settle_s", C.SETTLE_TIME_S) / dt))  # a motion may set its own
-    on_frame = getattr(motion, "on_frame", None)  # a motion's own drop rule, called after every frame
     for i in range(n_settle):
         motion.step(m, d, (i - n_settle) * dt)
         mujoco.mj_step(m, d)
 
-    J = hand.n_joints
-    rgb_stack, depth_stack, mask_stack = _image_stacks(T, height, width, reuse_buffers)
-    out = {
+
+def _episode_arrays(
+    T: int, J: int, height: int, width: int, fps: float, reuse: bool
+) -> dict[str, np.ndarray]:
+    """The episode's arrays for T frames of J joints, zeroed (the image stacks: `_image_stacks`), timestamps
+    filled in."""
+    rgb_stack, depth_stack, mask_stack = _image_stacks(T, height, width, reuse)
+    return {
         S.RGB: rgb_stack,
         S.DEPTH: depth_stack,
         S.MASK: mask_stack,
@@ -200,14 +237,42 @@ def simulate_episode(
         S.CONTACT: np.zeros((T, J), np.uint8),
         S.FORCE: np.zeros((T, J, 3)),
         S.FT_AVAILABLE: np.zeros((T, J), np.uint8),
-        S.TIMESTAMPS: np.arange(T, dtype=np.float64) / float(config.fps),
+        S.TIMESTAMPS: np.arange(T, dtype=np.float64) / float(fps),
         S.PENETRATION_M: np.zeros(T, np.float32),
     }
+
+
+def _record_frames(
+    config: EpisodeConfig,
+    scene,
+    m: mujoco.MjModel,
+    d: mujoco.MjData,
+    motion,
+    reader: HapticReader,
+    out: dict[str, np.ndarray],
+    rng_depth: np.random.Generator,
+    rng_force: np.random.Generator,
+    ft_sigma: float,
+) -> tuple[np.ndarray | None, int, int, int, np.ndarray]:
+    """Step, render and read the hand for each frame into `out` until the episode ends or drops the tool.
+
+    Returns T_cam_palm (4,4), dropped (0/1), drop_frame (-1 if none), the frames recorded and the (T,) bool
+    frames with any hand-tool contact (the grasp check).
+    """
+    T = config.frames
+    dt = config.timestep_s
+    hand_mask = np.zeros(m.ngeom, bool)
+    hand_mask[scene.hand_geoms] = True
+    tool_mask = np.zeros(m.ngeom, bool)
+    tool_mask[scene.tool_collision_geoms] = True
+    cam_id = m.camera(C.CAMERA).id
+    on_frame = getattr(motion, "on_frame", None)  # a motion's own drop rule, called after every frame
     T_cam_palm = None
     dropped, drop_frame, no_contact = 0, -1, 0
     touching = np.zeros(T, bool)  # the grasp check: frames with any hand-tool contact
     n_frames = T
     window = scene.window_occluder
+    width, height = config.image_size
     with SceneRenderer(m, width, height, scene.tool_visual_geoms) as renderer:
         for k in range(T):
             pen = 0.0
@@ -232,14 +297,7 @@ def simulate_episode(
             out[S.DEPTH][k] = (
                 apply_depth_model(frame.depth_m, scene.K, rng_depth) if config.depth_noise else frame.depth_m
             )
-
-            h = reader.read(d)
-            out[S.JOINT_POS][k] = h.joint_pos
-            out[S.JOINT_VEL][k] = h.joint_vel
-            out[S.CONTACT][k] = h.contact
-            noise = rng_force.normal(0.0, ft_sigma, size=(J, 3))
-            out[S.FORCE][k] = np.where(h.ft_available[:, None] > 0, h.force_N + noise, 0.0)
-            out[S.FT_AVAILABLE][k] = h.ft_available
+            _read_haptics(out, k, reader.read(d), rng_force, ft_sigma)
 
             touching[k] = n_contacts > 0
             no_contact = no_contact + 1 if n_contacts == 0 else 0
@@ -248,36 +306,33 @@ def simulate_episode(
             if far > C.DROP_DISTANCE_M or no_contact >= C.DROP_NO_CONTACT_FRAMES or motion_drop:
                 dropped, drop_frame, n_frames = 1, k, k + 1
                 break
+    return T_cam_palm, dropped, drop_frame, n_frames, touching
 
-    if n_frames < T:
+
+def _read_haptics(
+    out: dict[str, np.ndarray], k: int, h, rng_force: np.random.Generator, ft_sigma: float
+) -> None:
+    """Frame k's joint states, contacts and noisy forces (where a sensor reads them) from the reading `h`."""
+    out[S.JOINT_POS][k] = h.joint_pos
+    out[S.JOINT_VEL][k] = h.joint_vel
+    out[S.CONTACT][k] = h.contact
+    noise = rng_force.normal(0.0, ft_sigma, size=out[S.FORCE].shape[1:])  # (J, 3)
+    out[S.FORCE][k] = np.where(h.ft_available[:, None] > 0, h.force_N + noise, 0.0)
+    out[S.FT_AVAILABLE][k] = h.ft_available
+
+
+def _finished_arrays(
+    out: dict[str, np.ndarray], n_frames: int, seed: int, scene, T_cam_palm: np.ndarray | None
+) -> dict[str, np.ndarray]:
+    """The recorded frames of `out` (cut to n_frames after a drop), checked finite, plus K and T_cam_palm."""
+    if n_frames < len(out[S.TIMESTAMPS]):
         out = {key: v[:n_frames] for key, v in out.items()}
     for key in (S.T_CAM_OBJ, S.JOINT_POS, S.JOINT_VEL, S.FORCE):
         if not np.all(np.isfinite(out[key])):
             raise RuntimeError(f"simulate_episode: non-finite {key} (seed {seed}); the simulation diverged")
     out[S.K] = np.asarray(scene.K, dtype=np.float64)
     out[S.T_CAM_PALM] = T_cam_palm
-
-    attrs = {
-        S.ATTR_HAND_NAME: hand.name,
-        S.ATTR_HAND_URDF_SHA256: _sha256(str(hand.urdf_path)),
-        S.ATTR_OBJECT_NAME: tool.name,
-        S.ATTR_OCCLUDERS: scene.randomisation["occluders"],
-        S.ATTR_SEED: int(seed),
-        S.ATTR_FPS: float(config.fps),
-        S.ATTR_DROPPED: int(dropped),
-        "drop_frame": int(drop_frame),
-        "frames": int(n_frames),
-        "max_penetration_m": float(out[S.PENETRATION_M].max()),
-        **grasp_summary(touching[:n_frames], out[S.CONTACT], hand),
-        "ft_noise_std_N": ft_sigma,
-        "contact_threshold_N": C.CONTACT_THRESHOLD_N,
-        "timestep_s": dt,
-        "substeps": config.substeps,
-        "motion": motion.describe(),
-        "randomisation": scene.randomisation,
-        "sim_seconds": time.perf_counter() - t_start,
-    }
-    return out, attrs
+    return out
 
 
 def _place_window(scene, d: mujoco.MjData, k: int) -> None:
