@@ -355,40 +355,17 @@ def train(
     rank, local_rank, world, device, bf16 = _runtime(cfg)
     stage = cfg.resolved_stage
     run_dir = Path(cfg.out)
-    if resume and not any((run_dir / f).exists() for f in (mck.CONFIG_FILE, ck.POINTER_FILE, ck.STATE_FILE)):
-        raise InputError(
-            f"--resume: --out {run_dir} holds no run to resume (no {mck.CONFIG_FILE} or checkpoint); "
-            "start it without --resume"
-        )
-    state = ck.load_train_state(run_dir) if resume else None
-    if not resume and (run_dir / ck.POINTER_FILE).exists():
-        raise InputError(f"--out {run_dir}: already holds a run; use --resume or another folder")
+    state = _resume_state(run_dir, resume)
 
     hand = dataset_hand(cfg.data)  # the hand the data was simulated with (our hand for older manifests)
     frames = FrameDataset(cfg.data, split="train")
     val_frames = FrameDataset(cfg.data, split="val")
-    # the training tools (the manifest's records; a name: older manifests): one, or a family, each pair
-    # rendered and scored with its own episode's tool
-    names = _tool_names(frames)
-    tool_recs, tools = _load_tools(cfg.data, names)
-    tool = tools[0] if len(tools) == 1 else tools
-    val_tool = tool
-    if len(tools) > 1 or _tool_names(val_frames) != names:
-        val_names = [n for n in _tool_names(val_frames) if n not in names]
-        val_tool = dict(zip(names, tools, strict=True))
-        val_tool.update(zip(val_names, _load_tools(cfg.data, val_names)[1], strict=True))
+    names, tool_recs, tools, tool, val_tool = _split_tools(cfg.data, frames, val_frames)
     model, module, loaded, (spe, total, frozen_until) = _build_model(cfg, stage, hand, frames, world, state)
     module.to(device)
     opt = torch.optim.AdamW(param_groups(module, cfg.lr, cfg.haptic_lr_mult, cfg.weight_decay))
-    step = 0
     best = {"val_add_cm": None, "step": None, "bad": 0}  # checkpoint selection and early stopping
-    if state is not None:
-        module.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        ck.set_rng_state(state["rng"])
-        step = int(state["step"])
-        best.update(state.get("best", {}))
-        _trim_metrics(run_dir, step)
+    step = _restore(state, module, opt, best, run_dir)
     config = _run_config(
         cfg, stage, model, hand, tools, bf16, world, loaded, run_dir, resumed=bool(state), tool_recs=tool_recs
     )
@@ -422,6 +399,11 @@ def train(
         file=sys.stderr,
         dynamic_ncols=True,
     )
+    after = _AfterStep(
+        cfg=cfg, stage=stage, total=total, stop_at=stop_at, model=model, module=module, opt=opt, best=best,
+        val_frames=val_frames, val_tool=val_tool, hand=hand, bf16=bool(bf16), run_dir=run_dir, config=config,
+        writer=writer, bar=bar,
+    )  # fmt: skip
     it = iter(loader)
     module.train()
     while step < stop_at and not early_stopped:
@@ -439,24 +421,7 @@ def train(
         row = _train_row(step, losses, opt, pairs_done / max(time.time() - t_start, 1e-9), t0, t_wait)
         bar.set_postfix(loss=f"{row['loss']:.4f}", pairs_s=f"{row['pairs_per_s']:.0f}")
         if rank == 0:
-            for k, v in row.items():
-                if k != "step":
-                    writer.add_scalar(f"train/{k}", v, step)
-            # a touch stage 1 (one tool) is scored on its correction
-            scored = stage != "haptic" or (model.cfg.touch and hasattr(val_tool, "model_points"))
-            if scored and (step % cfg.val_every == 0 or step == total):
-                if stage == "haptic":
-                    row.update(validate_correction(module, val_frames, val_tool, hand, cfg.val_frames))
-                else:
-                    row.update(validate(model, val_frames, val_tool, cfg.val_frames, bool(bf16), hand=hand))
-                module.train()
-                _select(row, step, best, module if stage == "haptic" else model, run_dir, config, writer, bar)
-                early_stopped = bool(cfg.patience) and best["bad"] >= cfg.patience
-            _append_metrics(run_dir, row)
-            if step % cfg.ckpt_every == 0 or step == stop_at or early_stopped:
-                if best["val_add_cm"] is None:  # nothing validated yet: the latest weights
-                    ck.save_model(run_dir, module if stage == "haptic" else model, config)
-                _save_state(run_dir, step, module, opt, best, early_stopped)
+            early_stopped = _log_validate_save(after, step, row, early_stopped)
         last = row
         if world > 1 and cfg.patience:  # every process stops at the same step
             flag = torch.tensor([float(early_stopped)], device=device)
@@ -474,6 +439,106 @@ def train(
     if rank == 0:
         ck.atomic_write_json(run_dir / SUMMARY_FILE, summary)
     return summary
+
+
+def _resume_state(run_dir: Path, resume: bool) -> dict | None:
+    """The training state to resume from (`resume`; None: a run killed before its first checkpoint), after
+    checking that `run_dir` holds a run to resume, or none to overwrite."""
+    if resume and not any((run_dir / f).exists() for f in (mck.CONFIG_FILE, ck.POINTER_FILE, ck.STATE_FILE)):
+        raise InputError(
+            f"--resume: --out {run_dir} holds no run to resume (no {mck.CONFIG_FILE} or checkpoint); "
+            "start it without --resume"
+        )
+    state = ck.load_train_state(run_dir) if resume else None
+    if not resume and (run_dir / ck.POINTER_FILE).exists():
+        raise InputError(f"--out {run_dir}: already holds a run; use --resume or another folder")
+    return state
+
+
+def _split_tools(data: str, frames, val_frames) -> tuple[list[str], list, list, object, object]:
+    """The training tools (the manifest's records; a name: older manifests): one, or a family, each pair
+    rendered and scored with its own episode's tool.
+
+    Returns their names, records and Tools, the training pairs' tool (the Tool, or the list of a family's)
+    and the validation's (the Tool, or a mapping from name to Tool when the splits hold several or others).
+    """
+    names = _tool_names(frames)
+    tool_recs, tools = _load_tools(data, names)
+    tool = tools[0] if len(tools) == 1 else tools
+    val_tool = tool
+    if len(tools) > 1 or _tool_names(val_frames) != names:
+        val_names = [n for n in _tool_names(val_frames) if n not in names]
+        val_tool = dict(zip(names, tools, strict=True))
+        val_tool.update(zip(val_names, _load_tools(data, val_names)[1], strict=True))
+    return names, tool_recs, tools, tool, val_tool
+
+
+def _restore(state: dict | None, module: nn.Module, opt, best: dict, run_dir: Path) -> int:
+    """Load a resumed run's weights, optimizer, RNG and checkpoint selection (into `best`), drop the metrics
+    rows past its checkpoint; returns the step to continue from (0 for a fresh run)."""
+    if state is None:
+        return 0
+    module.load_state_dict(state["model"])
+    opt.load_state_dict(state["optimizer"])
+    ck.set_rng_state(state["rng"])
+    step = int(state["step"])
+    best.update(state.get("best", {}))
+    _trim_metrics(run_dir, step)
+    return step
+
+
+@dataclass
+class _AfterStep:
+    """What rank 0 needs after each training step (`_log_validate_save`): the run, the models, the optimizer,
+    the checkpoint selection `best`, the validation split and its tool(s), the outputs."""
+
+    cfg: TrainConfig
+    stage: str
+    total: int
+    stop_at: int
+    model: nn.Module
+    module: nn.Module
+    opt: torch.optim.Optimizer
+    best: dict
+    val_frames: object
+    val_tool: object
+    hand: object
+    bf16: bool
+    run_dir: Path
+    config: dict
+    writer: object
+    bar: object
+
+
+def _log_validate_save(run: _AfterStep, step: int, row: dict, early_stopped: bool) -> bool:
+    """Rank 0 after training step `step`: log `row` to TensorBoard, validate when due (adding the scores to
+    `row`, selecting the checkpoint), append `row` to metrics.jsonl, checkpoint when due. Returns whether to
+    stop early (`early_stopped`: whether the run already had)."""
+    cfg, stage = run.cfg, run.stage
+    trained = run.module if stage == "haptic" else run.model  # what a haptic stage 1 saves: its module
+    for k, v in row.items():
+        if k != "step":
+            run.writer.add_scalar(f"train/{k}", v, step)
+    # a touch stage 1 (one tool) is scored on its correction
+    scored = stage != "haptic" or (run.model.cfg.touch and hasattr(run.val_tool, "model_points"))
+    if scored and (step % cfg.val_every == 0 or step == run.total):
+        if stage == "haptic":
+            row.update(
+                validate_correction(run.module, run.val_frames, run.val_tool, run.hand, cfg.val_frames)
+            )
+        else:
+            row.update(
+                validate(run.model, run.val_frames, run.val_tool, cfg.val_frames, run.bf16, hand=run.hand)
+            )
+        run.module.train()
+        _select(row, step, run.best, trained, run.run_dir, run.config, run.writer, run.bar)
+        early_stopped = bool(cfg.patience) and run.best["bad"] >= cfg.patience
+    _append_metrics(run.run_dir, row)
+    if step % cfg.ckpt_every == 0 or step == run.stop_at or early_stopped:
+        if run.best["val_add_cm"] is None:  # nothing validated yet: the latest weights
+            ck.save_model(run.run_dir, trained, run.config)
+        _save_state(run.run_dir, step, run.module, run.opt, run.best, early_stopped)
+    return early_stopped
 
 
 def _train_row(step: int, losses: dict, opt, pairs_per_s: float, t0: float, t_wait: float) -> dict:
