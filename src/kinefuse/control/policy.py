@@ -236,9 +236,7 @@ def _plot_curve(curve: list[dict], out: Path, title: str = "PPO, ground truth") 
 def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=print, command: str = "") -> dict:
     """Train the PPO policy on ground-truth poses into `out` (resumable with resume=True)."""
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     out = Path(out)
     state_dir = out / "train_state"
@@ -247,6 +245,77 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
     if resume and not ((out / "policy.json").exists() or (state_dir / "state.json").is_file()):
         raise InputError(f"--resume: --out {out} holds no policy run to resume; start it without --resume")
     out.mkdir(parents=True, exist_ok=True)
+    model, venv, n_actor_obs = _new_ppo(out, cfg)
+    done_steps, wall_before, curve = 0, 0.0, []
+    if resume and (state_dir / "state.json").is_file():
+        done_steps, wall_before, curve = _resume_ppo(model, out, state_dir, log)
+    t0 = time.perf_counter()
+    from kinefuse.hand import hand_record, load_hand
+
+    hand_entry = hand_record(load_hand())  # the training environments' hand (ours)
+
+    def wall_s() -> float:
+        return round(wall_before + time.perf_counter() - t0, 1)
+
+    def meta(steps: int) -> dict:
+        return {
+            "obs_dim": int(venv.observation_space.shape[0]),
+            "act_dim": int(venv.action_space.shape[0]),
+            "net_arch": list(cfg.net_arch),
+            "log_std_init": cfg.log_std_init,
+            "env": "kinefuse/ToolTipReorient-v0",
+            "pose_source": cfg.pose_source,
+            "n_actor_obs": n_actor_obs,
+            "steps": int(steps),
+            "wall_s": wall_s(),
+            "config": asdict(cfg),
+            "command": command,
+            "cpu_count": os.cpu_count(),
+            "hand": hand_entry,
+        }
+
+    def checkpoint(steps: int) -> None:
+        from kinefuse.train.checkpoint import save_weights
+
+        state_dir.mkdir(parents=True, exist_ok=True)
+        save_weights(state_dir / "policy.safetensors", model.policy)
+        with atomic_output(state_dir / "optimizer.pt") as tmp:
+            torch.save(model.policy.optimizer.state_dict(), tmp)
+        with atomic_output(out / "curve.jsonl") as tmp:
+            Path(tmp).write_text("".join(json.dumps(c) + "\n" for c in curve))
+        atomic_write_json(state_dir / "state.json", {"steps": int(steps), "wall_s": meta(steps)["wall_s"]})
+        title = "PPO, ground truth" if cfg.pose_source == "gt" else f"PPO, actor sees {cfg.pose_source}"
+        _plot_curve(curve, out / "curve.png", title + (" (asymmetric critic)" if cfg.asymmetric else ""))
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=cfg.timesteps, initial=done_steps, desc="ppo", unit="step", unit_scale=True)
+    rollout_ends: list[tuple[int, float]] = []  # (steps, time) at each rollout's end, for the throughput
+    callback = _curve_callback(BaseCallback, cfg, bar, done_steps, wall_s, curve, rollout_ends, checkpoint)
+    remaining = cfg.timesteps - done_steps
+    if remaining > 0:
+        model.learn(remaining, callback=callback, reset_num_timesteps=done_steps == 0, progress_bar=False)
+    bar.close()
+    checkpoint(model.num_timesteps)
+    m = meta(model.num_timesteps)
+    m["final_successes_mean"] = curve[-1]["successes_mean"] if curve else None
+    if len(rollout_ends) >= 2:  # environment steps/s of training, policy updates included, start excluded
+        (s0, t0_), (s1, t1_) = rollout_ends[0], rollout_ends[-1]
+        m["train_steps_per_s"] = round((s1 - s0) / max(t1_ - t0_, 1e-9), 1)
+    save_policy(model.policy, out, m)
+    venv.close()
+    log(f"policy: {model.num_timesteps:,} steps in {m['wall_s']:.0f} s -> {out}")
+    return m
+
+
+def _new_ppo(out: Path, cfg: PPOConfig):
+    """A fresh PPO model (seeded; warm-started from `cfg.init` if given) on `cfg.n_envs` training
+    environments, logging to `out`/tb. Returns (model, vec env, actor observations of an asymmetric critic's
+    policy or None)."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)
     from kinefuse.control.pose_sources import make_pose_source
@@ -279,58 +348,35 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
     )
     if cfg.init is not None:
         _warm_start(model.policy, cfg.init, n_actor_obs)
-    done_steps, wall_before, curve = 0, 0.0, []
-    if resume and (state_dir / "state.json").is_file():
-        from safetensors.torch import load_file
+    return model, venv, n_actor_obs
 
-        st = json.loads((state_dir / "state.json").read_text())
-        model.policy.load_state_dict(load_file(str(state_dir / "policy.safetensors")))
-        model.policy.optimizer.load_state_dict(torch.load(state_dir / "optimizer.pt", weights_only=True))
-        done_steps, wall_before = int(st["steps"]), float(st["wall_s"])
-        model.num_timesteps = done_steps
-        if (out / "curve.jsonl").is_file():
-            curve = [json.loads(s) for s in (out / "curve.jsonl").read_text().splitlines() if s.strip()]
-        log(f"resuming at step {done_steps:,}")
-    t0 = time.perf_counter()
-    from kinefuse.hand import hand_record, load_hand
 
-    hand_entry = hand_record(load_hand())  # the training environments' hand (ours)
+def _resume_ppo(model, out: Path, state_dir: Path, log) -> tuple[int, float, list[dict]]:
+    """Load the last checkpoint (weights, optimizer, step count) into `model`; returns the steps done, the
+    wall time spent so far and the learning curve."""
+    import torch
+    from safetensors.torch import load_file
 
-    def meta(steps: int) -> dict:
-        return {
-            "obs_dim": int(venv.observation_space.shape[0]),
-            "act_dim": int(venv.action_space.shape[0]),
-            "net_arch": list(cfg.net_arch),
-            "log_std_init": cfg.log_std_init,
-            "env": "kinefuse/ToolTipReorient-v0",
-            "pose_source": cfg.pose_source,
-            "n_actor_obs": n_actor_obs,
-            "steps": int(steps),
-            "wall_s": round(wall_before + time.perf_counter() - t0, 1),
-            "config": asdict(cfg),
-            "command": command,
-            "cpu_count": os.cpu_count(),
-            "hand": hand_entry,
-        }
+    st = json.loads((state_dir / "state.json").read_text())
+    model.policy.load_state_dict(load_file(str(state_dir / "policy.safetensors")))
+    model.policy.optimizer.load_state_dict(torch.load(state_dir / "optimizer.pt", weights_only=True))
+    done_steps, wall_before = int(st["steps"]), float(st["wall_s"])
+    model.num_timesteps = done_steps
+    curve = []
+    if (out / "curve.jsonl").is_file():
+        curve = [json.loads(s) for s in (out / "curve.jsonl").read_text().splitlines() if s.strip()]
+    log(f"resuming at step {done_steps:,}")
+    return done_steps, wall_before, curve
 
-    def checkpoint(steps: int) -> None:
-        from kinefuse.train.checkpoint import save_weights
 
-        state_dir.mkdir(parents=True, exist_ok=True)
-        save_weights(state_dir / "policy.safetensors", model.policy)
-        with atomic_output(state_dir / "optimizer.pt") as tmp:
-            torch.save(model.policy.optimizer.state_dict(), tmp)
-        with atomic_output(out / "curve.jsonl") as tmp:
-            Path(tmp).write_text("".join(json.dumps(c) + "\n" for c in curve))
-        atomic_write_json(state_dir / "state.json", {"steps": int(steps), "wall_s": meta(steps)["wall_s"]})
-        title = "PPO, ground truth" if cfg.pose_source == "gt" else f"PPO, actor sees {cfg.pose_source}"
-        _plot_curve(curve, out / "curve.png", title + (" (asymmetric critic)" if cfg.asymmetric else ""))
+def _curve_callback(
+    base, cfg: PPOConfig, bar, done_steps: int, wall_s, curve: list, rollout_ends: list, checkpoint
+):
+    """The training callback (a `base`: stable_baselines3's BaseCallback): moves the progress bar, appends a
+    point to `curve` and the time to `rollout_ends` at each rollout's end, logs the successes and lost share
+    to TensorBoard and calls `checkpoint(steps)` every `cfg.checkpoint_every` steps."""
 
-    from tqdm import tqdm
-
-    bar = tqdm(total=cfg.timesteps, initial=done_steps, desc="ppo", unit="step", unit_scale=True)
-
-    class Curve(BaseCallback):
+    class Curve(base):
         def __init__(self):
             super().__init__()
             self._last_ckpt = done_steps
@@ -345,7 +391,7 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
             if eps:
                 c = {
                     "steps": int(self.num_timesteps),
-                    "wall_s": round(wall_before + time.perf_counter() - t0, 1),
+                    "wall_s": wall_s(),
                     "successes_mean": float(np.mean([e["successes"] for e in eps])),
                     "return_mean": float(np.mean([e["r"] for e in eps])),
                     "length_mean": float(np.mean([e["l"] for e in eps])),
@@ -361,21 +407,7 @@ def train_policy(out: str | Path, cfg: PPOConfig, resume: bool = False, log=prin
                 checkpoint(self.num_timesteps)
                 self._last_ckpt = self.num_timesteps
 
-    rollout_ends: list[tuple[int, float]] = []  # (steps, time) at each rollout's end, for the throughput
-    remaining = cfg.timesteps - done_steps
-    if remaining > 0:
-        model.learn(remaining, callback=Curve(), reset_num_timesteps=done_steps == 0, progress_bar=False)
-    bar.close()
-    checkpoint(model.num_timesteps)
-    m = meta(model.num_timesteps)
-    m["final_successes_mean"] = curve[-1]["successes_mean"] if curve else None
-    if len(rollout_ends) >= 2:  # environment steps/s of training, policy updates included, start excluded
-        (s0, t0_), (s1, t1_) = rollout_ends[0], rollout_ends[-1]
-        m["train_steps_per_s"] = round((s1 - s0) / max(t1_ - t0_, 1e-9), 1)
-    save_policy(model.policy, out, m)
-    venv.close()
-    log(f"policy: {model.num_timesteps:,} steps in {m['wall_s']:.0f} s -> {out}")
-    return m
+    return Curve()
 
 
 def rollout(policy, env, seed: int, deterministic: bool = True) -> dict:
