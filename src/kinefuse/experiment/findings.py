@@ -46,9 +46,24 @@ def _spearman(x: list[float], y: list[float]) -> float:
 def paper_findings(results: dict) -> list[dict]:
     """The findings (module docstring) of an experiment's `report["results"]`."""
     seq, pf = results.get("sequential", {}), results.get("perframe", {})
-    out = []
+    perframe, means = _perframe_small(pf)
+    out = [
+        perframe,
+        _sequential_amplifies(seq, means),
+        _zeroed_haptics(results, seq),
+        _attention_gating(results),
+        _finger_tokens(seq),
+        _tracking_success(results, seq),
+    ]
+    for f in out:
+        f.setdefault("ours", "-")
+        f.setdefault("verdict", "untested")
+    return out
 
-    # 1. per-frame differences between the models are small
+
+def _perframe_small(pf: dict) -> tuple[dict, dict]:
+    """Finding 1: the per-frame differences between the models are small. Returns it and each model's
+    (mean, spread) per-frame ADD (finding 2 compares with them)."""
     means = {e: _mean_over(p, "add_cm") for e, p in pf.items()}
     means = {e: m for e, m in means.items() if m is not None}
     f = {"finding": "Per-frame differences between models are small", "paper": "1.12x best-to-worst ADD"}
@@ -57,9 +72,11 @@ def paper_findings(results: dict) -> list[dict]:
         f["ours"] = f"{ratio:.2f}x best-to-worst per-frame ADD"
         f["verdict"] = "supported" if ratio <= PERFRAME_SMALL else "partly" if ratio <= 1.5 else "not"
     f["rule"] = f"ratio <= {PERFRAME_SMALL}: supported; <= 1.5: partly"
-    out.append(f)
+    return f, means
 
-    # 2. sequential tracking amplifies them: KineFuse well ahead of V-only
+
+def _sequential_amplifies(seq: dict, means: dict) -> dict:
+    """Finding 2: sequential tracking amplifies them: KineFuse well ahead of V-only."""
     f = {
         "finding": "Sequential tracking amplifies the differences",
         "paper": "position 4.04 (KineFuse) vs 8.11 cm (V-only): 2.0x, against 1.12x per frame",
@@ -81,9 +98,11 @@ def paper_findings(results: dict) -> list[dict]:
         "KineFuse better than V-only beyond the spread and the sequential ratio above the per-frame one: "
         "supported; KineFuse lower but not both: partly"
     )
-    out.append(f)
+    return f
 
-    # 3. zeroed haptics: close to the full model, yet better than V-only
+
+def _zeroed_haptics(results: dict, seq: dict) -> dict:
+    """Finding 3: zeroed haptics: close to the full model, yet better than V-only."""
     abl = results.get("ablation", {})
     f = {
         "finding": "KineFuse with every haptic input zeroed stays close to the full model and beats V-only",
@@ -104,9 +123,11 @@ def paper_findings(results: dict) -> list[dict]:
     f["rule"] = (
         f"zeroed within {ZEROED_CLOSE:.0%} of full and better than V-only beyond the spread; one: partly"
     )
-    out.append(f)
+    return f
 
-    # 4. attention gating
+
+def _attention_gating(results: dict) -> dict:
+    """Finding 4: attention gating."""
     att = results.get("attention", {}).get("kinefuse")
     f = {
         "finding": "Attention gating: translation reads vision, a rotation head mixes in haptics",
@@ -127,9 +148,11 @@ def paper_findings(results: dict) -> list[dict]:
         f"{ROT_MIX[0]:.0%} and {ROT_MIX[1]:.0%}; only the rotation head: partly (no head mixing in haptics "
         "is no gating)"
     )
-    out.append(f)
+    return f
 
-    # 5. finger-level tokens beat flat and joint-level ones
+
+def _finger_tokens(seq: dict) -> dict:
+    """Finding 5: finger-level tokens beat flat and joint-level ones."""
     f = {
         "finding": "Finger-level tokens beat flat and joint-level ones",
         "paper": "FingerMLP and KineFuse ahead of Naive and 16-token",
@@ -142,9 +165,11 @@ def paper_findings(results: dict) -> list[dict]:
         )
         f["verdict"] = "supported" if all(wins) else "partly" if any(wins) else "not"
     f["rule"] = "each finger-level model better than each other one beyond the spread; some of those: partly"
-    out.append(f)
+    return f
 
-    # 6. better tracking gives more task success
+
+def _tracking_success(results: dict, seq: dict) -> dict:
+    """Finding 6: better tracking gives more task success."""
     man = results.get("manipulation")
     f = {
         "finding": "Better tracking gives more task success (Table II)",
@@ -173,11 +198,7 @@ def paper_findings(results: dict) -> list[dict]:
         f"Spearman rho of sequential position error with successes <= {RANK_STRONG} over at least "
         f"{MIN_TRACKERS} trackers and GT highest: supported; rho < 0 or GT highest: partly"
     )
-    out.append(f)
-    for f in out:
-        f.setdefault("ours", "-")
-        f.setdefault("verdict", "untested")
-    return out
+    return f
 
 
 def render_findings(findings: list[dict]) -> list[str]:
