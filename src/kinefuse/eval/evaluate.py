@@ -435,18 +435,38 @@ def sequential(
         next window or the episode's end), windows_open_at_end, window_list (per window); the means are None
         without windows}}.
     """
-    import warnings
-    from itertools import islice
-
-    from tqdm import tqdm
-
-    from kinefuse.data.io import EpisodeReader, episodes_hand
-    from kinefuse.track.confidence import Calibration, CalibrationWarning, load_calibration
+    from kinefuse.data.io import episodes_hand
 
     if init not in INITS:
         raise InputError(f"--init {init!r}: expected one of {', '.join(INITS)}")
     if hand is None:
         hand = episodes_hand(episodes)
+    calibration, iterations = _calibration_and_iterations(calibration, iterations)
+    options = dict(
+        init=init,
+        recovery=recovery,
+        hand_motion=hand_motion,
+        contact_step=contact_step,
+        calibration=calibration,
+        zero_modalities=zero_modalities,
+        bf16=bf16,
+        iterations=iterations,
+        runtime=runtime,
+    )
+    per_ratio, windows = _track_episodes(model, episodes, tool, hand, ratios, max_frames, progress, options)
+    return {
+        f"{ratio:.1f}": _ratio_summary(pairs, windows, tool, init, iterations, calibration, runtime)
+        for ratio, pairs in per_ratio.items()
+    }
+
+
+def _calibration_and_iterations(calibration, iterations: int | None):
+    """The score's `Calibration` (one given, or loaded from a run folder / the default, quietly: the source is
+    reported in the results) and the refinement passes per update (the calibration's, else the paper's)."""
+    import warnings
+
+    from kinefuse.track.confidence import Calibration, CalibrationWarning, load_calibration
+
     if not isinstance(calibration, Calibration):
         with warnings.catch_warnings():  # the source is reported in the results' "calibration"
             warnings.simplefilter("ignore", CalibrationWarning)
@@ -455,6 +475,23 @@ def sequential(
         from kinefuse.track.tracker import PAPER_ITERATIONS
 
         iterations = calibration.iterations or PAPER_ITERATIONS
+    return calibration, iterations
+
+
+def _track_episodes(
+    model, episodes: list[dict], tool, hand, ratios, max_frames: int | None, progress: bool, options: dict
+) -> tuple[dict[float, list], list[list[tuple[int, int]]]]:
+    """Track every episode (its first `max_frames`) at every occlusion ratio (`_track` with `options`).
+
+    Returns {ratio: [(SequenceResult, log) per episode]} and the hidden windows of each episode's tracked
+    frames.
+    """
+    from itertools import islice
+
+    from tqdm import tqdm
+
+    from kinefuse.data.io import EpisodeReader
+
     per_ratio: dict[float, list] = {r: [] for r in ratios}
     windows: list[list[tuple[int, int]]] = []  # the hidden windows of each episode's tracked frames
     for k, ep in enumerate(tqdm(episodes, desc="sequential", disable=not progress, leave=False)):
@@ -464,47 +501,34 @@ def sequential(
             windows.append(hidden_windows(r.lowdim()[S.VISIBLE_FRACTION][: len(frames)]))
         for ratio in ratios:
             occluded = list(occluded_frames(frames, ratio, EVAL_SEED, k))
-            per_ratio[ratio].append(
-                _track(
-                    model,
-                    occluded,
-                    tool,
-                    hand,
-                    T_cam_palm=T_cam_palm,
-                    init=init,
-                    recovery=recovery,
-                    hand_motion=hand_motion,
-                    contact_step=contact_step,
-                    calibration=calibration,
-                    zero_modalities=zero_modalities,
-                    bf16=bf16,
-                    iterations=iterations,
-                    runtime=runtime,
-                )
-            )
-    out = {}
-    for ratio, pairs in per_ratio.items():
-        results = [p[0] for p in pairs]
-        T = min(len(r.pos_cm) for r in results)
-        errors = (
-            np.concatenate([getattr(r, a) for r in results])
-            for a in ("pos_cm", "ang_deg", "add_cm", "adds_cm", "axis_deg", "roll_deg")
-        )
-        summary = {"iterations": iterations, **_summary(*errors)}
-        diverged = [r.diverged_at for r in results]
-        summary.update(
-            diverged_share=float(np.mean([d is not None for d in diverged])),
-            diverged_at=diverged,
-            **_loss_summary(results, [p[1] for p in pairs], tool, init),
-            calibration=calibration.source,
-            runtime=runtime,
-            curve_pos_cm=np.mean([r.pos_cm[:T] for r in results], axis=0).round(4).tolist(),
-            curve_ang_deg=np.mean([r.ang_deg[:T] for r in results], axis=0).round(3).tolist(),
-            curve_axis_deg=np.mean([r.axis_deg[:T] for r in results], axis=0).round(3).tolist(),
-            **window_summary([window_errors(r, w) for r, w in zip(results, windows, strict=True)]),
-        )
-        out[f"{ratio:.1f}"] = summary
-    return out
+            per_ratio[ratio].append(_track(model, occluded, tool, hand, T_cam_palm=T_cam_palm, **options))
+    return per_ratio, windows
+
+
+def _ratio_summary(
+    pairs: list, windows: list, tool, init: str, iterations: int, calibration, runtime: str
+) -> dict:
+    """The results of one occlusion ratio (`sequential`'s Returns) from its (SequenceResult, log) pairs."""
+    results = [p[0] for p in pairs]
+    T = min(len(r.pos_cm) for r in results)
+    errors = (
+        np.concatenate([getattr(r, a) for r in results])
+        for a in ("pos_cm", "ang_deg", "add_cm", "adds_cm", "axis_deg", "roll_deg")
+    )
+    summary = {"iterations": iterations, **_summary(*errors)}
+    diverged = [r.diverged_at for r in results]
+    summary.update(
+        diverged_share=float(np.mean([d is not None for d in diverged])),
+        diverged_at=diverged,
+        **_loss_summary(results, [p[1] for p in pairs], tool, init),
+        calibration=calibration.source,
+        runtime=runtime,
+        curve_pos_cm=np.mean([r.pos_cm[:T] for r in results], axis=0).round(4).tolist(),
+        curve_ang_deg=np.mean([r.ang_deg[:T] for r in results], axis=0).round(3).tolist(),
+        curve_axis_deg=np.mean([r.axis_deg[:T] for r in results], axis=0).round(3).tolist(),
+        **window_summary([window_errors(r, w) for r, w in zip(results, windows, strict=True)]),
+    )
+    return summary
 
 
 def _track(model, frames, tool, hand, **options):
