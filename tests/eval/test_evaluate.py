@@ -50,8 +50,8 @@ def test_the_tracker_and_the_evaluation_take_identical_steps(tiny_data, tiny_run
     from kinefuse.data.augment import occluded_frames
     from kinefuse.eval.sequential import track_sequence
     from kinefuse.track.confidence import DEFAULT_CALIBRATION
-    from kinefuse.track.offline import record_of
     from kinefuse.track.tracker import Tracker
+    from kinefuse.tracktools.offline import record_of
 
     model, config = load_run(tiny_run)
     tool = get_tool(config["tool"])

@@ -30,7 +30,7 @@ def test_bench_model_reports_figures():
 @pytest.mark.slow
 def test_bench_track_times_the_requested_iterations():
     from kinefuse.errors import InputError
-    from kinefuse.track.bench import bench_track
+    from kinefuse.tracktools.bench import bench_track
 
     out = bench_track("smoke", Namespace(quick=True, iterations=1))
     assert out["iterations"] == 1 and out["kinefuse/fp32/hz"] > 0 and out["vonly/bf16/median_ms"] > 0
@@ -44,9 +44,9 @@ def test_bench_track_times_the_requested_iterations():
 def test_bench_track_defaults_to_the_shipped_trackers_iterations():
     """Without --iterations the bench times what `Tracker.from_run("kinefuse-cpu")` runs: the passes its
     calibration was fitted for."""
-    from kinefuse.track.bench import bench_track, shipped_iterations
     from kinefuse.track.confidence import load_calibration
     from kinefuse.track.pretrained import pretrained
+    from kinefuse.tracktools.bench import bench_track, shipped_iterations
 
     assert shipped_iterations() == load_calibration(pretrained("kinefuse-cpu")).iterations
     assert bench_track("smoke", Namespace(quick=True, iterations=None))["iterations"] == shipped_iterations()

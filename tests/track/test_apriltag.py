@@ -12,7 +12,7 @@ from kinefuse.data.io import read_episode
 from kinefuse.errors import InputError
 from kinefuse.geometry.metrics import angular_error_deg, position_error_cm
 from kinefuse.objects import get_tool
-from kinefuse.track import apriltag as A
+from kinefuse.tracktools import apriltag as A
 
 # 40 mm tag36h11 at ~0.37 m in 320x240 frames (about 30 px across): the tag's reference against the true pose
 TAG_POS_TOL_MM = 3.0  # measured on this episode: mean 0.9 mm, max 1.4 mm (8/8 frames seen)

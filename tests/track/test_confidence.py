@@ -22,8 +22,8 @@ from kinefuse.track.confidence import (
     load_calibration,
     save_calibration,
 )
-from kinefuse.track.offline import record_of
 from kinefuse.track.tracker import Tracker
+from kinefuse.tracktools.offline import record_of
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +37,7 @@ def sim_frames():
     """Three clean 640x480 frames of a simulated episode (the shipped checkpoints' size) and T_cam_palm."""
     from kinefuse.sim.config import EpisodeConfig
     from kinefuse.sim.episode import simulate_episode
-    from kinefuse.track.demo import frames_of
+    from kinefuse.tracktools.demo import frames_of
 
     arrays, _ = simulate_episode(EpisodeConfig(frames=3), seed=5)
     return frames_of(arrays), arrays["T_cam_palm"]

@@ -58,7 +58,7 @@ def test_demo_ok_share_and_precision_are_the_evaluations():
     import numpy as np
 
     from kinefuse.eval.sequential import status_figures
-    from kinefuse.track.demo import ok_figures, ok_table
+    from kinefuse.tracktools.demo import ok_figures, ok_table
 
     pos = np.array([0.5, 2.0, 2.5, 0.1, 9.0, 0.3])
     axis = np.array([3.0, 20.0, 1.0, 25.0, 90.0, 0.0])
@@ -122,7 +122,7 @@ def test_demo_tool_of_one_tool_and_family_checkpoints(tiny_run, tmp_path, capsys
     from kinefuse.errors import InputError
     from kinefuse.objects import spec_record
     from kinefuse.objects.record import record_signature
-    from kinefuse.track.demo import checkpoints_tool
+    from kinefuse.tracktools.demo import checkpoints_tool
 
     family = tmp_path / "family"
     shutil.copytree(tiny_run, family)
@@ -145,7 +145,7 @@ def test_demo_tool_of_one_tool_and_family_checkpoints(tiny_run, tmp_path, capsys
 
 
 def test_the_still_shows_the_end_of_the_first_hidden_stretch():
-    from kinefuse.track.offline import still_index
+    from kinefuse.tracktools.offline import still_index
 
     seen = [50] * 30 + [0] * 10 + [50] * 20 + [0] * 5
     frames = [{"mask": np.ones(k, dtype=np.uint8)} for k in seen]

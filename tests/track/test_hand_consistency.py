@@ -19,9 +19,9 @@ from kinefuse.track.confidence import (
     load_calibration,
     save_calibration,
 )
-from kinefuse.track.offline import record_of
 from kinefuse.track.register import hand_distance_cm
 from kinefuse.track.tracker import Tracker
+from kinefuse.tracktools.offline import record_of
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +30,8 @@ def sim():
     calibration with a hand bound."""
     from kinefuse.sim.config import EpisodeConfig
     from kinefuse.sim.episode import simulate_episode
-    from kinefuse.track.demo import frames_of
     from kinefuse.track.pretrained import pretrained
+    from kinefuse.tracktools.demo import frames_of
 
     arrays, _ = simulate_episode(EpisodeConfig(frames=3), seed=5)
     run = pretrained("vonly-cpu")
@@ -224,7 +224,7 @@ def test_calibration_turns_the_contact_rule_on_only_where_true_poses_pass_it(tin
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.hand import load_hand
     from kinefuse.objects import get_tool
-    from kinefuse.track.calibrate import contact_bound
+    from kinefuse.tracktools.calibrate import contact_bound
 
     eps = FrameDataset(tiny_data, split="val").episodes
     tool = get_tool("pencil")
@@ -287,7 +287,7 @@ def _tracking_like_samples(n=600, seed=0):
 
 
 def test_fitted_divergence_model_separates_diverged_updates():
-    from kinefuse.track.calibrate import fit_diverged
+    from kinefuse.tracktools.calibrate import fit_diverged
 
     err, S = _tracking_like_samples()
     model, info = fit_diverged(S, ok=0.9)
@@ -297,7 +297,7 @@ def test_fitted_divergence_model_separates_diverged_updates():
 
 
 def test_no_divergence_model_without_diverged_updates():
-    from kinefuse.track.calibrate import MIN_DIVERGED, fit_diverged
+    from kinefuse.tracktools.calibrate import MIN_DIVERGED, fit_diverged
 
     err, S = _tracking_like_samples()
     S["diverged"] = err > 9.99  # (almost) never
@@ -370,12 +370,12 @@ def test_each_update_starts_where_the_hand_carried_the_estimate(sim, monkeypatch
 
 
 def test_carry_measures_the_true_pose_carried_by_the_fingertips_and_held(tiny_data, monkeypatch):
-    """`python -m kinefuse.track.measure --carry`: per horizon, the held pose's errors are the tool's true
+    """`kinefuse measure --carry`: per horizon, the held pose's errors are the tool's true
     motion over the horizon; horizons longer than the episodes are left out."""
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.data.io import EpisodeReader
     from kinefuse.geometry.metrics import position_error_cm
-    from kinefuse.track import measure
+    from kinefuse.tracktools import measure
 
     monkeypatch.setattr(measure, "CARRY_HORIZONS", (3, 50))
     out = measure.carry("kinefuse-cpu", tiny_data, "val", log=lambda *a: None)
@@ -419,7 +419,7 @@ def test_flip_bound_round_trip_and_validation(tmp_path):
 
 def test_calibration_turns_the_flip_rule_on_only_where_true_poses_pass_it(tiny_data):
     from kinefuse.data.dataset import FrameDataset
-    from kinefuse.track.calibrate import FLIP_MIN_DEG, flip_bound, palm_axis_prior
+    from kinefuse.tracktools.calibrate import FLIP_MIN_DEG, flip_bound, palm_axis_prior
 
     eps = FrameDataset(tiny_data, split="val").episodes
     prior, _ = palm_axis_prior(eps)

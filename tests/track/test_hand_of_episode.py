@@ -17,10 +17,10 @@ from kinefuse.data.io import episode_hand, episodes_hand
 from kinefuse.errors import InputError
 from kinefuse.hand import load_hand
 from kinefuse.hand.constants import TRI_HAND_URDF
-from kinefuse.track import demo
-from kinefuse.track.calibrate import hand_bound
 from kinefuse.track.confidence import load_calibration
 from kinefuse.track.pretrained import pretrained
+from kinefuse.tracktools import demo
+from kinefuse.tracktools.calibrate import hand_bound
 
 
 def _test_episode(data) -> str:
@@ -104,7 +104,7 @@ def test_export_writes_the_episodes_joints(tri_data, tmp_path):
 
 @pytest.mark.slow
 def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
-    from kinefuse.track.calibrate import calibrate
+    from kinefuse.tracktools.calibrate import calibrate
 
     vonly = tmp_path / "vonly"
     shutil.copytree(pretrained("vonly-cpu"), vonly)  # calibrate writes tracking.json into the run
@@ -136,7 +136,7 @@ def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
 def test_calibration_refuses_data_of_another_tool(tmp_path):
     """Thresholds fitted on a tool the model was not trained on would be wrong for its own: refused."""
     from kinefuse.data.generate import generate
-    from kinefuse.track.calibrate import calibrate
+    from kinefuse.tracktools.calibrate import calibrate
 
     data = tmp_path / "marker"
     generate(
@@ -160,7 +160,7 @@ def test_calibration_refuses_data_of_another_tool(tmp_path):
 
 def test_calibrate_command_names_a_bad_dataset_in_one_line(capsys, tmp_path, tiny_data):
     """Either dataset missing: one line naming it, exit code 2, before any work; tracking.json untouched."""
-    from kinefuse.track.calibrate import main
+    from kinefuse.tracktools.calibrate import main
 
     run = tmp_path / "vonly"
     shutil.copytree(pretrained("vonly-cpu"), run)
@@ -174,7 +174,7 @@ def test_calibrate_command_names_a_bad_dataset_in_one_line(capsys, tmp_path, tin
 
 
 def test_measure_command_names_a_bad_dataset_in_one_line(capsys, tmp_path):
-    from kinefuse.track.measure import main
+    from kinefuse.tracktools.measure import main
 
     with pytest.raises(SystemExit) as e:
         main(["vonly-cpu", "--data", str(tmp_path / "none"), "--json", str(tmp_path / "m.json")])

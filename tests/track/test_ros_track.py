@@ -11,10 +11,10 @@ from kinefuse.cli.main import main
 from kinefuse.data import ros
 from kinefuse.data.dataset import FrameDataset
 from kinefuse.data.io import read_episode
-from kinefuse.track.demo import frames_of
-from kinefuse.track.offline import track_frames
-from kinefuse.track.proxy import jitter_mm, proxy_metrics
 from kinefuse.track.tracker import Tracker
+from kinefuse.tracktools.demo import frames_of
+from kinefuse.tracktools.offline import track_frames
+from kinefuse.tracktools.proxy import jitter_mm, proxy_metrics
 
 POSE_TOL_M = 1e-6  # HDF5 vs MCAP: identical images and haptics, stamps rounded to ns; poses agree to this
 
@@ -115,7 +115,7 @@ def test_track_tool_of_a_recording(episode_and_recording, tiny_run, tmp_path, ca
 
     from kinefuse.errors import InputError
     from kinefuse.objects import spec_record
-    from kinefuse.track.demo import recording_tool
+    from kinefuse.tracktools.demo import recording_tool
 
     ep, rec = episode_and_recording
     base = ["track", "--checkpoint", str(tiny_run)]

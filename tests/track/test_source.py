@@ -14,9 +14,7 @@ from kinefuse.data import ros
 from kinefuse.data.dataset import FrameDataset
 from kinefuse.data.io import read_episode
 from kinefuse.errors import InputError
-from kinefuse.track.demo import frames_of, track_and_report
 from kinefuse.track.inputs import HapticRecord, HapticStreamWarning
-from kinefuse.track.offline import record_of, track_frames
 from kinefuse.track.source import (
     EpisodeSource,
     Frame,
@@ -27,6 +25,8 @@ from kinefuse.track.source import (
     track_source,
 )
 from kinefuse.track.tracker import Tracker
+from kinefuse.tracktools.demo import frames_of, track_and_report
+from kinefuse.tracktools.offline import record_of, track_frames
 
 
 @pytest.fixture(scope="module")

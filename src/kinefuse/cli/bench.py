@@ -16,7 +16,7 @@ BENCHES: dict[str, str] = {
     "generate": "kinefuse.data.bench:bench_generate",
     "model": "kinefuse.models.bench:bench_model",
     "train": "kinefuse.train.bench:bench_train",
-    "track": "kinefuse.track.bench:bench_track",
+    "track": "kinefuse.tracktools.bench:bench_track",
     "manip": "kinefuse.control.bench:bench_manip",
 }
 

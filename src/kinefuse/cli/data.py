@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
 
             out = export_episode(args.dir, args.episode, args.out, args.format, args.depth_encoding)
         else:
-            from kinefuse.track.apriltag import export_episode_with_plate
+            from kinefuse.tracktools.apriltag import export_episode_with_plate
 
             out = export_episode_with_plate(
                 args.dir, args.episode, args.out, args.format, args.depth_encoding, args.tag_plate

@@ -38,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from kinefuse.errors import InputError
-    from kinefuse.track.demo import run_demo
+    from kinefuse.tracktools.demo import run_demo
 
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))

@@ -44,7 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from kinefuse.fileio import check_output_dir
-    from kinefuse.track.demo import run_track
+    from kinefuse.tracktools.demo import run_track
 
     check_output_dir(args.out)
     s = run_track(

@@ -16,7 +16,7 @@ px wide in a 64 px crop, so a plain IoU punishes a 1 px offset as much as a lost
   pixels: what tells the pencil's tip from its end (a flipped pose has the same silhouette and depth).
 
 The score is a logistic model of these features, `sigmoid(w . f + b)`, fitted on validation episodes by
-`kinefuse.track.calibrate` so that it estimates the probability that the estimate is within the "lost"
+`kinefuse.tracktools.calibrate` so that it estimates the probability that the estimate is within the "lost"
 tolerance (position error <= 2 cm and long-axis angle <= 20 deg). The status thresholds come with it: score
 >= `ok` is "ok", < `lost` is "lost", "uncertain" between. Both are stored beside the checkpoint's config.json
 as `tracking.json` (`save_calibration`); a checkpoint without one falls back to `DEFAULT_CALIBRATION` with a
@@ -34,8 +34,8 @@ Contact consistency (`contact_max_cm`): a fingertip whose binary contact sensor 
 estimate whose surface lies farther than this from every contacting fingertip's sphere is contradicted by
 the hand (`Calibration.contradicted`): re-registered, and "lost" where the gap passes the divergence
 tolerance (5 cm), at most "uncertain" below it (an estimate a few centimetres off is not a lost one). The
-tracker measures the gap to the tool's model points (`contact_gap_cm`); `kinefuse.track.calibrate` sets the
-bound to the lost tolerance where the true poses of the calibration episodes pass it on >= 99 % of their
+tracker measures the gap to the tool's model points (`contact_gap_cm`); `kinefuse.tracktools.calibrate` sets
+the bound to the lost tolerance where the true poses of the calibration episodes pass it on >= 99 % of their
 contact frames (a hand whose contact sensors also fire on other things leaves it off: None).
 
 Divergence (`diverged`, a `DivergedModel`): where the tracker knows the hand, a logistic model of the crop
@@ -348,7 +348,7 @@ def load_calibration(run_dir: str | Path | None) -> Calibration:
         warnings.warn(
             f"tracking confidence: {where}; using the default (uncalibrated) score thresholds "
             f"ok >= {DEFAULT_CALIBRATION.ok}, lost < {DEFAULT_CALIBRATION.lost} (docs/tracking.md; "
-            "calibrate with python -m kinefuse.track.calibrate)",
+            "calibrate with kinefuse calibrate)",
             CalibrationWarning,
             stacklevel=3,
         )

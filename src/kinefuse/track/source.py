@@ -10,7 +10,8 @@ docs/ros.md "Live use") yields frames as they arrive. Both are consumed the same
     for frame, result in track_source(trk, src):      # reset at src.T_init, one update per frame
         ...
 
-`kinefuse track` runs `open_source` + `frames_of_source` into the offline outputs (`kinefuse.track.demo`).
+`kinefuse track` runs `open_source` + `frames_of_source` into the offline outputs
+(`kinefuse.tracktools.demo`).
 Nothing here validates the frames: `Tracker.update` does that, with errors naming the input.
 """
 
@@ -186,9 +187,9 @@ def track_source(
 
 
 def frames_of_source(source: Source) -> list[dict]:
-    """All frames of a (finite) source as the per-frame dicts of `kinefuse.track.offline` (rgb, depth, K,
+    """All frames of a (finite) source as the per-frame dicts of `kinefuse.tracktools.offline` (rgb, depth, K,
     T_cam_obj, timestamp, haptics_timestamp, record: the HapticRecord; haptics: its (J, 1, 7) channels, None
-    without a record), for `track_frames` and the outputs of `kinefuse.track.demo.track_and_report`."""
+    without a record), for `track_frames` and the outputs of `kinefuse.tracktools.demo.track_and_report`."""
     return [
         {
             "rgb": f.rgb,

@@ -273,7 +273,7 @@ class Tracker:
             warnings.warn(
                 f"iterations {iterations}: the tracking confidence ({self.calibration.source}) was "
                 f"calibrated for {fitted} refinement passes per update; its score and status may be off "
-                f"(calibrate with python -m kinefuse.track.calibrate --iterations {iterations})",
+                f"(calibrate with kinefuse calibrate --iterations {iterations})",
                 CalibrationWarning,
                 stacklevel=3,
             )

@@ -290,7 +290,8 @@ def read_recording(
 
 
 def frames_of_recording(arrays: dict[str, np.ndarray]) -> list[dict]:
-    """Per-frame dicts for `kinefuse.track.offline` (rgb, depth, K, T_cam_obj or None, haptics, timestamp)."""
+    """Per-frame dicts for `kinefuse.tracktools.offline` (rgb, depth, K, T_cam_obj or None, haptics,
+    timestamp)."""
     from kinefuse.data.haptics import haptic_tensors
 
     haptics = haptic_tensors(arrays)

@@ -234,7 +234,7 @@ def export_episode(
 ) -> Path:
     """`kinefuse data export`: one episode of a dataset folder (or an episode file) as a ROS 2 recording.
 
-    With an AprilTag plate drawn in (`--tag-plate`): `kinefuse.track.apriltag.export_episode_with_plate`.
+    With an AprilTag plate drawn in (`--tag-plate`): `kinefuse.tracktools.apriltag.export_episode_with_plate`.
     """
     from kinefuse.data.io import episode_hand, read_episode
     from kinefuse.data.show import resolve_episode

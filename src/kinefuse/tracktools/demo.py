@@ -15,7 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from kinefuse.fileio import atomic_write_json
-from kinefuse.track.offline import (
+from kinefuse.track.pretrained import pretrained
+from kinefuse.track.tracker import Tracker
+from kinefuse.tracktools.offline import (
     has_truth,
     mean_or_none,
     summary_table,
@@ -24,8 +26,6 @@ from kinefuse.track.offline import (
     write_rerun,
     write_video,
 )
-from kinefuse.track.pretrained import pretrained
-from kinefuse.track.tracker import Tracker
 
 DEMO_CHECKPOINTS = {
     "vonly": "vonly-held-cpu",
@@ -107,16 +107,16 @@ def track_and_report(
     the frames' haptics (default: each checkpoint's own, from its config.json; a checkpoint that reads
     haptics refuses another hand, `Tracker.from_run`); the Rerun recording draws the first tracker's.
 
-    With `tag_plate` (a `kinefuse.track.apriltag.TagPlate`), the summary also has "apriltag": each model's
-    error against the tag's reference pose where the tag is seen (and the tag's error against the truth),
-    and its table is appended to the summary's table.
+    With `tag_plate` (a `kinefuse.tracktools.apriltag.TagPlate`), the summary also has "apriltag": each
+    model's error against the tag's reference pose where the tag is seen (and the tag's error against the
+    truth), and its table is appended to the summary's table.
 
     `T_init` starts the tracks (default: frame 0's true pose). Every model's summary has the proxy metrics
-    (`kinefuse.track.proxy`: jitter, failures with jumps over `jump_mm`, status counts) and the share of "ok"
-    updates and their precision (`ok_figures`, also a second table below the errors); the error means and
+    (`kinefuse.tracktools.proxy`: jitter, failures with jumps over `jump_mm`, status counts) and the share of
+    "ok" updates and their precision (`ok_figures`, also a second table below the errors); the error means and
     the precision are None for frames without ground truth.
     """
-    from kinefuse.track.proxy import FAILURE_JUMP_MM, proxy_metrics
+    from kinefuse.tracktools.proxy import FAILURE_JUMP_MM, proxy_metrics
 
     jump_mm = FAILURE_JUMP_MM if jump_mm is None else float(jump_mm)
     out = Path(out)
@@ -166,7 +166,7 @@ def track_and_report(
     table = f"{table}\n\n{ok_table(summary['models'])}"
     summary["table"] = table
     if tag_plate is not None:
-        from kinefuse.track.apriltag import tag_report
+        from kinefuse.tracktools.apriltag import tag_report
 
         summary["apriltag"] = tag_report(results, frames, tag_plate, tool)
         summary["table"] = f"{table}\n\n{summary['apriltag']['table']}"
@@ -326,7 +326,7 @@ def run_track(
 ) -> dict:
     """Track a recorded episode with one checkpoint: an HDF5 file in the documented schema, or a ROS 2
     recording (an .mcap file or a rosbag2 folder, topics per `topics`; `kinefuse.data.ros`), read as a
-    `kinefuse.track.source` file source. `tag`: an AprilTag plate file (`kinefuse.track.apriltag`) for
+    `kinefuse.track.source` file source. `tag`: an AprilTag plate file (`kinefuse.tracktools.apriltag`) for
     tag-based errors.
 
     The tool is the checkpoint's (its config.json). An HDF5 episode of another tool (`episode_tool_record`:
@@ -337,8 +337,8 @@ def run_track(
     The hand is the episode's (`kinefuse.data.io.episode_hand`: its dataset's record or its sim config),
     refused by a checkpoint that reads haptics and was trained on another; a recording's joints are read
     as the checkpoint's hand names them."""
-    from kinefuse.track.apriltag import load_plate
     from kinefuse.track.source import RecordingSource, frames_of_source, open_source
+    from kinefuse.tracktools.apriltag import load_plate
 
     check_jump_mm(jump_mm)
     plate = None if tag is None else load_plate(tag)

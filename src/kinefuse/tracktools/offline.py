@@ -97,7 +97,7 @@ def summary_table(results: dict, jump_mm: float | None = None) -> str:
     """A short text table per model: mean position error, long-axis angle, roll about the axis and geodesic
     angle (n/a without ground truth; roll n/a for an axis-symmetric tool), update rate, and the proxy
     metrics: temporal jitter (mm) and tracking failures (jumps > FAILURE_JUMP_MM)."""
-    from kinefuse.track.proxy import FAILURE_JUMP_MM, proxy_metrics
+    from kinefuse.tracktools.proxy import FAILURE_JUMP_MM, proxy_metrics
 
     jump_mm = FAILURE_JUMP_MM if jump_mm is None else jump_mm
     lines = [
@@ -186,7 +186,7 @@ def write_error_plot(results: dict, path: Path, title: str) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from kinefuse.track.proxy import FAILURE_JUMP_MM, jumps_mm
+    from kinefuse.tracktools.proxy import FAILURE_JUMP_MM, jumps_mm
 
     truth = all(np.all(np.isfinite(r["pos_cm"])) for r in results.values())
     fig, axs = plt.subplots(1, 2, figsize=(10, 3.4))

@@ -1,6 +1,6 @@
 """Measure the tracker's confidence, registration and recovery on held-out episodes (docs/tracking.md).
 
-    python -m kinefuse.track.measure RUN --data DATASET [--split test] [--episodes 4] [--frames 60]
+    kinefuse measure RUN --data DATASET [--split test] [--episodes 4] [--frames 60]
         [--occlusion 0 0.5] [--json OUT.json]
 
 - score: each episode tracked open loop (recovery off) from the truth, a seeded perturbation injected every
@@ -14,7 +14,7 @@
   deg) off; with and without recovery: share of episodes whose loss was flagged ("lost", or "recovered") on
   that frame, share back within 2 cm / 20 deg within 5 frames, mean errors afterwards.
 
-    python -m kinefuse.track.measure RUN --data DATASET --split val --carry [--episodes 40]
+    kinefuse measure RUN --data DATASET --split val --carry [--episodes 40]
 
 - carry (alone): what the Tracker's `hand_motion` assumes, on the true poses. From every 5th frame's true
   pose, the tool carried H frames on (H in `CARRY_HORIZONS`) by the fingertips' rigid motion between
@@ -84,9 +84,9 @@ def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5)
     from kinefuse.models.checkpoint import load_run
     from kinefuse.objects import config_tool
     from kinefuse.track.confidence import LOST_AXIS_DEG, LOST_POS_CM, auroc, load_calibration
-    from kinefuse.track.offline import record_of
     from kinefuse.track.pretrained import pretrained
     from kinefuse.track.tracker import Tracker
+    from kinefuse.tracktools.offline import record_of
 
     run = pretrained(str(run))
     model, config = load_run(run)
@@ -253,7 +253,7 @@ def carry(run, data, split="val", episodes=40, log=print) -> dict:
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m kinefuse.track.measure", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="kinefuse measure", description=__doc__.split("\n")[0])
     ap.add_argument("run")
     ap.add_argument("--data", required=True)
     ap.add_argument("--split", default="test")

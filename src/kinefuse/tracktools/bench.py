@@ -60,9 +60,9 @@ def bench_track(preset: str, args) -> dict:
     from kinefuse.objects import get_tool
     from kinefuse.sim import EpisodeConfig, simulate_episode
     from kinefuse.track.confidence import CalibrationWarning
-    from kinefuse.track.demo import frames_of
-    from kinefuse.track.offline import record_of
     from kinefuse.track.tracker import Tracker
+    from kinefuse.tracktools.demo import frames_of
+    from kinefuse.tracktools.offline import record_of
 
     get_preset(preset)
     iterations = getattr(args, "iterations", None)

@@ -1,6 +1,6 @@
 """Calibrate a checkpoint's tracking confidence on validation episodes and store it as RUN/tracking.json.
 
-    python -m kinefuse.track.calibrate RUN --data DATASET [--episodes 3] [--every 3] [--iterations 1]
+    kinefuse calibrate RUN --data DATASET [--episodes 3] [--every 3] [--iterations 1]
         [--diverged-data DATASET2 [--diverged-episodes 40]]
 
 For every `--every`-th frame of the first `--episodes` validation episodes, at a seeded synthetic occlusion of
@@ -426,9 +426,7 @@ def calibrate(
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(
-        prog="python -m kinefuse.track.calibrate", description=__doc__.split("\n")[0]
-    )
+    ap = argparse.ArgumentParser(prog="kinefuse calibrate", description=__doc__.split("\n")[0])
     ap.add_argument("run", help="run folder or shipped checkpoint name")
     ap.add_argument("--data", required=True, help="dataset folder (its val split is used)")
     ap.add_argument("--episodes", type=int, default=3)
