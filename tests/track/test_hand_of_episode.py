@@ -160,24 +160,24 @@ def test_calibration_refuses_data_of_another_tool(tmp_path):
 
 def test_calibrate_command_names_a_bad_dataset_in_one_line(capsys, tmp_path, tiny_data):
     """Either dataset missing: one line naming it, exit code 2, before any work; tracking.json untouched."""
-    from kinefuse.tracktools.calibrate import main
+    from kinefuse.cli.main import main
 
     run = tmp_path / "vonly"
     shutil.copytree(pretrained("vonly-cpu"), run)
     none = str(tmp_path / "none")
     for argv in (["--data", none], ["--data", str(tiny_data), "--diverged-data", none]):
-        with pytest.raises(SystemExit) as e:
-            main([str(run), *argv])
+        rc = main(["calibrate", str(run), *argv])
         err = capsys.readouterr().err.strip()
-        assert e.value.code == 2 and len(err.splitlines()) == 1 and "none" in err, err
+        assert rc == 2 and len(err.splitlines()) == 1 and "none" in err, err
+        assert err.startswith("kinefuse calibrate: error: "), err
     assert (run / "tracking.json").read_bytes() == (pretrained("vonly-cpu") / "tracking.json").read_bytes()
 
 
 def test_measure_command_names_a_bad_dataset_in_one_line(capsys, tmp_path):
-    from kinefuse.tracktools.measure import main
+    from kinefuse.cli.main import main
 
-    with pytest.raises(SystemExit) as e:
-        main(["vonly-cpu", "--data", str(tmp_path / "none"), "--json", str(tmp_path / "m.json")])
+    rc = main(["measure", "vonly-cpu", "--data", str(tmp_path / "none"), "--json", str(tmp_path / "m.json")])
     err = capsys.readouterr().err.strip()
-    assert e.value.code == 2 and len(err.splitlines()) == 1 and "none" in err, err
+    assert rc == 2 and len(err.splitlines()) == 1 and "none" in err, err
+    assert err.startswith("kinefuse measure: error: "), err
     assert not (tmp_path / "m.json").exists()

@@ -42,6 +42,8 @@ SUBCOMMANDS: dict[str, str] = {
     "experiment": "kinefuse.cli.experiment",
     "track": "kinefuse.cli.track",
     "demo": "kinefuse.cli.demo",
+    "calibrate": "kinefuse.cli.calibrate",
+    "measure": "kinefuse.cli.measure",
     "manip": "kinefuse.cli.manip",
 }
 

@@ -36,7 +36,6 @@ resolves it by comparing the pose with its flip (`kinefuse.track.register`).
 
 from __future__ import annotations
 
-import argparse
 import time
 from itertools import islice
 from pathlib import Path
@@ -423,44 +422,3 @@ def calibrate(
     path = save_calibration(run, cal)
     log(f"{path}: ok >= {t_ok:.3f}, lost < {t_lost:.3f}; " + ", ".join(f"{k} {v}" for k, v in info.items()))
     return cal
-
-
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog="kinefuse calibrate", description=__doc__.split("\n")[0])
-    ap.add_argument("run", help="run folder or shipped checkpoint name")
-    ap.add_argument("--data", required=True, help="dataset folder (its val split is used)")
-    ap.add_argument("--episodes", type=int, default=3)
-    ap.add_argument("--every", type=int, default=3, help="use every N-th frame")
-    ap.add_argument("--max-frames", type=int, default=None)
-    ap.add_argument(
-        "--iterations",
-        type=int,
-        default=1,
-        help="refinement passes per update the thresholds are fitted for, the tracker's default after (1)",
-    )
-    ap.add_argument(
-        "--diverged-data",
-        default=None,
-        help="dataset whose val episodes the tracker runs on to fit the status's divergence model "
-        "(other episodes than --data's; ~12 min for 40 episodes on a 2-core CPU); default: none",
-    )
-    ap.add_argument("--diverged-episodes", type=int, default=40)
-    a = ap.parse_args(argv)
-    from kinefuse.errors import exit_on_input_error
-
-    with exit_on_input_error(ap.prog):
-        calibrate(
-            a.run,
-            a.data,
-            a.episodes,
-            a.every,
-            a.max_frames,
-            iterations=a.iterations,
-            diverged_data=a.diverged_data,
-            diverged_episodes=a.diverged_episodes,
-            progress=True,
-        )
-
-
-if __name__ == "__main__":
-    main()

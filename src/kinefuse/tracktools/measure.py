@@ -25,7 +25,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 import warnings
@@ -250,33 +249,3 @@ def carry(run, data, split="val", episodes=40, log=print) -> dict:
             )
         out["horizons"][str(h)] = row
     return out
-
-
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog="kinefuse measure", description=__doc__.split("\n")[0])
-    ap.add_argument("run")
-    ap.add_argument("--data", required=True)
-    ap.add_argument("--split", default="test")
-    ap.add_argument("--episodes", type=int, default=4)
-    ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--occlusion", type=float, nargs="+", default=[0.0, 0.5])
-    ap.add_argument("--json", type=Path, default=None)
-    ap.add_argument(
-        "--carry", action="store_true", help="only the hand-motion check on the true poses (no network)"
-    )
-    a = ap.parse_args(argv)
-    from kinefuse.errors import exit_on_input_error
-    from kinefuse.fileio import atomic_write_json
-
-    torch.set_num_threads(1)
-    with exit_on_input_error(ap.prog):
-        if a.carry:
-            out = carry(a.run, a.data, a.split, a.episodes)
-        else:
-            out = measure(a.run, a.data, a.split, a.episodes, a.frames, a.occlusion)
-    if a.json:
-        atomic_write_json(a.json, out)
-
-
-if __name__ == "__main__":
-    main()
