@@ -22,6 +22,7 @@ from kinefuse.track.confidence import (
     load_calibration,
     save_calibration,
 )
+from kinefuse.track.status import StatusJudge
 from kinefuse.track.tracker import Tracker
 from kinefuse.tracktools.offline import record_of
 
@@ -133,7 +134,8 @@ def test_unreadable_or_invalid_calibration_is_an_input_error(tmp_path):
 
 def test_status_bands_and_no_depth_evidence_scores_zero():
     cal = Calibration(weights=[0.0] * len(FEATURES), bias=10.0, ok=0.6, lost=0.3)
-    assert [cal.status(s) for s in (0.9, 0.6, 0.45, 0.29, 0.0)] == ["ok", "ok", "uncertain", "lost", "lost"]
+    j = StatusJudge(cal)
+    assert [j.status(s) for s in (0.9, 0.6, 0.45, 0.29, 0.0)] == ["ok", "ok", "uncertain", "lost", "lost"]
     f = np.ones(len(FEATURES))
     assert cal.score(f) > 0.99
     f[FEATURES.index("sil_fit")] = 0.0  # no depth agreement anywhere on the silhouette

@@ -19,9 +19,12 @@ from kinefuse.track.confidence import (
     load_calibration,
     save_calibration,
 )
-from kinefuse.track.register import hand_distance_cm
+from kinefuse.track.handcheck import hand_distance_cm
+from kinefuse.track.status import StatusJudge
 from kinefuse.track.tracker import Tracker
 from kinefuse.tracktools.offline import record_of
+
+DEFAULT = DEFAULT_CALIBRATION
 
 
 @pytest.fixture(scope="module")
@@ -43,17 +46,16 @@ def sim():
 
 def test_status_with_the_hand_bound():
     cal = dataclasses.replace(DEFAULT_CALIBRATION, hand_max_cm=5.0)
-    assert cal.status(0.95, 7.0) == "lost"  # left the hand: lost whatever the score
-    assert cal.status(0.95, 2.0) == "ok" and cal.status(0.2, 2.0) == "lost"  # in the hand: the score decides
+    j = StatusJudge(cal)
+    assert j.status(0.95, 7.0) == "lost"  # left the hand: lost whatever the score
+    assert j.status(0.95, 2.0) == "ok" and j.status(0.2, 2.0) == "lost"  # in the hand: the score decides
     # ... except a score of 0, no visual evidence either way: the hand still holds it there
-    assert cal.status(0.0, 2.0) == "uncertain" and cal.status(0.0, 7.0) == "lost"
+    assert j.status(0.0, 2.0) == "uncertain" and j.status(0.0, 7.0) == "lost"
     # recovery still re-registers every low score, and what left the hand
-    assert cal.suspect(0.0, 2.0) and cal.suspect(0.2, 2.0) and cal.suspect(0.95, 7.0)
-    assert not cal.suspect(0.95, 2.0) and not cal.suspect(0.45, 2.0) and cal.suspect(0.0, None)
-    assert (
-        cal.status(0.45, None) == "uncertain" and cal.status(0.0, None) == "lost"
-    )  # no hand known: the score
-    assert DEFAULT_CALIBRATION.status(0.95, 7.0) == "ok"  # no bound calibrated: the hand is not consulted
+    assert j.suspect(0.0, 2.0) and j.suspect(0.2, 2.0) and j.suspect(0.95, 7.0)
+    assert not j.suspect(0.95, 2.0) and not j.suspect(0.45, 2.0) and j.suspect(0.0, None)
+    assert j.status(0.45, None) == "uncertain" and j.status(0.0, None) == "lost"  # no hand known: the score
+    assert StatusJudge(DEFAULT).status(0.95, 7.0) == "ok"  # no bound calibrated: the hand is not consulted
 
 
 def test_hand_bound_round_trip_and_validation(tmp_path):
@@ -128,8 +130,8 @@ def test_an_update_reported_lost_is_re_registered(sim, monkeypatch):
     """Recovery re-registers an update whose status is "lost" (issue 14, item 3) whatever its score (a likely
     divergence by the divergence model is suspect too); open loop never."""
     frames, T_cam_palm, run, cal = sim
-    status, lost = Calibration.status, []
-    monkeypatch.setattr(Calibration, "status", lambda self, *a: "lost" if lost else status(self, *a))
+    status, lost = StatusJudge.status, []
+    monkeypatch.setattr(StatusJudge, "status", lambda self, *a: "lost" if lost else status(self, *a))
     fr = frames[1]
     notes = {}
     for recovery in (True, False):
@@ -151,16 +153,18 @@ def test_status_with_the_contact_bound():
     "lost" whatever the score beyond the divergence tolerance (5 cm), at most "uncertain" within it; within
     the bound, or without one, the other rules decide."""
     cal = dataclasses.replace(DEFAULT_CALIBRATION, contact_max_cm=2.0)
-    assert cal.status(0.95, None, 6.0) == "lost" and cal.suspect(0.95, None, 6.0)
-    assert cal.status(0.95, None, 3.0) == "uncertain" and cal.suspect(0.95, None, 3.0)  # off, not lost
-    assert cal.status(0.2, None, 3.0) == "lost"  # ... unless the score says so
-    assert cal.contradicted(None, 3.0) and not cal.contradicted(None, 1.0) and not cal.contradicted(None)
-    assert cal.hand_lost(None, 6.0) and not cal.hand_lost(None, 3.0)
-    assert cal.status(0.95, None, 1.0) == "ok" and not cal.suspect(0.95, None, 1.0)
-    assert cal.status(0.0, 2.0, 6.0) == "lost"  # no visual evidence, but the touch contradicts it
+    j = StatusJudge(cal)
+    assert j.status(0.95, None, 6.0) == "lost" and j.suspect(0.95, None, 6.0)
+    assert j.status(0.95, None, 3.0) == "uncertain" and j.suspect(0.95, None, 3.0)  # off, not lost
+    assert j.status(0.2, None, 3.0) == "lost"  # ... unless the score says so
+    assert j.contradicted(None, 3.0) and not j.contradicted(None, 1.0) and not j.contradicted(None)
+    assert j.hand_lost(None, 6.0) and not j.hand_lost(None, 3.0)
+    assert j.status(0.95, None, 1.0) == "ok" and not j.suspect(0.95, None, 1.0)
+    assert j.status(0.0, 2.0, 6.0) == "lost"  # no visual evidence, but the touch contradicts it
     held = dataclasses.replace(cal, hand_max_cm=5.7)  # the hand known: a score of 0 is no evidence either way
-    assert held.status(0.0, 2.0, 3.0) == "uncertain" and held.suspect(0.0, 2.0, 3.0)
-    assert DEFAULT_CALIBRATION.status(0.95, None, 9.0) == "ok"  # no bound calibrated: contacts not consulted
+    jh = StatusJudge(held)
+    assert jh.status(0.0, 2.0, 3.0) == "uncertain" and jh.suspect(0.0, 2.0, 3.0)
+    assert StatusJudge(DEFAULT).status(0.95, None, 9.0) == "ok"  # no bound calibrated: contacts not consulted
 
 
 def test_contact_bound_round_trip_and_validation(tmp_path):
@@ -175,7 +179,7 @@ def test_contact_gap_of_a_fingertip_on_and_off_the_pencil():
     from scipy.spatial import cKDTree
 
     from kinefuse.objects import get_tool
-    from kinefuse.track.register import contact_gap_cm
+    from kinefuse.track.handcheck import contact_gap_cm
 
     tool = get_tool("pencil")
     surface = cKDTree(tool.model_points)
@@ -192,7 +196,7 @@ def test_contact_gap_of_a_fingertip_on_and_off_the_pencil():
 def test_an_estimate_off_the_touching_fingertips_is_lost_and_recovered(sim):
     """The pose 8 cm off along the palm normal with the centroid rule off: the touching fingertips flag it
     (the note names them), and recovery brings it back."""
-    from kinefuse.track.register import contact_gap_cm, contact_tips
+    from kinefuse.track.handcheck import contact_gap_cm, contact_tips
 
     frames, T_cam_palm, run, cal = sim
     fr = frames[1]
@@ -253,13 +257,14 @@ def test_status_with_the_divergence_model():
     """With P(diverged) (the hand known): "ok" by the score, "lost" only for a likely divergence (a low
     score alone is "uncertain", still re-registered); the hand rules and the no-evidence rule as before."""
     cal = dataclasses.replace(DEFAULT_CALIBRATION, diverged=_diverged(), hand_max_cm=5.7)
-    assert cal.status(0.9, 2.0, None, 0.9) == "ok"
-    assert cal.status(0.2, 2.0, None, 0.3) == "uncertain" and cal.suspect(0.2, 2.0)
-    assert cal.status(0.45, 2.0, None, 0.6) == "lost" and not cal.suspect(0.45, 2.0)
-    assert cal.suspect(0.45, 2.0, None, 0.6) and not cal.suspect(0.45, 2.0, None, 0.3)  # recovery on "lost"
-    assert cal.status(0.2, 2.0) == "lost"  # no P(diverged): the score's thresholds
-    assert cal.status(0.0, 2.0, None, 0.9) == "uncertain"  # no visual evidence: the hand holds it there
-    assert cal.status(0.9, 7.0, None, 0.1) == "lost"  # left the hand: lost whatever the score
+    j = StatusJudge(cal)
+    assert j.status(0.9, 2.0, None, 0.9) == "ok"
+    assert j.status(0.2, 2.0, None, 0.3) == "uncertain" and j.suspect(0.2, 2.0)
+    assert j.status(0.45, 2.0, None, 0.6) == "lost" and not j.suspect(0.45, 2.0)
+    assert j.suspect(0.45, 2.0, None, 0.6) and not j.suspect(0.45, 2.0, None, 0.3)  # recovery on "lost"
+    assert j.status(0.2, 2.0) == "lost"  # no P(diverged): the score's thresholds
+    assert j.status(0.0, 2.0, None, 0.9) == "uncertain"  # no visual evidence: the hand holds it there
+    assert j.status(0.9, 7.0, None, 0.1) == "lost"  # left the hand: lost whatever the score
 
 
 def test_divergence_model_round_trip_and_validation(tmp_path):
@@ -342,7 +347,7 @@ def test_each_update_starts_where_the_hand_carried_the_estimate(sim, monkeypatch
     """With hand_motion (the default) an update refines from the last estimate moved by the fingertips'
     rigid motion since the last update; without it, or without a haptic record, from the last estimate."""
     import kinefuse.track.tracker as tracker_module
-    from kinefuse.track.register import fingertips_cam
+    from kinefuse.track.handcheck import fingertips_cam
     from kinefuse.track.tracker import hand_motion
 
     frames, T_cam_palm, run, cal = sim
@@ -396,14 +401,13 @@ def test_status_with_the_flip_bound():
     grasp prior) is "lost" whatever its score and worth re-registering; within the bound, or without one, the
     other rules decide."""
     cal = dataclasses.replace(DEFAULT_CALIBRATION, palm_axis=[0.0, 1.0, 0.0], flip_min_deg=135.0)
-    assert cal.flipped(150.0) and not cal.flipped(120.0) and not cal.flipped(None)
-    assert cal.status(0.95, None, None, None, 150.0) == "lost" and cal.suspect(0.95, None, None, None, 150.0)
-    assert cal.status(0.0, 2.0, None, None, 150.0) == "lost"  # no visual evidence, but the grasp says so
-    assert cal.status(0.95, None, None, None, 120.0) == "ok" and not cal.suspect(
-        0.95, None, None, None, 120.0
-    )
-    assert cal.contradicted(None, None, 150.0) and cal.hand_lost(None, None, 150.0)
-    assert DEFAULT_CALIBRATION.status(0.95, None, None, None, 179.0) == "ok"  # no bound: not consulted
+    j = StatusJudge(cal)
+    assert j.flipped(150.0) and not j.flipped(120.0) and not j.flipped(None)
+    assert j.status(0.95, None, None, None, 150.0) == "lost" and j.suspect(0.95, None, None, None, 150.0)
+    assert j.status(0.0, 2.0, None, None, 150.0) == "lost"  # no visual evidence, but the grasp says so
+    assert j.status(0.95, None, None, None, 120.0) == "ok" and not j.suspect(0.95, None, None, None, 120.0)
+    assert j.contradicted(None, None, 150.0) and j.hand_lost(None, None, 150.0)
+    assert StatusJudge(DEFAULT).status(0.95, None, None, None, 179.0) == "ok"  # no bound: not consulted
 
 
 def test_flip_bound_round_trip_and_validation(tmp_path):

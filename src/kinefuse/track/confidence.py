@@ -28,15 +28,16 @@ calibration episodes, plus the lost tolerance, has left the hand: "lost" whateve
 checks it where it knows the hand: T_cam_palm and a haptic record). Where it knows the hand, a score of 0
 (no depth agreement anywhere on the silhouette: no visual evidence for or against the estimate) is
 "uncertain", not "lost": the hand is then the only witness, and it says the tool is still held there (the
-tracker still re-registers such updates, `Calibration.suspect`). Otherwise the score's thresholds decide.
+tracker still re-registers such updates, `StatusJudge.suspect`). Otherwise the score's thresholds decide.
 
 Contact consistency (`contact_max_cm`): a fingertip whose binary contact sensor fires touches the tool, so an
 estimate whose surface lies farther than this from every contacting fingertip's sphere is contradicted by
-the hand (`Calibration.contradicted`): re-registered, and "lost" where the gap passes the divergence
+the hand (`StatusJudge.contradicted`): re-registered, and "lost" where the gap passes the divergence
 tolerance (5 cm), at most "uncertain" below it (an estimate a few centimetres off is not a lost one). The
-tracker measures the gap to the tool's model points (`contact_gap_cm`); `kinefuse.tracktools.calibrate` sets
-the bound to the lost tolerance where the true poses of the calibration episodes pass it on >= 99 % of their
-contact frames (a hand whose contact sensors also fire on other things leaves it off: None).
+tracker measures the gap to the tool's model points (`kinefuse.track.handcheck.contact_gap_cm`);
+`kinefuse.tracktools.calibrate` sets the bound to the lost tolerance where the true poses of the calibration
+episodes pass it on >= 99 % of their contact frames (a hand whose contact sensors also fire on other things
+leaves it off: None).
 
 Divergence (`diverged`, a `DivergedModel`): where the tracker knows the hand, a logistic model of the crop
 features and four hand features together (`hand_features`: the distance from the fingertips' centroid, the
@@ -45,6 +46,10 @@ fingertips' principal direction) estimates P(diverged): off by more than 5 cm or
 track. There "lost" is that likely divergence or the hand's contradiction; a low score without either is
 "uncertain" (an estimate a few centimetres off, which the tracker still re-registers: `suspect` keeps the
 score's rule and adds every "lost").
+
+This module holds the numbers (the score's and the divergence model's weights, the thresholds and bounds of
+tracking.json); the rules that turn them into a status are `kinefuse.track.status.StatusJudge`'s, the
+estimate's checks against the hand `kinefuse.track.handcheck.HandCheck`'s.
 """
 
 from __future__ import annotations
@@ -230,91 +235,6 @@ class Calibration:
         f = np.asarray(feats, dtype=np.float64)
         s = _sigmoid(f @ np.asarray(self.weights) + self.bias)
         return np.where(f[..., FEATURES.index("sil_fit")] > 0, s, 0.0)
-
-    def status(
-        self,
-        score: float,
-        hand_cm: float | None = None,
-        contact_cm: float | None = None,
-        diverged: float | None = None,
-        flip_deg: float | None = None,
-    ) -> str:
-        """ "ok", "uncertain" or "lost" for a score, the estimate's distance from the fingertips' centroid
-        and its surface's gap to the contacting fingertips (cm; None = unknown: the score alone decides),
-        its P(diverged) (`DivergedModel`; None = not known) and its long axis's angle from the grasp prior
-        (deg; None = not known).
-        "Lost" needs evidence of a divergence (> 5 cm or 45 deg): the estimate left the hand, or a
-        contacting fingertip is off its surface by more than the divergence tolerance, or it is turned end
-        for end against the grasp (`flipped`), or with P(diverged)
-        the crops and the hand make a divergence likely, or without it the image partly disagrees with it
-        (0 < score < lost). A contacting fingertip off the surface by less (`contact_max_cm` to 5 cm) makes
-        it at most "uncertain": off, not lost (it is still re-registered: `suspect`).
-        A score of 0 is no visual evidence either way (the tool hidden, the depth missing); where the hand
-        is known, the hand still holds the tool where it is estimated, so that is "uncertain" (module
-        docstring)."""
-        if self.hand_lost(hand_cm, contact_cm, flip_deg):
-            return "lost"
-        hand_known = diverged is not None or (hand_cm is not None and self.hand_max_cm is not None)
-        if hand_known and score <= 0.0:
-            return "uncertain"
-        if score >= self.ok:
-            return "uncertain" if self.contact_off(contact_cm) else "ok"
-        if diverged is not None and self.diverged is not None:
-            return "lost" if diverged >= self.diverged.threshold else "uncertain"
-        return "lost" if score < self.lost else "uncertain"
-
-    def suspect(
-        self,
-        score: float,
-        hand_cm: float | None = None,
-        contact_cm: float | None = None,
-        diverged: float | None = None,
-        flip_deg: float | None = None,
-    ) -> bool:
-        """Whether an update is worth re-registering (the tracker's recovery): its score is below `lost`, the
-        hand contradicts it, or its status is "lost" (with P(diverged): a likely divergence whose score lies
-        between `lost` and `ok`). Includes the score-0 updates that `status` calls "uncertain": a
-        registration is the only way to find a tool that the estimate no longer covers."""
-        if self.contradicted(hand_cm, contact_cm, flip_deg) or score < self.lost:
-            return True
-        return self.status(score, hand_cm, contact_cm, diverged, flip_deg) == "lost"
-
-    @property
-    def uses_hand(self) -> bool:
-        """Whether the status reads the hand: a hand or contact bound, or a divergence model."""
-        return self.hand_max_cm is not None or self.contact_max_cm is not None or self.diverged is not None
-
-    def contradicted(
-        self, hand_cm: float | None, contact_cm: float | None = None, flip_deg: float | None = None
-    ) -> bool:
-        """Whether the hand contradicts an estimate: it left the hand (`off_hand`), a contacting fingertip
-        is off its surface (`contact_off`), or it is turned end for end against the grasp (`flipped`)."""
-        return self.off_hand(hand_cm) or self.contact_off(contact_cm) or self.flipped(flip_deg)
-
-    def hand_lost(
-        self, hand_cm: float | None, contact_cm: float | None = None, flip_deg: float | None = None
-    ) -> bool:
-        """Whether the hand alone makes an estimate "lost": it left the hand (`off_hand`), a contacting
-        fingertip is off its surface by more than the divergence tolerance (`contact_off`), or it is turned
-        end for end against the grasp (`flipped`)."""
-        if self.off_hand(hand_cm) or self.flipped(flip_deg):
-            return True
-        return self.contact_off(contact_cm) and contact_cm > DIVERGED_POS_CM
-
-    def flipped(self, flip_deg: float | None) -> bool:
-        """Whether an estimate whose long axis lies this far (deg) from the grasp prior is turned end for end
-        against the grasp (False where the rule does not apply: no angle, or no `flip_min_deg`)."""
-        return flip_deg is not None and self.flip_min_deg is not None and flip_deg > self.flip_min_deg
-
-    def contact_off(self, contact_cm: float | None) -> bool:
-        """Whether an estimate whose surface is this far (cm) from the nearest contacting fingertip's sphere
-        is contradicted by the contact sensors (False where the rule does not apply)."""
-        return contact_cm is not None and self.contact_max_cm is not None and contact_cm > self.contact_max_cm
-
-    def off_hand(self, hand_cm: float | None) -> bool:
-        """Whether an estimate this far (cm) from the fingertips' centroid has left the hand (False where the
-        rule does not apply: no distance, or no `hand_max_cm`)."""
-        return hand_cm is not None and self.hand_max_cm is not None and hand_cm > self.hand_max_cm
 
     def to_dict(self) -> dict:
         d = asdict(self)

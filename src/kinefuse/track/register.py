@@ -3,9 +3,9 @@ after the tracker lost the tool).
 
 Prior: the tool lies between the hand's fingertips. Their centroid (camera frame, through the hand-eye
 transform T_cam_palm) is the centre prior and their principal direction the long-axis prior (the fingers
-hold the tool along its length; sign unknown). A last confident pose, where there is one (recovery), adds
-its own centre and axis as a second prior and fixes the sign of both: the tool does not turn end for end
-in the hand between a confident update and a loss.
+hold the tool along its length; sign unknown: `kinefuse.track.handcheck.fingertip_prior`). A last confident
+pose, where there is one (recovery), adds its own centre and axis as a second prior and fixes the sign of
+both: the tool does not turn end for end in the hand between a confident update and a loss.
 
 Hypotheses: for each prior, long axes in a cone around the prior axis and its opposite (`CONE_DEG`), rolls
 about the axis, centres shifted along the axis (the grip is not at the tool's centre). Each is refined
@@ -20,8 +20,6 @@ kept, unless it scores clearly lower; with one, the pose whose axis agrees with 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 CONE_DEG = 25.0  # axis directions around each prior axis (the refiner corrects ~10 deg per pass)
@@ -32,23 +30,6 @@ COARSE_ITERS = 2
 FINE_ITERS = 3
 KEEP = 6
 FLIP_SCORE_MARGIN = 0.1  # the flip is taken on better colour agreement unless it scores this much lower
-
-
-def fingertips_cam(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray) -> np.ndarray:
-    """Every fingertip's centre (K,3) in the camera frame (the hand's kinematics through T_cam_palm)."""
-    tips = hand.tip_positions(np.asarray(joint_pos, np.float64), fast=True)
-    return tips @ T_cam_palm[:3, :3].T + T_cam_palm[:3, 3]
-
-
-def _centroid_axis(tips: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    c = tips.mean(0)
-    _, _, vt = np.linalg.svd(tips - c)
-    return c, vt[0] / np.linalg.norm(vt[0])
-
-
-def fingertip_prior(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(centre (3,), unit axis (3,)) in the camera frame: the fingertips' centroid and principal direction."""
-    return _centroid_axis(fingertips_cam(hand, joint_pos, T_cam_palm))
 
 
 def _frame_from_axis(axis: np.ndarray, tool_axis: np.ndarray, roll: float) -> np.ndarray:
@@ -174,79 +155,3 @@ def flip(tool) -> np.ndarray:
     F = np.eye(4)
     F[:3, :3] = 2 * np.outer(u, u) - np.eye(3)
     return F
-
-
-@dataclass
-class HandFrame:
-    """The hand in one frame, in the camera frame: the fingertips' centroid and principal direction (the
-    registration's prior, `fingertip_prior`) and the contacting fingertips (`contact_tips`; None: none)."""
-
-    centre: np.ndarray
-    axis: np.ndarray
-    touching: tuple[np.ndarray, np.ndarray] | None
-
-
-def hand_frame(hand, joint_pos, contact, T_cam_palm: np.ndarray, tips=None) -> HandFrame:
-    """`HandFrame` of one haptic record (joint positions and contact flags) through the hand-eye transform
-    (the hand's kinematics once; `tips`: its `fingertips_cam`, where already computed)."""
-    tips = fingertips_cam(hand, joint_pos, T_cam_palm) if tips is None else tips
-    centre, axis = _centroid_axis(tips)
-    return HandFrame(centre, axis, contact_tips(hand, joint_pos, contact, T_cam_palm, tips))
-
-
-def hand_geometry(frame: HandFrame, surface, tool_axis, P: np.ndarray):
-    """(hand_cm (N,), contact_cm (N,) or None without contact, tip_axis_deg (N,)) of N estimates P (N,4,4):
-    the centre's distance from the fingertips' centroid, the surface's gap to the contacting fingertips
-    (`contact_gap_cm`; `surface`: the tool's model points' cKDTree) and the angle between the tool's long axis
-    and the fingertips' principal direction (0-90 deg)."""
-    P = np.asarray(P, np.float64)
-    hand_cm = np.linalg.norm(P[:, :3, 3] - frame.centre, axis=1) * 100.0
-    contact = None
-    if frame.touching is not None:
-        contact = np.array([contact_gap_cm(surface, frame.touching, T) for T in P])
-    axes = P[:, :3, :3] @ np.asarray(tool_axis, np.float64)
-    cos = np.abs(axes @ frame.axis) / np.linalg.norm(axes, axis=1)
-    return hand_cm, contact, np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
-
-
-def hand_distance_cm(hand, joint_pos: np.ndarray, T_cam_palm: np.ndarray, T_cam_obj: np.ndarray) -> float:
-    """Distance (cm) of an estimate's centre from the fingertips' centroid in the camera frame (the centre
-    prior of the registration, `fingertip_prior`)."""
-    centre, _ = fingertip_prior(hand, joint_pos, T_cam_palm)
-    return centre_distance_cm(centre, T_cam_obj)
-
-
-def centre_distance_cm(centre: np.ndarray, T_cam_obj: np.ndarray) -> float:
-    """Distance (cm) of an estimate's centre from a fingertip centroid (both in the camera frame)."""
-    return float(np.linalg.norm(np.asarray(T_cam_obj)[:3, 3] - centre) * 100.0)
-
-
-def contact_tips(hand, joint_pos: np.ndarray, contact: np.ndarray, T_cam_palm: np.ndarray, tips=None):
-    """(centres (K,3) in the camera frame, sphere radii (K,) m) of the fingertips whose contact sensor fires
-    (`contact`: the record's (J,) flags on `hand.contact_mask`'s joints); None when none does. `tips`: every
-    fingertip in the camera frame (`fingertips_cam`), where already computed."""
-    flags = np.asarray(contact, np.float64) > 0.5
-    on = [
-        i
-        for i, f in enumerate(hand.fingers)
-        if f.contact
-        and any(
-            flags[hand.joint_names.index(j)] and hand.contact_mask[hand.joint_names.index(j)]
-            for j in f.joints
-        )
-    ]
-    if not on:
-        return None
-    tips = fingertips_cam(hand, joint_pos, T_cam_palm) if tips is None else tips
-    radii = np.array([hand.fingers[i].tip_radius for i in on], np.float64)
-    return tips[on], radii
-
-
-def contact_gap_cm(surface, tips, T_cam_obj: np.ndarray) -> float:
-    """Smallest gap (cm) between an estimate's surface and the contacting fingertips' spheres (`tips`:
-    `contact_tips`' pair); `surface`: a scipy cKDTree of the tool's model points in the object frame (1000
-    surface samples: ~2 mm apart on the pencil, finer than the centimetre bounds this is compared with)."""
-    centres, radii = tips
-    T = np.asarray(T_cam_obj, np.float64)
-    d, _ = surface.query((centres - T[:3, 3]) @ T[:3, :3])  # object frame: R^T (x - t)
-    return float(np.min(d - radii) * 100.0)

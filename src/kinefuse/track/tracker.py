@@ -10,13 +10,13 @@ estimate is within 2 cm and 20 deg (long axis) of the truth, and `status` is "ok
 the thresholds calibrated for the checkpoint (its tracking.json). `reset(None)` registers the first pose from
 the next frame (`kinefuse.track.register`: hypotheses around the fingertips, refined and scored); with
 `recovery=True` (the default) a suspect update (score below the "lost" threshold, off the hand, or reported
-"lost": `Calibration.suspect`) re-registers from the same frame, seeded with the last "ok" pose. With
-`hand_motion=True` (the default) each update starts from the estimate carried by the fingertips' rigid motion
-since the last one (the grasp holds the tool), which keeps a hidden tool closer than the last estimate
-does. Where the
-tracker knows the hand (T_cam_palm and a haptic record) and the calibration has a divergence model, the
-status reads the estimate against the fingertips too: "lost" is then a likely divergence
-(`kinefuse.track.confidence.DivergedModel`) or the hand's contradiction.
+"lost") re-registers from the same frame, seeded with the last "ok" pose. With `hand_motion=True` (the
+default) each update starts from the estimate carried by the fingertips' rigid motion since the last one (the
+grasp holds the tool), which keeps a hidden tool closer than the last estimate does. Where the tracker knows
+the hand (T_cam_palm and a haptic record) and the calibration has a divergence model, the status reads the
+estimate against the fingertips too (`kinefuse.track.handcheck`): "lost" is then a likely divergence
+(`kinefuse.track.confidence.DivergedModel`) or the hand's contradiction. One object decides the status and
+whether an update is suspect: `kinefuse.track.status.StatusJudge` (`Tracker.judge`).
 Every step goes through `kinefuse.track.step.refine_step`, as the evaluation's (`kinefuse evaluate --mode
 sequential` tracks with this class, open loop by default: the paper's protocol).
 
@@ -143,7 +143,7 @@ class Tracker:
             docs/benchmarks.md).
         T_cam_palm: the palm in the camera frame (4x4, m; a wrist camera's hand-eye calibration); needed by
             `reset(None)` (the fingertip prior of the registration), used by recovery where given.
-        recovery: re-register a suspect update (`Calibration.suspect`, which includes one reported "lost";
+        recovery: re-register a suspect update (`StatusJudge.suspect`, which includes one reported "lost";
             default); False = open loop, as the paper's protocol.
         hand_motion: start each update's refinement from the estimate carried by the fingertips' rigid
             motion since the last update (`hand_motion`: the grasp holds the tool; needs T_cam_palm and
@@ -227,7 +227,7 @@ class Tracker:
 
         if not isinstance(calibration, Calibration):
             calibration = load_calibration(calibration)
-        self.calibration = calibration
+        self.calibration = calibration  # and the status's judge and hand checks with it (the setter)
         self.iterations = self._iterations(iterations)
         self.tap = SignalTap(self.model)
         self.T_cam_palm = None if T_cam_palm is None else _check_palm(T_cam_palm)
@@ -242,7 +242,21 @@ class Tracker:
         self._unconfirmed = False  # a recovery without the hand that has not yet seen the tool (`_seen`)
         self._features = None  # the crop features of the last update's pose (1,F), None: none
         self._frame = None  # this update's HandFrame (None: the hand is not known)
-        self._surface = None  # KD-tree of the tool's model points, built at the first contact check
+
+    @property
+    def calibration(self):
+        """The `kinefuse.track.confidence.Calibration` of the score and the status (setting it sets the
+        status's `judge` and the `handcheck` that read it)."""
+        return self._calibration
+
+    @calibration.setter
+    def calibration(self, calibration) -> None:
+        from kinefuse.track.handcheck import HandCheck
+        from kinefuse.track.status import StatusJudge
+
+        self._calibration = calibration
+        self.judge = StatusJudge(calibration)  # the one owner of the status (kinefuse.track.status)
+        self.handcheck = HandCheck(self.hand, self.tool, calibration)  # the estimate against the hand
 
     def _runtime(self, runtime: str | None, fold_batchnorm: bool) -> str:
         """The network's runtime: `runtime` checked, or the default (see the class docstring)."""
@@ -399,7 +413,7 @@ class Tracker:
     def _check_prior(self, haptics: HapticRecord) -> None:
         """reset(None)'s registration prior, the fingertips' centroid through T_cam_palm, must lie in the
         tracker's working range (TrackerInputError naming T_cam_palm otherwise)."""
-        from kinefuse.track.register import fingertip_prior
+        from kinefuse.track.handcheck import fingertip_prior
 
         centre, _ = fingertip_prior(self.hand, haptics.joint_pos, self.T_cam_palm)
         if not (np.all(np.isfinite(centre)) and MIN_TRACK_DEPTH_M <= centre[2]):
@@ -470,48 +484,38 @@ class Tracker:
             feats = None if note else self.tap.features()
             self.T = step.T if note else self._lean_on_touch(T_start, step.T, feats, haptics, tips)
         t_h = time.perf_counter()
-        if feats is None:  # a diverged refinement: the previous pose, score 0
-            score, diverged, hand = 0.0, None, self._hand_checks(self.T[None])
-        else:
-            score, diverged, hand = self._assess(self.T[None], feats)
+        score, diverged, hand = self._assess(self.T[None], feats)  # feats None: score 0
         t_score += time.perf_counter() - t_h
         t2 = time.perf_counter()
-        cal = self.calibration
-        status = self._status(score, hand, diverged)
-        if self._suspect(score, hand, diverged) and self.recovery and note != "registered":
+        judge = self.judge
+        status, suspect = judge.verdict(score, hand, diverged)
+        if suspect and self.recovery and note != "registered":
             if self._lost_since_try % RECOVERY_EVERY == 0:
                 t_r = time.perf_counter()
                 T_r, s_r, f_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
                 t_register += time.perf_counter() - t_r
                 _, div_r, hand_r = self._assess(T_r[None], f_r[None])
                 # better: a higher score, or one the hand accepts where it contradicted the estimate
-                better = s_r > score or cal.contradicted(*hand)
-                if not cal.contradicted(*hand_r) and better and self._near_last_ok(T_r, t):
+                better = s_r > score or judge.contradicted(*hand)
+                if not judge.contradicted(*hand_r) and better and self._near_last_ok(T_r, t):
                     self.T, score, note, hand, diverged = T_r, s_r, "recovered", hand_r, div_r
                     feats = f_r[None]
-                    status = self._status(score, hand, diverged)
+                    status, suspect = judge.verdict(score, hand, diverged)
                     self._unconfirmed = not self._seen(f_r)
                 else:
                     note = (note + "; " if note else "") + "recovery failed"
-            self._lost_since_try = self._lost_since_try + 1 if self._suspect(score, hand, diverged) else 0
+            self._lost_since_try = self._lost_since_try + 1 if suspect else 0
         else:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok, self._last_ok_t = self.T.copy(), t
         if self._unconfirmed and feats is not None and self._seen(feats):
             self._unconfirmed = False  # the recovered track now sees the tool
-        if self._unconfirmed and status == "ok":  # reported only: the track goes on as scored
-            status = "uncertain"
-            note = (note + "; " if note else "") + "recovered on little of the tool: unconfirmed"
+        status, unconfirmed = judge.reported(status, self._unconfirmed)  # the track goes on as scored
+        for why in ([unconfirmed] if unconfirmed else []) + judge.notes(hand):
+            note = (note + "; " if note else "") + why
         self._tips = tips
         self._features = feats  # of the reported pose (None: a diverged refinement): calibrate's samples
-        hand_cm, contact_cm, flip_deg = hand
-        if cal.flipped(flip_deg):
-            note = (note + "; " if note else "") + f"turned {flip_deg:.0f} deg from the grasp"
-        if cal.off_hand(hand_cm):
-            note = (note + "; " if note else "") + f"{hand_cm:.1f} cm from the fingertips"
-        if cal.contact_off(contact_cm):
-            note = (note + "; " if note else "") + f"a touching fingertip {contact_cm:.1f} cm off the surface"
         attention = None
         if return_attention:
             attention = self._attention(rgb, depth_m, window)
@@ -536,79 +540,25 @@ class Tracker:
 
     def _fingertips(self, haptics: HapticRecord | None) -> np.ndarray | None:
         """This frame's fingertips in the camera frame (K,3) where the tracker knows T_cam_palm and the haptic
-        record and uses them (the hand motion, the calibration's hand rules); else None."""
-        uses = self.calibration.uses_hand or self.hand_motion or self.contact_step
+        record and uses them (the hand motion, the status's hand rules); else None."""
+        uses = self.judge.uses_hand or self.hand_motion or self.contact_step
         if not uses or self.T_cam_palm is None or haptics is None:
             return None
-        from kinefuse.track.register import fingertips_cam
-
-        return fingertips_cam(self.hand, haptics.joint_pos, self.T_cam_palm)
+        return self.handcheck.fingertips(haptics.joint_pos, self.T_cam_palm)
 
     def _hand_frame(self, haptics: HapticRecord | None, tips: np.ndarray | None):
-        """This frame's `HandFrame` where the calibration uses the hand (a hand or contact bound, or a
-        divergence model) and the fingertips `tips` are known; else None."""
-        if not self.calibration.uses_hand or tips is None:
+        """This frame's `HandFrame` where the status uses the hand (a hand or contact bound, or a divergence
+        model) and the fingertips `tips` are known; else None."""
+        if not self.judge.uses_hand or tips is None:
             return None
-        from kinefuse.track.register import hand_frame
+        return self.handcheck.frame(haptics, self.T_cam_palm, tips)
 
-        return hand_frame(self.hand, haptics.joint_pos, haptics.contact, self.T_cam_palm, tips)
-
-    def _geometry(self, P: np.ndarray):
-        """`kinefuse.track.register.hand_geometry` of the poses P (N,4,4) in this frame's hand (None: no
-        hand)."""
-        if self._frame is None:
-            return None
-        from kinefuse.track.register import hand_geometry
-
-        if self._surface is None:
-            from scipy.spatial import cKDTree
-
-            self._surface = cKDTree(np.asarray(self.tool.model_points, np.float64))
-        return hand_geometry(self._frame, self._surface, self.tool.axis, P)
-
-    def _hand_checks(self, P: np.ndarray, g=None) -> tuple[float | None, float | None, float | None]:
-        """(hand_cm, contact_cm, flip_deg) of one pose P (1,4,4) for the status's hand rules (None: not
-        known); `g`: its `_geometry`, where already computed. flip_deg, the long axis's angle from the grasp
-        prior, needs only T_cam_palm (the grasp prior is in the palm frame), not the frame's haptics."""
-        flip, prior = None, self._grasp_axis()
-        if self.calibration.flip_min_deg is not None and prior is not None:
-            from kinefuse.geometry.rot3 import angle_between_deg
-
-            flip = angle_between_deg(np.asarray(P, np.float64)[0, :3, :3] @ np.asarray(self.tool.axis), prior)
-        g = self._geometry(P) if g is None else g
-        if g is None:
-            return None, None, flip
-        return float(g[0][0]), None if g[1] is None else float(g[1][0]), flip
-
-    def _grasp_axis(self) -> np.ndarray | None:
-        """The grasp prior (the calibration's `palm_axis`) in the camera frame; None without it or
-        T_cam_palm."""
-        if self.calibration.palm_axis is None or self.T_cam_palm is None:
-            return None
-        return self.T_cam_palm[:3, :3] @ np.asarray(self.calibration.palm_axis, np.float64)
-
-    def _status(self, score: float, hand: tuple, diverged: float | None) -> str:
-        """`Calibration.status` of an update with the score, `_hand_checks` and P(diverged) of its pose."""
-        hand_cm, contact_cm, flip_deg = hand
-        return self.calibration.status(score, hand_cm, contact_cm, diverged, flip_deg)
-
-    def _suspect(self, score: float, hand: tuple, diverged: float | None) -> bool:
-        """`Calibration.suspect` of an update, as `_status`."""
-        hand_cm, contact_cm, flip_deg = hand
-        return self.calibration.suspect(score, hand_cm, contact_cm, diverged, flip_deg)
-
-    def _assess(self, P: np.ndarray, feats: np.ndarray):
-        """(score, P(diverged) or None, (hand_cm, contact_cm, flip_deg)) of one pose P (1,4,4) whose last
-        pass had the crop features `feats` (1,F); P(diverged) where the calibration has a divergence model
-        and the hand is known (`kinefuse.track.confidence`)."""
-        g = self._geometry(P)
-        checks = self._hand_checks(P, g)
-        score = float(self.calibration.score(feats)[0])
-        if g is None or self.calibration.diverged is None:
-            return score, None, checks
-        from kinefuse.track.confidence import hand_features
-
-        return score, float(self.calibration.diverged.p(feats, hand_features(*g))[0]), checks
+    def _assess(self, P: np.ndarray, feats: np.ndarray | None):
+        """The `kinefuse.track.status.Assessment` (score, P(diverged) or None, hand checks) of one pose P
+        (1,4,4) whose last pass had the crop features `feats` (1,F; None: a diverged refinement, score 0),
+        against this frame's hand (`HandCheck.check`)."""
+        hand, g = self.handcheck.check(self._frame, P, self.T_cam_palm)
+        return self.judge.assess(feats, hand, g)
 
     def _lean_on_touch(self, T_start: np.ndarray, T_refined: np.ndarray, feats, haptics, tips) -> np.ndarray:
         """With `contact_step`: the refinement's pose held back towards the update's start (the carried
@@ -618,10 +568,9 @@ class Tracker:
         if not self.contact_step or tips is None:
             return T_refined
         from kinefuse.track.contact import blind_weight, contact_step, interpolate
-        from kinefuse.track.register import contact_tips
 
         w = blind_weight(float(np.asarray(feats).reshape(-1)[FEATURES.index("vis")]))
-        touching = contact_tips(self.hand, haptics.joint_pos, haptics.contact, self.T_cam_palm, tips)
+        touching = self.handcheck.contact_tips(haptics, self.T_cam_palm, tips)
         if w <= 0 or touching is None:
             return T_refined
         T = interpolate(T_refined, T_start, w)
@@ -656,7 +605,7 @@ class Tracker:
     def _priors(self, haptics: HapticRecord | None, seeded: bool) -> list:
         """Registration priors [(centre, axis)]: the fingertips (with T_cam_palm and a haptic record), and
         when `seeded` the last "ok" pose."""
-        from kinefuse.track.register import fingertip_prior
+        from kinefuse.track.handcheck import fingertip_prior
 
         priors = []
         if self.T_cam_palm is not None and haptics is not None:
@@ -683,7 +632,7 @@ class Tracker:
         if seeded and self._last_ok is not None:
             hint = self._last_ok[:3, :3] @ np.asarray(self.tool.axis, np.float64)
         else:
-            hint = self._grasp_axis()
+            hint = self.handcheck.grasp_axis(self.T_cam_palm)
         window = window if self.model.uses_haptics else None
         T, score, f, _ = register(self, rgb, depth_m, window, priors, axis_hint=hint)
         return T, score, f, "registered"

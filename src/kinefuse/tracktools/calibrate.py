@@ -104,7 +104,7 @@ def tracking_samples(
     """Every update of the tracker on the episodes at each occlusion (`kinefuse evaluate`'s masks), tracked
     as shipped: `reset(None)`, recovery on. `make_tracker(K, T_cam_palm)`: a fresh Tracker. Returns {"X": the
     reported poses' crop features N,F, "hand": their hand features N,4, "score": N, "hand_lost": N bool
-    (the hand alone makes it "lost": `Calibration.hand_lost`), "diverged": N bool}. `progress`: a progress
+    (the hand alone makes it "lost": `StatusJudge.hand_lost`), "diverged": N bool}. `progress`: a progress
     bar over the episodes."""
     from tqdm import tqdm
 
@@ -126,11 +126,11 @@ def tracking_samples(
                 res = trk.update(fr["rgb"], fr["depth"], haptic_record(fr["haptics"]), t / 30.0)
                 T = res.T_cam_obj[None]
                 f = trk._features if trk._features is not None else np.zeros((1, len(FEATURES)))
-                g = trk._geometry(T)
+                checks, g = trk.handcheck.check(trk._frame, T, trk.T_cam_palm)
                 out["X"].append(f[0])
                 out["hand"].append(hand_features(*g)[0])
                 out["score"].append(res.score)
-                out["hand_lost"].append(trk.calibration.hand_lost(*trk._hand_checks(T, g)))
+                out["hand_lost"].append(trk.judge.hand_lost(*checks))
                 out["diverged"].append(is_diverged(T, fr["T_cam_obj"][None], trk.tool)[0])
     return {k: np.asarray(v) for k, v in out.items()}
 
@@ -235,7 +235,7 @@ def hand_bound(episodes: list[dict], hand=None) -> tuple[float, float]:
     from kinefuse import schema as S
     from kinefuse.data.haptics import haptic_tensors
     from kinefuse.data.io import EpisodeReader, episodes_hand
-    from kinefuse.track.register import hand_distance_cm
+    from kinefuse.track.handcheck import hand_distance_cm
 
     hand = hand if hand is not None else episodes_hand(episodes)
     worst = 0.0
@@ -257,7 +257,7 @@ def contact_bound(episodes: list[dict], hand, tool, agree=CONTACT_AGREE) -> tupl
     from kinefuse import schema as S
     from kinefuse.data.haptics import haptic_tensors
     from kinefuse.data.io import EpisodeReader
-    from kinefuse.track.register import contact_gap_cm, contact_tips
+    from kinefuse.track.handcheck import contact_gap_cm, contact_tips
 
     surface = cKDTree(np.asarray(tool.model_points, np.float64))
     gaps = []

@@ -199,8 +199,8 @@ def carry(run, data, split="val", episodes=40, log=print) -> dict:
     from kinefuse.geometry.metrics import axis_error_deg, position_error_cm
     from kinefuse.models.checkpoint import load_run
     from kinefuse.objects import config_tool
+    from kinefuse.track.handcheck import fingertips_cam
     from kinefuse.track.pretrained import pretrained
-    from kinefuse.track.register import fingertips_cam
     from kinefuse.track.tracker import hand_motion
 
     run_dir = pretrained(str(run))
