@@ -18,7 +18,11 @@ def pretrained(name: str):
 
 
 def __getattr__(name: str):
-    if name in ("Tracker", "HapticRecord"):  # `kinefuse.Tracker` without importing torch at package import
+    if name in (
+        "Tracker",
+        "TrackerConfig",
+        "HapticRecord",
+    ):  # `kinefuse.Tracker` without importing torch at package import
         import kinefuse.track as _track
 
         return getattr(_track, name)

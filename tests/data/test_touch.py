@@ -15,6 +15,7 @@ from kinefuse.hand import load_hand
 from kinefuse.haptic_layout import N_CHANNELS, N_TOUCH
 from kinefuse.objects import resolve_tool
 from kinefuse.objects.surface import ToolSurface
+from kinefuse.track.config import TrackerConfig
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +110,12 @@ def test_a_touch_model_trains_evaluates_and_tracks(touch_run, tiny_data):
     # would be zeros: a refiner trained with touch is lost without it)
     for T_cam_palm in (fr["T_cam_palm"].numpy().astype(np.float64), None):
         trk = Tracker(
-            model, tool, hand, fr["K"].numpy().astype(np.float64), T_cam_palm=T_cam_palm, runtime="torch"
+            model,
+            tool,
+            hand,
+            fr["K"].numpy().astype(np.float64),
+            T_cam_palm=T_cam_palm,
+            config=TrackerConfig(runtime="torch"),
         )
         trk.reset(fr["T_cam_obj"].numpy().astype(np.float64))
         args = (fr["rgb"].numpy(), fr["depth"].numpy(), haptic_record(fr["haptics"].numpy()), 0.0)

@@ -10,6 +10,7 @@ from kinefuse.eval import evaluate as ev
 from kinefuse.hand import load_hand
 from kinefuse.models.checkpoint import load_run
 from kinefuse.objects import get_tool
+from kinefuse.track.config import TrackerConfig
 
 
 def test_occlusion_reaches_the_model_and_is_identical_across_models(tiny_data, monkeypatch):
@@ -59,7 +60,11 @@ def test_the_tracker_and_the_evaluation_take_identical_steps(tiny_data, tiny_run
     frames = list(occluded_frames(ev.episode_frames(ep["path"]), 0.5, ev.EVAL_SEED, 0))
     seq, results = ev.track_episode(model, frames, tool, calibration=DEFAULT_CALIBRATION, hand=load_hand())
     trk = Tracker(
-        model, tool, K=frames[0]["K"], recovery=False, calibration=DEFAULT_CALIBRATION, fold_batchnorm=False
+        model,
+        tool,
+        K=frames[0]["K"],
+        calibration=DEFAULT_CALIBRATION,
+        config=TrackerConfig(recovery=False, fold_batchnorm=False),
     )
     trk.reset(frames[0]["T_cam_obj"])
     by_hand = np.stack(
@@ -139,9 +144,9 @@ def test_sequential_hands_the_hand_motion_to_the_tracker(tiny_data, monkeypatch)
     seen = []
     init = tracker_module.Tracker.__init__
 
-    def spy(self, *a, hand_motion=True, **k):
-        seen.append(hand_motion)
-        init(self, *a, hand_motion=hand_motion, **k)
+    def spy(self, *a, config=None, **k):
+        seen.append(config.hand_motion)
+        init(self, *a, config=config, **k)
 
     monkeypatch.setattr(tracker_module.Tracker, "__init__", spy)
     from kinefuse.models.factory import make_model

@@ -22,6 +22,7 @@ from kinefuse.track.confidence import (
     load_calibration,
     save_calibration,
 )
+from kinefuse.track.config import TrackerConfig
 from kinefuse.track.status import StatusJudge
 from kinefuse.track.tracker import Tracker
 from kinefuse.tracktools.offline import record_of
@@ -99,9 +100,14 @@ def test_tracker_refines_as_many_passes_as_its_calibration_was_fitted_for(tiny, 
         warnings.simplefilter("error", CalibrationWarning)
         assert Tracker.from_run(run, K=K, calibration=one).iterations == 1
         assert Tracker.from_run(run, K=K, calibration=DEFAULT_CALIBRATION).iterations == 2
-        assert Tracker.from_run(run, K=K, calibration=DEFAULT_CALIBRATION, iterations=1).iterations == 1
+        assert (
+            Tracker.from_run(
+                run, K=K, calibration=DEFAULT_CALIBRATION, config=TrackerConfig(iterations=1)
+            ).iterations
+            == 1
+        )
     with pytest.warns(CalibrationWarning, match="calibrated for 1 refinement pass"):
-        trk = Tracker.from_run(run, K=K, calibration=one, iterations=2)
+        trk = Tracker.from_run(run, K=K, calibration=one, config=TrackerConfig(iterations=2))
     trk.reset(frames[0]["T_cam_obj"])
     assert len(trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0).iterations) == 2
 
@@ -168,7 +174,9 @@ def test_all_zero_depth_frame_is_lost_and_recovery_is_tried(tiny):
 def test_tool_far_off_the_image_is_lost(tiny):
     run, frames = tiny
     fr = frames[0]
-    trk = Tracker.from_run(run, K=fr["K"], recovery=False, calibration=DEFAULT_CALIBRATION)
+    trk = Tracker.from_run(
+        run, K=fr["K"], calibration=DEFAULT_CALIBRATION, config=TrackerConfig(recovery=False)
+    )
     T = fr["T_cam_obj"].copy()
     T[:3, 3] = [100.0, 0.0, 1.0]  # 100 m to the side
     trk.reset(T)
@@ -241,7 +249,12 @@ def test_recovery_after_an_injected_loss(sim_frames, shipped):
     poses = {}
     for recovery in (True, False):
         trk = Tracker(
-            model, "pencil", K=frames[0]["K"], T_cam_palm=T_cam_palm, recovery=recovery, calibration=cal
+            model,
+            "pencil",
+            K=frames[0]["K"],
+            T_cam_palm=T_cam_palm,
+            calibration=cal,
+            config=TrackerConfig(recovery=recovery),
         )
         trk.reset(frames[0]["T_cam_obj"])
         trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)

@@ -19,6 +19,7 @@ from kinefuse.track.confidence import (
     load_calibration,
     save_calibration,
 )
+from kinefuse.track.config import TrackerConfig
 from kinefuse.track.handcheck import hand_distance_cm
 from kinefuse.track.status import StatusJudge
 from kinefuse.track.tracker import Tracker
@@ -75,7 +76,9 @@ def _moved_off_along_the_palm_normal(sim, metres, record, cal=None) -> dict:
     fr = frames[1]
     out = {}
     for recovery in (False, True):
-        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, recovery=recovery, calibration=cal)
+        trk = Tracker.from_run(
+            run, K=fr["K"], T_cam_palm=T_cam_palm, calibration=cal, config=TrackerConfig(recovery=recovery)
+        )
         trk.reset(frames[0]["T_cam_obj"])
         trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
         T = fr["T_cam_obj"].copy()
@@ -135,7 +138,9 @@ def test_an_update_reported_lost_is_re_registered(sim, monkeypatch):
     fr = frames[1]
     notes = {}
     for recovery in (True, False):
-        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, calibration=cal, recovery=recovery)
+        trk = Tracker.from_run(
+            run, K=fr["K"], T_cam_palm=T_cam_palm, calibration=cal, config=TrackerConfig(recovery=recovery)
+        )
         trk.reset(frames[0]["T_cam_obj"])
         lost.clear()
         trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
@@ -361,7 +366,11 @@ def test_each_update_starts_where_the_hand_carried_the_estimate(sim, monkeypatch
     r1 = dataclasses.replace(r1, joint_pos=r1.joint_pos + 0.05)  # the fingers moved
     for motion, second in ((True, r1), (False, r1), (True, None)):
         trk = Tracker.from_run(
-            run, K=frames[0]["K"], T_cam_palm=T_cam_palm, calibration=cal, hand_motion=motion
+            run,
+            K=frames[0]["K"],
+            T_cam_palm=T_cam_palm,
+            calibration=cal,
+            config=TrackerConfig(hand_motion=motion),
         )
         assert trk.hand_motion is motion
         trk.reset(frames[0]["T_cam_obj"])
@@ -444,7 +453,9 @@ def test_an_estimate_turned_end_for_end_is_lost_and_recovered(sim):
     assert cal.palm_axis is not None
     out = {}
     for recovery in (False, True):
-        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, recovery=recovery, calibration=cal)
+        trk = Tracker.from_run(
+            run, K=fr["K"], T_cam_palm=T_cam_palm, calibration=cal, config=TrackerConfig(recovery=recovery)
+        )
         trk.reset(frames[0]["T_cam_obj"])
         trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
         axis = fr["T_cam_obj"][:3, :3] @ np.asarray(trk.tool.axis)

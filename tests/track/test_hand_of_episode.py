@@ -122,6 +122,9 @@ def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
     )
     eps = FrameDataset(tri_data, split="val").episodes
     assert cal.iterations == 1 and load_calibration(vonly).iterations == 1  # the tracker's default now
+    from kinefuse.track.config import TrackerConfig
+
+    assert load_calibration(vonly).tracker == TrackerConfig(iterations=1)  # the options it was fitted for
     assert cal.hand_max_cm == pytest.approx(hand_bound(eps, load_hand(TRI_HAND_URDF))[0])
     # the tracker's own updates on the three-finger hand: 3 frames at each occlusion, none diverged here
     d = cal.info["diverged_model"]

@@ -10,6 +10,7 @@ from kinefuse.data.dataset import FrameDataset
 from kinefuse.data.io import read_episode
 from kinefuse.models import make_model
 from kinefuse.track import HapticRecord, Tracker
+from kinefuse.track.config import TrackerConfig
 
 
 @pytest.mark.slow
@@ -20,7 +21,7 @@ def test_streaming_window_equals_training_tensor(tiny_data):
     index, n_checked = 0, 0
     for rec in frames.episodes:
         arrays, _ = read_episode(rec["path"])
-        tracker = Tracker(model, "pencil", None, arrays[S.K], recovery=False)
+        tracker = Tracker(model, "pencil", None, arrays[S.K], config=TrackerConfig(recovery=False))
         assert tracker.history.tau == frames.tau
         for t in range(rec["frames"]):
             record = HapticRecord(  # what a hand driver sends: this step's raw readings

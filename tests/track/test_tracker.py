@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from kinefuse.data.dataset import FrameDataset, episode_frames
+from kinefuse.track.config import TrackerConfig
 from kinefuse.track.inputs import HapticRecord, HapticStreamWarning, TrackerInputError
 from kinefuse.track.tracker import Tracker
 
@@ -75,10 +76,13 @@ def test_onnx_runtime_tracks_as_pytorch_does(tiny_data, tiny_run):
     ep = FrameDataset(tiny_data, split="test").episodes[0]
     frames = list(episode_frames(ep["path"]))[:8]
     kw = {"K": frames[0]["K"], "image_hw": frames[0]["rgb"].shape[:2]}
-    fast, ref = Tracker.from_run(tiny_run, **kw), Tracker.from_run(tiny_run, runtime="torch", **kw)
+    fast, ref = (
+        Tracker.from_run(tiny_run, **kw),
+        Tracker.from_run(tiny_run, config=TrackerConfig(runtime="torch"), **kw),
+    )
     assert fast.runtime == "onnx" and isinstance(fast.model.visual, OnnxModule)  # the default on the CPU
     assert ref.runtime == "torch" and not any(isinstance(m, OnnxModule) for m in ref.model.modules())
-    exact = Tracker.from_run(tiny_run, fold_batchnorm=False, **kw)
+    exact = Tracker.from_run(tiny_run, config=TrackerConfig(fold_batchnorm=False), **kw)
     assert exact.runtime == "torch"  # the exact copy `kinefuse evaluate` tracks with stays in PyTorch
     for trk in (fast, ref):
         trk.reset(frames[0]["T_cam_obj"])
@@ -91,7 +95,7 @@ def test_onnx_runtime_tracks_as_pytorch_does(tiny_data, tiny_run):
 def test_runtime_is_checked(tracker_and_frames):
     trk, _ = tracker_and_frames
     with pytest.raises(TrackerInputError, match="runtime: expected"):
-        Tracker(trk.model, trk.tool, K=trk.K, runtime="tensorrt")
+        Tracker(trk.model, trk.tool, K=trk.K, config=TrackerConfig(runtime="tensorrt"))
     with pytest.raises(TrackerInputError, match="runtime 'onnx'"):
-        Tracker(trk.model, trk.tool, K=trk.K, runtime="onnx", bf16=True)
-    assert Tracker(trk.model, trk.tool, K=trk.K, bf16=True).runtime == "torch"
+        Tracker(trk.model, trk.tool, K=trk.K, config=TrackerConfig(runtime="onnx", bf16=True))
+    assert Tracker(trk.model, trk.tool, K=trk.K, config=TrackerConfig(bf16=True)).runtime == "torch"

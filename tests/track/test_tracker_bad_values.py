@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from kinefuse.data.dataset import episode_frames
+from kinefuse.track.config import TrackerConfig
 from kinefuse.track.inputs import (
     JOINT_LIMIT_MARGIN_RAD,
     MAX_FORCE_N,
@@ -29,7 +30,7 @@ def _record(fr, **change) -> HapticRecord:
 def _tracker(run, frames, **kw) -> Tracker:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        t = Tracker.from_run(run, K=frames[0]["K"], runtime="torch", **kw)
+        t = Tracker.from_run(run, K=frames[0]["K"], config=TrackerConfig(runtime="torch"), **kw)
     t.reset(frames[0]["T_cam_obj"])
     return t
 

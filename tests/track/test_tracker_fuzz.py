@@ -5,6 +5,7 @@ the valid updates between them give the same poses as a twin tracker that never 
 import numpy as np
 import pytest
 
+from kinefuse.track.config import TrackerConfig
 from kinefuse.track.inputs import HapticRecord, TrackerInputError
 from kinefuse.track.tracker import Tracker
 
@@ -22,7 +23,9 @@ def _tracker(tiny_run, frames, palm) -> Tracker:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the smoke run has no calibration
-        t = Tracker.from_run(tiny_run, K=frames[0]["K"], T_cam_palm=palm, runtime="torch")
+        t = Tracker.from_run(
+            tiny_run, K=frames[0]["K"], T_cam_palm=palm, config=TrackerConfig(runtime="torch")
+        )
     t.reset(frames[0]["T_cam_obj"])
     return t
 

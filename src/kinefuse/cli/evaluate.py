@@ -162,13 +162,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--hand-motion",
         action="store_true",
         help="sequential mode: start each update from the estimate carried by the fingertips' motion since "
-        "the last frame (Tracker(hand_motion=True); default off: from the last estimate, as the paper)",
+        "the last frame (TrackerConfig(hand_motion=True); default off: from the last estimate, as the paper)",
     )
     p.add_argument(
         "--contact-step",
         action="store_true",
         help="sequential mode: where the crop sees little of the tool, hold the carried estimate against the "
-        "refinement and put the touching fingertips on the tool's surface (Tracker(contact_step=True))",
+        "refinement and put the touching fingertips on the tool's surface (TrackerConfig(contact_step=True))",
     )
     p.add_argument(
         "--iterations",

@@ -142,6 +142,7 @@ class TrackerSource(PoseSource):
 
     def reset(self, env, seed: int) -> None:
         from kinefuse.sim import constants as C
+        from kinefuse.track.config import TrackerConfig
         from kinefuse.track.tracker import Tracker
 
         K = np.asarray(env.scene.K, dtype=np.float64)
@@ -157,8 +158,8 @@ class TrackerSource(PoseSource):
                 tool=env.tool,
                 hand=env.hand,
                 image_hw=(h, w),
-                recovery=self.recovery,
-                hand_motion=self.recovery,  # open: the paper's protocol, from the last estimate
+                # open: the paper's protocol, from the last estimate
+                config=TrackerConfig(recovery=self.recovery, hand_motion=self.recovery),
             )
             self._K = K
         self._seed = int(seed)

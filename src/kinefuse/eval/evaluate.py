@@ -270,16 +270,18 @@ def track_episode(
         recovery: re-register after a "lost" update (False: open loop, the paper's protocol).
         calibration: the `Calibration` (or run folder) of the score and status.
         hand_motion: start each update from the estimate carried by the fingertips' motion
-            (`Tracker(hand_motion=True)`; False: from the last estimate, the paper's protocol).
-        contact_step: lean on the touching fingertips where vision is blind (`Tracker(contact_step=True)`).
+            (`TrackerConfig(hand_motion=True)`; False: from the last estimate, the paper's protocol).
+        contact_step: lean on the touching fingertips where vision is blind
+            (`TrackerConfig(contact_step=True)`).
         hand: the HandSpec of the episode (its fingertips give the registration's priors and the status's
             hand bound); the caller takes it from where it is recorded (`sequential`: the dataset's).
         iterations: refinement passes per update; None = the Tracker's default (the calibration's, else the
             paper's 2; 1 reaches camera rate, docs/tracking.md).
-        runtime: what runs the network (`Tracker(runtime=...)`): "torch" (default: the exact PyTorch copy that
-            every documented figure comes from) or "onnx" (ONNX Runtime, the tracker's default on the CPU: the
-            same network to float32 rounding, shorter evaluations).
+        runtime: what runs the network (`TrackerConfig(runtime=...)`): "torch" (default: the exact PyTorch
+            copy that every documented figure comes from) or "onnx" (ONNX Runtime, the tracker's default on
+            the CPU: the same network to float32 rounding, shorter evaluations).
     """
+    from kinefuse.track.config import TrackerConfig
     from kinefuse.track.tracker import Tracker
 
     if hand is None:
@@ -297,15 +299,17 @@ def track_episode(
         hand,
         K=frames[0]["K"],
         T_cam_palm=T_cam_palm,
-        bf16=bf16,
-        recovery=recovery,
-        hand_motion=hand_motion,
-        contact_step=contact_step,
         calibration=calibration,
-        zero_modalities=zero_modalities,
-        fold_batchnorm=False,
-        iterations=iterations,
-        runtime=runtime,
+        config=TrackerConfig(
+            iterations=iterations,
+            bf16=bf16,
+            recovery=recovery,
+            hand_motion=hand_motion,
+            contact_step=contact_step,
+            zero_modalities=zero_modalities,
+            fold_batchnorm=False,
+            runtime=runtime,
+        ),
     )
     step, results = _tracker_step(tracker, init)
     seq = track_sequence(step, frames, tool.model_points, tool.symmetry, tool.axis)

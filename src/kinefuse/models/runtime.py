@@ -12,8 +12,8 @@ Measured in docs/benchmarks.md ("ONNX Runtime"): on the 2-core AVX2 machine the 
 takes ~3.5 ms against ~6.5 ms, the KineFuse haptic encoder ~0.5 ms against ~2.2 ms.
 
 For inference only (no gradients, float32, CPU): `Tracker` uses it by default where it applies
-(`Tracker(runtime=...)`). The exported graphs are cached per process by the modules' weights, so building
-many trackers of one model exports once.
+(`TrackerConfig(runtime=...)`). The exported graphs are cached per process by the modules' weights, so
+building many trackers of one model exports once.
 """
 
 from __future__ import annotations

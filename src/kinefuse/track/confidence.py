@@ -19,7 +19,8 @@ The score is a logistic model of these features, `sigmoid(w . f + b)`, fitted on
 `kinefuse.tracktools.calibrate` so that it estimates the probability that the estimate is within the "lost"
 tolerance (position error <= 2 cm and long-axis angle <= 20 deg). The status thresholds come with it: score
 >= `ok` is "ok", < `lost` is "lost", "uncertain" between. Both are stored beside the checkpoint's config.json
-as `tracking.json` (`save_calibration`); a checkpoint without one falls back to `DEFAULT_CALIBRATION` with a
+as `tracking.json` (`save_calibration`), with the tracker options they were fitted for (its "tracker" entry,
+a `kinefuse.track.config.TrackerConfig`); a checkpoint without one falls back to `DEFAULT_CALIBRATION` with a
 `CalibrationWarning`.
 
 Haptic consistency (`hand_max_cm`): the tool is held, so an estimate whose centre lies farther from the
@@ -58,9 +59,13 @@ import json
 import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
+
+if TYPE_CHECKING:
+    from kinefuse.track.config import TrackerConfig
 
 CALIBRATION_FILE = "tracking.json"
 FEATURES = ("prec", "rec", "vis", "depth_fit", "sil_fit", "col_fit")
@@ -168,6 +173,9 @@ class Calibration:
         diverged: where the tracker knows the hand, status "lost" is a likely divergence by this model
             (`DivergedModel`: crop and hand features together) instead of score < lost; None = the score's
             thresholds everywhere.
+        tracker: the tracker options it was fitted for (a `kinefuse.track.config.TrackerConfig`, saved as
+            tracking.json's "tracker" by `kinefuse calibrate`): a Tracker given no config runs with them;
+            None = not stored (files written before the entry: the Tracker's defaults).
         source: where it was read from ("default" for DEFAULT_CALIBRATION); not saved.
     """
 
@@ -183,6 +191,7 @@ class Calibration:
     flip_min_deg: float | None = None
     iterations: int | None = None
     diverged: DivergedModel | None = None
+    tracker: TrackerConfig | None = None
     source: str = "default"
 
     def __post_init__(self) -> None:
@@ -196,6 +205,14 @@ class Calibration:
                 self.diverged = DivergedModel(**self.diverged)
             except TypeError as e:
                 raise InputError(f"calibration diverged: {e}") from e
+        if self.tracker is not None:
+            from kinefuse.track.config import TrackerConfig
+
+            if not isinstance(self.tracker, TrackerConfig):
+                try:
+                    self.tracker = TrackerConfig.from_dict(self.tracker)
+                except InputError as e:
+                    raise InputError(f"calibration tracker: {e}") from e
         if not (0.0 <= self.lost <= self.ok <= 1.0):
             raise InputError(f"calibration thresholds: need 0 <= lost ({self.lost}) <= ok ({self.ok}) <= 1")
         if self.palm_axis is not None:
@@ -239,6 +256,10 @@ class Calibration:
     def to_dict(self) -> dict:
         d = asdict(self)
         d.pop("source")
+        if self.tracker is None:
+            d.pop("tracker")  # no entry, as the files written before it
+        else:
+            d["tracker"] = self.tracker.to_dict()
         return {"format": "kinefuse-tracking-calibration", "version": 1, **d}
 
 
@@ -278,7 +299,7 @@ def load_calibration(run_dir: str | Path | None) -> Calibration:
         if d.get("format") != "kinefuse-tracking-calibration":
             raise ValueError("not a kinefuse tracking calibration")
         keys = ("weights", "bias", "ok", "lost", "features", "info", "palm_axis", "hand_max_cm")
-        keys += ("contact_max_cm", "flip_min_deg", "iterations", "diverged")
+        keys += ("contact_max_cm", "flip_min_deg", "iterations", "diverged", "tracker")
         kw = {k: d[k] for k in keys if k in d}
         kw.setdefault("iterations", kw.get("info", {}).get("iterations"))  # files written before the field
         return Calibration(**kw, source=str(path))

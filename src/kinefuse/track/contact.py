@@ -12,8 +12,8 @@ whose gradient is (-n_i, -(p_i x n_i)) (sd and n: the signed distance and outwar
 slide along a round shaft, a roll about it) where the estimate has them, and the step is bounded
 (`MAX_STEP_CM`, `MAX_STEP_DEG`): a few millimetres of correction per update, not a jump.
 
-The Tracker (`Tracker(contact_step=True)`) applies it after the refinement, scaled by how blind vision is:
-`blind_weight(vis)` is 1 where the estimate's crop sees none of the tool's silhouette and 0 from
+The Tracker (`TrackerConfig(contact_step=True)`) applies it after the refinement, scaled by how blind vision
+is: `blind_weight(vis)` is 1 where the estimate's crop sees none of the tool's silhouette and 0 from
 `VIS_SEEN` on, so the step never overrides a refinement that sees the tool.
 """
 

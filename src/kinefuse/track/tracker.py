@@ -5,14 +5,18 @@
     out = tracker.update(rgb, depth_m, HapticRecord(...), timestamp_s)
     out.T_cam_obj, out.score, out.status, out.iterations, out.timings_ms
 
+    # the options in one value (`kinefuse.track.config.TrackerConfig`), e.g. the paper's open-loop protocol
+    paper = Tracker.from_run("runs/kinefuse", K=K, config=TrackerConfig(recovery=False, hand_motion=False))
+
 Every update is scored (`kinefuse.track.confidence`): `score` in [0, 1] estimates the probability that the
 estimate is within 2 cm and 20 deg (long axis) of the truth, and `status` is "ok", "uncertain" or "lost" by
 the thresholds calibrated for the checkpoint (its tracking.json). `reset(None)` registers the first pose from
 the next frame (`kinefuse.track.register`: hypotheses around the fingertips, refined and scored); with
-`recovery=True` (the default) a suspect update (score below the "lost" threshold, off the hand, or reported
-"lost") re-registers from the same frame, seeded with the last "ok" pose. With `hand_motion=True` (the
-default) each update starts from the estimate carried by the fingertips' rigid motion since the last one (the
-grasp holds the tool), which keeps a hidden tool closer than the last estimate does. Where the tracker knows
+`TrackerConfig.recovery` (the default) a suspect update (score below the "lost" threshold, off the hand, or
+reported "lost") re-registers from the same frame, seeded with the last "ok" pose. With
+`TrackerConfig.hand_motion` (the default) each update starts from the estimate carried by the fingertips'
+rigid motion since the last one (the grasp holds the tool), which keeps a hidden tool closer than the last
+estimate does. Where the tracker knows
 the hand (T_cam_palm and a haptic record) and the calibration has a divergence model, the status reads the
 estimate against the fingertips too (`kinefuse.track.handcheck`): "lost" is then a likely divergence
 (`kinefuse.track.confidence.DivergedModel`) or the hand's contradiction. One object decides the status and
@@ -88,7 +92,7 @@ def _check_palm(T_cam_palm) -> np.ndarray:
 
 def hand_motion(tips_before: np.ndarray, tips_now: np.ndarray) -> np.ndarray:
     """The rigid motion (4x4, camera frame) that best takes the fingertips `tips_before` (K,3) to `tips_now`:
-    where a tool the grasp holds has moved meanwhile (`Tracker(hand_motion=True)`). On the validation
+    where a tool the grasp holds has moved meanwhile (`TrackerConfig(hand_motion=True)`). On the validation
     episodes it carries the long axis 40 frames with half the error of holding the estimate still
     (docs/tracking.md, "Carried by the hand")."""
     from kinefuse.geometry.rot3 import rigid_fit
@@ -134,36 +138,16 @@ class Tracker:
         K: 3x3 camera intrinsics (px) of the colour image (depth aligned to it); the principal point must lie
             inside the image.
         image_hw: (H, W) of the images; None = taken from the first frame (every later frame must match).
-        iterations: refinement passes per frame, an integer >= 1; None = the calibration's (the passes its
-            thresholds were fitted for: 1 for the shipped checkpoints, camera rate on a laptop CPU), or the
-            paper's 2 for an uncalibrated checkpoint. Another count than the calibration's gets a
-            CalibrationWarning: its score and status then use thresholds fitted for other features.
-        bf16: bfloat16 autocast of the network; None = where it measurably helps: on CUDA, and on CPUs with
-            AMX/AVX512-BF16 for models of width >= 256 (paper preset: 2.2x; cpu preset: no gain, see
-            docs/benchmarks.md).
         T_cam_palm: the palm in the camera frame (4x4, m; a wrist camera's hand-eye calibration); needed by
-            `reset(None)` (the fingertip prior of the registration), used by recovery where given.
-        recovery: re-register a suspect update (`StatusJudge.suspect`, which includes one reported "lost";
-            default); False = open loop, as the paper's protocol.
-        hand_motion: start each update's refinement from the estimate carried by the fingertips' rigid
-            motion since the last update (`hand_motion`: the grasp holds the tool; needs T_cam_palm and
-            haptic records; default); False = from the last estimate, as the paper's protocol.
-        contact_step: where the update's crop sees little of the tool, hold the hand-carried estimate
-            against the refinement and put the touching fingertips on the tool's surface
-            (`kinefuse.track.contact`), both by `blind_weight` (1 when vision sees none of the tool, 0 from
-            half of it on); needs T_cam_palm and haptic records; False = the refinement alone.
+            `reset(None)` (the fingertip prior of the registration), used by recovery and the status's hand
+            checks where given.
         calibration: a `kinefuse.track.confidence.Calibration`, or a run folder to read its tracking.json
             from; None = the documented default (with a CalibrationWarning). `from_run` reads the run's.
-        zero_modalities: haptic modalities zeroed at inference (the ablations of `kinefuse evaluate
-            --zero-haptics`); default none.
-        fold_batchnorm: run a copy with the CNN's BatchNorms folded into its convolutions (default: the same
-            refinement with fewer operations; the floats differ in the last bits, which open-loop tracking
-            can amplify); False runs an exact copy, as `kinefuse evaluate` does so that its numbers stay
-            those of the unfolded network.
-        runtime: what runs the network's encoders and heads: "onnx" (ONNX Runtime,
-            `kinefuse.models.runtime`: the same function to float32 rounding; an update ~1.35x faster on a
-            2-core AVX2 CPU), "torch", or None = "onnx" where it applies (the folded copy in float32 on the
-            CPU, onnxruntime installed), else "torch". The choice is `Tracker.runtime`.
+        config: the `kinefuse.track.config.TrackerConfig` (iterations, recovery, hand motion, contact step,
+            bf16, runtime, ...); None = the calibration's (the options it was fitted for, tracking.json's
+            "tracker"), else the defaults. `Tracker.config` is the one in use.
+        **options: TrackerConfig fields as keywords (`Tracker(..., recovery=False)`), put over `config`:
+            the former signature, accepted for one release with a DeprecationWarning.
     """
 
     def __init__(
@@ -173,33 +157,50 @@ class Tracker:
         hand=None,
         K=None,
         image_hw=None,
-        iterations: int | None = None,
-        bf16: bool = False,
+        *,
         T_cam_palm: np.ndarray | None = None,
-        recovery: bool = True,
-        hand_motion: bool = True,
-        contact_step: bool = False,
         calibration=None,
-        zero_modalities=(),
-        fold_batchnorm: bool = True,
-        runtime: str | None = None,
+        config=None,
+        **options,
     ):
         from kinefuse.hand import load_hand
         from kinefuse.objects import resolve_tool
+        from kinefuse.track.config import TrackerConfig, config_of
 
+        if options:
+            known = {f for f in TrackerConfig.__dataclass_fields__}
+            unknown = sorted(set(options) - known)
+            if unknown:
+                raise TypeError(f"Tracker() got unexpected keyword argument(s) {', '.join(unknown)}")
+            warnings.warn(
+                f"Tracker({', '.join(f'{k}=...' for k in options)}): pass config=TrackerConfig(...) instead "
+                "(the option keywords go in the next release)",
+                DeprecationWarning,
+                stacklevel=2,
+            )
         if K is None:
             raise TrackerInputError("K: camera intrinsics are required")
-        if fold_batchnorm:
+        if config is not None or options:
+            config = config_of(config, options)  # checked before the work below (a model copy, an export)
+        from kinefuse.track.confidence import Calibration, SignalTap, load_calibration
+
+        if not isinstance(calibration, Calibration):
+            calibration = load_calibration(calibration)
+        if config is None:
+            config = calibration.tracker if calibration.tracker is not None else TrackerConfig()
+        self.config = config
+        if config.fold_batchnorm:
             self.model = model.inference_copy()  # the caller's model is left as it is
         else:
             import copy
 
             self.model = copy.deepcopy(model).eval()
-        self.zero_modalities = tuple(zero_modalities)
+        self.zero_modalities = config.zero_modalities
         self.tool = resolve_tool(tool) if isinstance(tool, str) else tool  # a built-in name or a mesh file
         self.hand = hand if hand is not None else load_hand()
         self.image_hw = None if image_hw is None else check_image_hw(image_hw)
         self.K = check_K(K, self.image_hw)
+        bf16 = config.bf16
         if bf16 is None:
             from kinefuse.models.precision import cpu_has_bf16
 
@@ -210,7 +211,7 @@ class Tracker:
             raise TrackerInputError(
                 f"hand: {self.hand.n_joints} joints, the model was trained for {model.cfg.n_joints}"
             )
-        self.runtime = self._runtime(runtime, fold_batchnorm)  # after the checks: exporting takes ~2 s
+        self.runtime = self._runtime(config.runtime, config.fold_batchnorm)  # after the checks: ~2 s export
         if self.runtime == "onnx":
             from kinefuse.models.runtime import onnx_copy
 
@@ -223,17 +224,13 @@ class Tracker:
         self.clock = TimestampCheck()
         self.T: np.ndarray | None = None
         self._last_haptic_t: float | None = None
-        from kinefuse.track.confidence import Calibration, SignalTap, load_calibration
-
-        if not isinstance(calibration, Calibration):
-            calibration = load_calibration(calibration)
         self.calibration = calibration  # and the status's judge and hand checks with it (the setter)
-        self.iterations = self._iterations(iterations)
+        self.iterations = self._iterations(config.iterations)
         self.tap = SignalTap(self.model)
         self.T_cam_palm = None if T_cam_palm is None else _check_palm(T_cam_palm)
-        self.recovery = bool(recovery)
-        self.hand_motion = bool(hand_motion)
-        self.contact_step = bool(contact_step)
+        self.recovery = config.recovery
+        self.hand_motion = config.hand_motion
+        self.contact_step = config.contact_step
         self._tips = None  # the last update's fingertips in the camera frame (K,3); None: not known
         self._register_next = False
         self._last_ok: np.ndarray | None = None
@@ -294,8 +291,12 @@ class Tracker:
         return iterations
 
     @classmethod
-    def from_run(cls, run: str | Path, K, tool=None, hand=None, **kw) -> Tracker:
+    def from_run(cls, run: str | Path, K, tool=None, hand=None, config=None, **kw) -> Tracker:
         """Build from a run folder of `kinefuse train` or a shipped checkpoint's name ("kinefuse-cpu").
+
+        `config`: the `TrackerConfig`; None = the one stored with the run's calibration (its tracking.json's
+        "tracker"), else the defaults. `kw`: the other arguments of `Tracker` (T_cam_palm, image_hw,
+        calibration: default the run's tracking.json).
 
         The tool defaults to the one the model was trained on (config.json's "tool_record": a mesh file is
         loaded from its recorded path and refused if its sha256 changed; a `tool` given here is used as it
@@ -310,9 +311,9 @@ class Tracker:
         from kinefuse.track.pretrained import pretrained
 
         run_dir = pretrained(str(run))
-        model, config = load_run(run_dir)
+        model, run_config = load_run(run_dir)
         kw.setdefault("calibration", run_dir)
-        record = config.get("hand")
+        record = run_config.get("hand")
         if hand is None:
             hand = hand_from_record(record, f"{run_dir}/config.json")
         elif model.uses_haptics:
@@ -320,8 +321,8 @@ class Tracker:
             if diff is not None:
                 raise TrackerInputError(f"hand: {diff}")
         if tool is None:  # the run's tool: its record (a mesh file, checked against its digest) or a built-in
-            tool = config_tool(config, f"{run_dir}/config.json")
-        return cls(model, tool, hand, K, **kw)
+            tool = config_tool(run_config, f"{run_dir}/config.json")
+        return cls(model, tool, hand, K, config=config, **kw)
 
     def reset(self, T_cam_obj: np.ndarray | None, T_cam_palm: np.ndarray | None = None) -> None:
         """Start a new track at a known pose (4x4, the tool in the camera frame, m; in front of it), or with

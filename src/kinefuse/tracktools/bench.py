@@ -60,6 +60,7 @@ def bench_track(preset: str, args) -> dict:
     from kinefuse.objects import get_tool
     from kinefuse.sim import EpisodeConfig, simulate_episode
     from kinefuse.track.confidence import CalibrationWarning
+    from kinefuse.track.config import TrackerConfig
     from kinefuse.track.tracker import Tracker
     from kinefuse.tracktools.demo import frames_of
     from kinefuse.tracktools.offline import record_of
@@ -104,12 +105,10 @@ def bench_track(preset: str, args) -> dict:
                     hand,
                     frames[0]["K"],
                     image_hw=(h, w),
-                    bf16=bf16,
                     T_cam_palm=arrays["T_cam_palm"],
-                    recovery=False,
                     calibration=calibration,
-                    iterations=iterations,
-                    runtime=runtime,  # None: the default, which is PyTorch on CUDA
+                    # runtime None: the default, which is PyTorch on CUDA
+                    config=TrackerConfig(iterations=iterations, bf16=bf16, recovery=False, runtime=runtime),
                 )
             trk.reset(frames[0]["T_cam_obj"])
             trackers[f"{enc}/{tag}"] = trk

@@ -359,6 +359,7 @@ def calibrate(
     None = all)."""
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.track.confidence import DEFAULT_CALIBRATION
+    from kinefuse.track.config import TrackerConfig
     from kinefuse.track.pretrained import pretrained
     from kinefuse.track.tracker import Tracker
 
@@ -381,12 +382,24 @@ def calibrate(
     hand = episodes_hand(eps)
     tool = _data_tool(run, data)
     trk = Tracker.from_run(
-        run, K=K, tool=tool, hand=hand, calibration=DEFAULT_CALIBRATION, iterations=iterations
+        run,
+        K=K,
+        tool=tool,
+        hand=hand,
+        calibration=DEFAULT_CALIBRATION,
+        config=TrackerConfig(iterations=iterations),
     )
     t0 = time.perf_counter()
     X, good, kind = collect(trk, eps, every, max_frames)
     w, b = fit_logistic(X, good)
-    cal = Calibration(weights=w.tolist(), bias=b, iterations=trk.iterations)
+    # the options it is fitted for, the checkpoint's tracker's after: the passes of the score's samples, and
+    # the shipped defaults (recovery and hand motion on) of the divergence model's tracks
+    cal = Calibration(
+        weights=w.tolist(),
+        bias=b,
+        iterations=trk.iterations,
+        tracker=TrackerConfig(iterations=trk.iterations),
+    )
     s = cal.score(X)
     t_ok, t_lost, info = thresholds(s, good)
     cal.ok, cal.lost = t_ok, t_lost
@@ -410,8 +423,9 @@ def calibrate(
         t1 = time.perf_counter()
 
         def make_tracker(K_, T_cam_palm):
+            exact = cal.tracker.replace(fold_batchnorm=False)  # the unfolded network, as kinefuse evaluate
             return Tracker.from_run(
-                run, K=K_, tool=tool, hand=hand, calibration=cal, T_cam_palm=T_cam_palm, fold_batchnorm=False
+                run, K=K_, tool=tool, hand=hand, calibration=cal, T_cam_palm=T_cam_palm, config=exact
             )
 
         S = tracking_samples(make_tracker, d_eps, max_frames=diverged_frames, progress=progress)

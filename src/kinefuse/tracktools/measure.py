@@ -83,6 +83,7 @@ def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5)
     from kinefuse.models.checkpoint import load_run
     from kinefuse.objects import config_tool
     from kinefuse.track.confidence import LOST_AXIS_DEG, LOST_POS_CM, auroc, load_calibration
+    from kinefuse.track.config import TrackerConfig
     from kinefuse.track.pretrained import pretrained
     from kinefuse.track.tracker import Tracker
     from kinefuse.tracktools.offline import record_of
@@ -99,7 +100,9 @@ def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5)
             K, Tcp = r.K, r.T_cam_palm
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return Tracker(model, tool, K=K, T_cam_palm=Tcp, recovery=recovery, calibration=cal)
+            return Tracker(
+                model, tool, K=K, T_cam_palm=Tcp, calibration=cal, config=TrackerConfig(recovery=recovery)
+            )
 
     for ratio in occlusion:
         res: dict = {}
