@@ -309,3 +309,17 @@ def test_sequential_runtime_flag(tiny_data, tiny_run, capsys):
     assert main([*args, "--mode", "sequential", "--runtime", "onnx", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["runtime"] == "onnx" and out["results"]["0.0"]["runtime"] == "onnx"
+
+
+def test_the_table_names_what_each_angle_is(tiny_run, tiny_data, capsys):
+    """The error columns in `kinefuse demo`'s words: position, long axis (what matters for a slender tool),
+    roll (hard to see) and geodesic, with a line that says so above them."""
+    from kinefuse.cli.main import main
+
+    argv = ["evaluate", "--run", str(tiny_run), "--data", str(tiny_data), "--mode", "perframe"]
+    assert main([*argv, "--frames", "1", "--occlusion", "0"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    head = next(i for i, line in enumerate(err) if line.lstrip().startswith("occl."))
+    assert err[head].split()[1:9] == ["pos", "err", "(cm)", "long", "axis", "(deg)", "roll", "(deg)"]
+    assert "geodesic (deg)" in err[head] and "matters for a slender tool" in err[head - 1]
+    assert len(err[head + 1].split()) == 8  # the ratio and one value per column

@@ -2,18 +2,20 @@
 
 Scores one trained model on the held-out split: per-frame refinement from perturbed hypotheses, or sequential
 tracking with `kinefuse.Tracker`, at each synthetic occlusion ratio (the same masks and hypotheses for every
-model). Sequential tracking is by default the paper's protocol, open loop from the true first pose;
-`--init register` starts from the pose registered from the first frame, `--recovery` re-registers after a
-"lost" update and `--hand-motion` starts each update from the estimate carried by the fingertips (the three
-together: the Tracker as shipped). Its table adds the loss-of-track figures: status "lost" against true
-divergence (position > 5 cm or long-axis angle > 45 deg) per frame, and with `--init register` the share of
-episodes registered within 10 % of the tool's diameter (ADD-S) and the time per registration
-(docs/tracking.md). Below it, what the status promises a controller acting on it: the share of "ok" updates
-and of those within 2 cm and 20 deg of long axis, of the diverged updates not "ok", of the losses (>= 10
-diverged updates in a row) caught within 15 updates, and of the updates within tolerance reported "lost"
-(docs/evaluation.md). Then, for the hidden windows of the data (>= 30 frames with visible fraction < 0.25,
-e.g. `kinefuse generate --preset hard`): the error at the end of the windows and inside them, and the frames
-needed to re-acquire after each (docs/evaluation.md).
+model). The table gives per ratio the position error, the long axis's angle (what matters for a slender tool),
+the roll about it (hard to see on a thin tool) and the geodesic angle (both together), in `kinefuse demo`'s
+words, then ADD, ADD-S and its AUC. Sequential tracking is by default the paper's protocol, open loop from the
+true first pose; `--init register` starts from the pose registered from the first frame, `--recovery`
+re-registers after a "lost" update and `--hand-motion` starts each update from the estimate carried by the
+fingertips (the three together: the Tracker as shipped). Its table adds the loss-of-track figures: status
+"lost" against true divergence (position > 5 cm or long-axis angle > 45 deg) per frame, and with `--init
+register` the share of episodes registered within 10 % of the tool's diameter (ADD-S) and the time per
+registration (docs/tracking.md). Below it, what the status promises a controller acting on it: the share of
+"ok" updates and of those within 2 cm and 20 deg of long axis, of the diverged updates not "ok", of the losses
+(>= 10 diverged updates in a row) caught within 15 updates, and of the updates within tolerance reported
+"lost" (docs/evaluation.md). Then, for the hidden windows of the data (>= 30 frames with visible fraction <
+0.25, e.g. `kinefuse generate --preset hard`): the error at the end of the windows and inside them, and the
+frames needed to re-acquire after each (docs/evaluation.md).
 
 The tool is the dataset's (its manifest's record), and the output says which it is and whether the model saw
 it in training. A run trained on a family of tools (a dataset of several, docs/training.md) evaluates on any
@@ -319,8 +321,12 @@ def run(args: argparse.Namespace) -> int:
     if new_tool and not is_tool_family(config):
         print(f"new tool (--new-tool): {new_tool}", file=sys.stderr)
     reg = seq and args.init == "register"
+    from kinefuse.tracktools.offline import ERROR_COLUMNS, ERROR_LEGEND
+
+    pos_h, axis_h, roll_h, ang_h = ERROR_COLUMNS  # the words of `kinefuse demo`'s table
+    print(ERROR_LEGEND, file=sys.stderr)
     print(
-        f"{'occl.':>6} {'pos cm':>8} {'ang deg':>8} {'axis deg':>8} {'roll deg':>8} {'ADD cm':>8} "
+        f"{'occl.':>6} {pos_h:>12} {axis_h:>15} {roll_h:>10} {ang_h:>14} {'ADD cm':>8} "
         f"{'ADD-S cm':>9} {'AUC %':>6}"
         + (f" {'diverged':>8} {'div fr.':>7} {'lost P':>6} {'lost R':>6} {'caught':>7}" if seq else "")
         + (f" {'reg ok':>6} {'reg s':>6}" if reg else ""),
@@ -328,7 +334,7 @@ def run(args: argparse.Namespace) -> int:
     )
     for r, m in res.items():
         cells = (
-            f"{m['pos_cm']:>8.3f} {m['ang_deg']:>8.2f} {m['axis_deg']:>8.2f} {m['roll_deg']:>8.2f} "
+            f"{m['pos_cm']:>12.3f} {m['axis_deg']:>15.2f} {m['roll_deg']:>10.2f} {m['ang_deg']:>14.2f} "
             f"{m['add_cm']:>8.3f} {m['adds_cm']:>9.3f} {m['adds_auc']:>6.1f}"
         )
         if seq:

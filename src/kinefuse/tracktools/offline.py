@@ -93,6 +93,15 @@ def mean_or_none(a: np.ndarray) -> float | None:
     return float(a.mean()) if len(a) and np.all(np.isfinite(a)) else None
 
 
+# The error columns of `kinefuse demo` / `kinefuse track` and `kinefuse evaluate`, and what they mean
+ERROR_COLUMNS = ("pos err (cm)", "long axis (deg)", "roll (deg)", "geodesic (deg)")
+ERROR_LEGEND = (
+    "long axis: the angle between the true and estimated long axes, the angle that matters for a slender "
+    "tool; roll: about that axis, which a small crop of a thin tool cannot see; geodesic: the whole "
+    "rotation, which counts both"
+)
+
+
 def summary_table(results: dict, jump_mm: float | None = None) -> str:
     """A short text table per model: mean position error, long-axis angle, roll about the axis and geodesic
     angle (n/a without ground truth; roll n/a for an axis-symmetric tool), update rate, and the proxy
@@ -100,9 +109,10 @@ def summary_table(results: dict, jump_mm: float | None = None) -> str:
     from kinefuse.tracktools.proxy import FAILURE_JUMP_MM, proxy_metrics
 
     jump_mm = FAILURE_JUMP_MM if jump_mm is None else jump_mm
+    pos_h, axis_h, roll_h, ang_h = ERROR_COLUMNS
     lines = [
-        f"{'model':<12} {'pos err (cm)':>12} {'long axis (deg)':>15} {'roll (deg)':>10} "
-        f"{'geodesic (deg)':>14} {'Hz':>7} {'jitter (mm)':>11} {f'fails >{jump_mm:g}mm':>12}"
+        f"{'model':<12} {pos_h:>12} {axis_h:>15} {roll_h:>10} "
+        f"{ang_h:>14} {'Hz':>7} {'jitter (mm)':>11} {f'fails >{jump_mm:g}mm':>12}"
     ]
 
     def mean(a: np.ndarray, fmt: str) -> str:
