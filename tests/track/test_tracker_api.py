@@ -6,6 +6,7 @@ import pytest
 
 from kinefuse.data.dataset import FrameDataset, episode_frames
 from kinefuse.errors import InputError
+from kinefuse.track.config import TrackerConfig
 from kinefuse.track.inputs import HapticRecord, TrackerInputError, check_K
 from kinefuse.track.tracker import Tracker
 
@@ -122,7 +123,10 @@ def test_principal_point_outside_the_image_is_refused(episode):
 def test_bad_constructor_arguments(episode, kw, match):
     run, frames = episode
     with pytest.raises(TrackerInputError, match=match):
-        Tracker.from_run(run, K=frames[0]["K"], **kw)
+        if "iterations" in kw:  # an option: TrackerConfig checks it
+            Tracker.from_run(run, K=frames[0]["K"], config=TrackerConfig(**kw))
+        else:
+            Tracker.from_run(run, K=frames[0]["K"], **kw)
 
 
 @pytest.mark.slow
