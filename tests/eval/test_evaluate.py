@@ -10,6 +10,7 @@ from kinefuse.eval import evaluate as ev
 from kinefuse.hand import load_hand
 from kinefuse.models.checkpoint import load_run
 from kinefuse.objects import get_tool
+from kinefuse.track.config import TrackerConfig
 
 
 def test_occlusion_reaches_the_model_and_is_identical_across_models(tiny_data, monkeypatch):
@@ -50,8 +51,8 @@ def test_the_tracker_and_the_evaluation_take_identical_steps(tiny_data, tiny_run
     from kinefuse.data.augment import occluded_frames
     from kinefuse.eval.sequential import track_sequence
     from kinefuse.track.confidence import DEFAULT_CALIBRATION
-    from kinefuse.track.offline import record_of
     from kinefuse.track.tracker import Tracker
+    from kinefuse.tracktools.offline import record_of
 
     model, config = load_run(tiny_run)
     tool = get_tool(config["tool"])
@@ -59,7 +60,11 @@ def test_the_tracker_and_the_evaluation_take_identical_steps(tiny_data, tiny_run
     frames = list(occluded_frames(ev.episode_frames(ep["path"]), 0.5, ev.EVAL_SEED, 0))
     seq, results = ev.track_episode(model, frames, tool, calibration=DEFAULT_CALIBRATION, hand=load_hand())
     trk = Tracker(
-        model, tool, K=frames[0]["K"], recovery=False, calibration=DEFAULT_CALIBRATION, fold_batchnorm=False
+        model,
+        tool,
+        K=frames[0]["K"],
+        calibration=DEFAULT_CALIBRATION,
+        config=TrackerConfig(recovery=False, fold_batchnorm=False),
     )
     trk.reset(frames[0]["T_cam_obj"])
     by_hand = np.stack(
@@ -139,9 +144,9 @@ def test_sequential_hands_the_hand_motion_to_the_tracker(tiny_data, monkeypatch)
     seen = []
     init = tracker_module.Tracker.__init__
 
-    def spy(self, *a, hand_motion=True, **k):
-        seen.append(hand_motion)
-        init(self, *a, hand_motion=hand_motion, **k)
+    def spy(self, *a, config=None, **k):
+        seen.append(config.hand_motion)
+        init(self, *a, config=config, **k)
 
     monkeypatch.setattr(tracker_module.Tracker, "__init__", spy)
     from kinefuse.models.factory import make_model
@@ -304,3 +309,17 @@ def test_sequential_runtime_flag(tiny_data, tiny_run, capsys):
     assert main([*args, "--mode", "sequential", "--runtime", "onnx", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["runtime"] == "onnx" and out["results"]["0.0"]["runtime"] == "onnx"
+
+
+def test_the_table_names_what_each_angle_is(tiny_run, tiny_data, capsys):
+    """The error columns in `kinefuse demo`'s words: position, long axis (what matters for a slender tool),
+    roll (hard to see) and geodesic, with a line that says so above them."""
+    from kinefuse.cli.main import main
+
+    argv = ["evaluate", "--run", str(tiny_run), "--data", str(tiny_data), "--mode", "perframe"]
+    assert main([*argv, "--frames", "1", "--occlusion", "0"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    head = next(i for i, line in enumerate(err) if line.lstrip().startswith("occl."))
+    assert err[head].split()[1:9] == ["pos", "err", "(cm)", "long", "axis", "(deg)", "roll", "(deg)"]
+    assert "geodesic (deg)" in err[head] and "matters for a slender tool" in err[head - 1]
+    assert len(err[head + 1].split()) == 8  # the ratio and one value per column

@@ -22,8 +22,10 @@ from kinefuse.track.confidence import (
     load_calibration,
     save_calibration,
 )
-from kinefuse.track.offline import record_of
+from kinefuse.track.config import TrackerConfig
+from kinefuse.track.status import StatusJudge
 from kinefuse.track.tracker import Tracker
+from kinefuse.tracktools.offline import record_of
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +39,7 @@ def sim_frames():
     """Three clean 640x480 frames of a simulated episode (the shipped checkpoints' size) and T_cam_palm."""
     from kinefuse.sim.config import EpisodeConfig
     from kinefuse.sim.episode import simulate_episode
-    from kinefuse.track.demo import frames_of
+    from kinefuse.tracktools.demo import frames_of
 
     arrays, _ = simulate_episode(EpisodeConfig(frames=3), seed=5)
     return frames_of(arrays), arrays["T_cam_palm"]
@@ -98,9 +100,14 @@ def test_tracker_refines_as_many_passes_as_its_calibration_was_fitted_for(tiny, 
         warnings.simplefilter("error", CalibrationWarning)
         assert Tracker.from_run(run, K=K, calibration=one).iterations == 1
         assert Tracker.from_run(run, K=K, calibration=DEFAULT_CALIBRATION).iterations == 2
-        assert Tracker.from_run(run, K=K, calibration=DEFAULT_CALIBRATION, iterations=1).iterations == 1
+        assert (
+            Tracker.from_run(
+                run, K=K, calibration=DEFAULT_CALIBRATION, config=TrackerConfig(iterations=1)
+            ).iterations
+            == 1
+        )
     with pytest.warns(CalibrationWarning, match="calibrated for 1 refinement pass"):
-        trk = Tracker.from_run(run, K=K, calibration=one, iterations=2)
+        trk = Tracker.from_run(run, K=K, calibration=one, config=TrackerConfig(iterations=2))
     trk.reset(frames[0]["T_cam_obj"])
     assert len(trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0).iterations) == 2
 
@@ -133,7 +140,8 @@ def test_unreadable_or_invalid_calibration_is_an_input_error(tmp_path):
 
 def test_status_bands_and_no_depth_evidence_scores_zero():
     cal = Calibration(weights=[0.0] * len(FEATURES), bias=10.0, ok=0.6, lost=0.3)
-    assert [cal.status(s) for s in (0.9, 0.6, 0.45, 0.29, 0.0)] == ["ok", "ok", "uncertain", "lost", "lost"]
+    j = StatusJudge(cal)
+    assert [j.status(s) for s in (0.9, 0.6, 0.45, 0.29, 0.0)] == ["ok", "ok", "uncertain", "lost", "lost"]
     f = np.ones(len(FEATURES))
     assert cal.score(f) > 0.99
     f[FEATURES.index("sil_fit")] = 0.0  # no depth agreement anywhere on the silhouette
@@ -166,7 +174,9 @@ def test_all_zero_depth_frame_is_lost_and_recovery_is_tried(tiny):
 def test_tool_far_off_the_image_is_lost(tiny):
     run, frames = tiny
     fr = frames[0]
-    trk = Tracker.from_run(run, K=fr["K"], recovery=False, calibration=DEFAULT_CALIBRATION)
+    trk = Tracker.from_run(
+        run, K=fr["K"], calibration=DEFAULT_CALIBRATION, config=TrackerConfig(recovery=False)
+    )
     T = fr["T_cam_obj"].copy()
     T[:3, 3] = [100.0, 0.0, 1.0]  # 100 m to the side
     trk.reset(T)
@@ -239,7 +249,12 @@ def test_recovery_after_an_injected_loss(sim_frames, shipped):
     poses = {}
     for recovery in (True, False):
         trk = Tracker(
-            model, "pencil", K=frames[0]["K"], T_cam_palm=T_cam_palm, recovery=recovery, calibration=cal
+            model,
+            "pencil",
+            K=frames[0]["K"],
+            T_cam_palm=T_cam_palm,
+            calibration=cal,
+            config=TrackerConfig(recovery=recovery),
         )
         trk.reset(frames[0]["T_cam_obj"])
         trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)

@@ -19,9 +19,13 @@ from kinefuse.track.confidence import (
     load_calibration,
     save_calibration,
 )
-from kinefuse.track.offline import record_of
-from kinefuse.track.register import hand_distance_cm
+from kinefuse.track.config import TrackerConfig
+from kinefuse.track.handcheck import hand_distance_cm
+from kinefuse.track.status import StatusJudge
 from kinefuse.track.tracker import Tracker
+from kinefuse.tracktools.offline import record_of
+
+DEFAULT = DEFAULT_CALIBRATION
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +34,8 @@ def sim():
     calibration with a hand bound."""
     from kinefuse.sim.config import EpisodeConfig
     from kinefuse.sim.episode import simulate_episode
-    from kinefuse.track.demo import frames_of
     from kinefuse.track.pretrained import pretrained
+    from kinefuse.tracktools.demo import frames_of
 
     arrays, _ = simulate_episode(EpisodeConfig(frames=3), seed=5)
     run = pretrained("vonly-cpu")
@@ -43,17 +47,16 @@ def sim():
 
 def test_status_with_the_hand_bound():
     cal = dataclasses.replace(DEFAULT_CALIBRATION, hand_max_cm=5.0)
-    assert cal.status(0.95, 7.0) == "lost"  # left the hand: lost whatever the score
-    assert cal.status(0.95, 2.0) == "ok" and cal.status(0.2, 2.0) == "lost"  # in the hand: the score decides
+    j = StatusJudge(cal)
+    assert j.status(0.95, 7.0) == "lost"  # left the hand: lost whatever the score
+    assert j.status(0.95, 2.0) == "ok" and j.status(0.2, 2.0) == "lost"  # in the hand: the score decides
     # ... except a score of 0, no visual evidence either way: the hand still holds it there
-    assert cal.status(0.0, 2.0) == "uncertain" and cal.status(0.0, 7.0) == "lost"
+    assert j.status(0.0, 2.0) == "uncertain" and j.status(0.0, 7.0) == "lost"
     # recovery still re-registers every low score, and what left the hand
-    assert cal.suspect(0.0, 2.0) and cal.suspect(0.2, 2.0) and cal.suspect(0.95, 7.0)
-    assert not cal.suspect(0.95, 2.0) and not cal.suspect(0.45, 2.0) and cal.suspect(0.0, None)
-    assert (
-        cal.status(0.45, None) == "uncertain" and cal.status(0.0, None) == "lost"
-    )  # no hand known: the score
-    assert DEFAULT_CALIBRATION.status(0.95, 7.0) == "ok"  # no bound calibrated: the hand is not consulted
+    assert j.suspect(0.0, 2.0) and j.suspect(0.2, 2.0) and j.suspect(0.95, 7.0)
+    assert not j.suspect(0.95, 2.0) and not j.suspect(0.45, 2.0) and j.suspect(0.0, None)
+    assert j.status(0.45, None) == "uncertain" and j.status(0.0, None) == "lost"  # no hand known: the score
+    assert StatusJudge(DEFAULT).status(0.95, 7.0) == "ok"  # no bound calibrated: the hand is not consulted
 
 
 def test_hand_bound_round_trip_and_validation(tmp_path):
@@ -73,7 +76,9 @@ def _moved_off_along_the_palm_normal(sim, metres, record, cal=None) -> dict:
     fr = frames[1]
     out = {}
     for recovery in (False, True):
-        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, recovery=recovery, calibration=cal)
+        trk = Tracker.from_run(
+            run, K=fr["K"], T_cam_palm=T_cam_palm, calibration=cal, config=TrackerConfig(recovery=recovery)
+        )
         trk.reset(frames[0]["T_cam_obj"])
         trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
         T = fr["T_cam_obj"].copy()
@@ -128,12 +133,14 @@ def test_an_update_reported_lost_is_re_registered(sim, monkeypatch):
     """Recovery re-registers an update whose status is "lost" (issue 14, item 3) whatever its score (a likely
     divergence by the divergence model is suspect too); open loop never."""
     frames, T_cam_palm, run, cal = sim
-    status, lost = Calibration.status, []
-    monkeypatch.setattr(Calibration, "status", lambda self, *a: "lost" if lost else status(self, *a))
+    status, lost = StatusJudge.status, []
+    monkeypatch.setattr(StatusJudge, "status", lambda self, *a: "lost" if lost else status(self, *a))
     fr = frames[1]
     notes = {}
     for recovery in (True, False):
-        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, calibration=cal, recovery=recovery)
+        trk = Tracker.from_run(
+            run, K=fr["K"], T_cam_palm=T_cam_palm, calibration=cal, config=TrackerConfig(recovery=recovery)
+        )
         trk.reset(frames[0]["T_cam_obj"])
         lost.clear()
         trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
@@ -151,16 +158,18 @@ def test_status_with_the_contact_bound():
     "lost" whatever the score beyond the divergence tolerance (5 cm), at most "uncertain" within it; within
     the bound, or without one, the other rules decide."""
     cal = dataclasses.replace(DEFAULT_CALIBRATION, contact_max_cm=2.0)
-    assert cal.status(0.95, None, 6.0) == "lost" and cal.suspect(0.95, None, 6.0)
-    assert cal.status(0.95, None, 3.0) == "uncertain" and cal.suspect(0.95, None, 3.0)  # off, not lost
-    assert cal.status(0.2, None, 3.0) == "lost"  # ... unless the score says so
-    assert cal.contradicted(None, 3.0) and not cal.contradicted(None, 1.0) and not cal.contradicted(None)
-    assert cal.hand_lost(None, 6.0) and not cal.hand_lost(None, 3.0)
-    assert cal.status(0.95, None, 1.0) == "ok" and not cal.suspect(0.95, None, 1.0)
-    assert cal.status(0.0, 2.0, 6.0) == "lost"  # no visual evidence, but the touch contradicts it
+    j = StatusJudge(cal)
+    assert j.status(0.95, None, 6.0) == "lost" and j.suspect(0.95, None, 6.0)
+    assert j.status(0.95, None, 3.0) == "uncertain" and j.suspect(0.95, None, 3.0)  # off, not lost
+    assert j.status(0.2, None, 3.0) == "lost"  # ... unless the score says so
+    assert j.contradicted(None, 3.0) and not j.contradicted(None, 1.0) and not j.contradicted(None)
+    assert j.hand_lost(None, 6.0) and not j.hand_lost(None, 3.0)
+    assert j.status(0.95, None, 1.0) == "ok" and not j.suspect(0.95, None, 1.0)
+    assert j.status(0.0, 2.0, 6.0) == "lost"  # no visual evidence, but the touch contradicts it
     held = dataclasses.replace(cal, hand_max_cm=5.7)  # the hand known: a score of 0 is no evidence either way
-    assert held.status(0.0, 2.0, 3.0) == "uncertain" and held.suspect(0.0, 2.0, 3.0)
-    assert DEFAULT_CALIBRATION.status(0.95, None, 9.0) == "ok"  # no bound calibrated: contacts not consulted
+    jh = StatusJudge(held)
+    assert jh.status(0.0, 2.0, 3.0) == "uncertain" and jh.suspect(0.0, 2.0, 3.0)
+    assert StatusJudge(DEFAULT).status(0.95, None, 9.0) == "ok"  # no bound calibrated: contacts not consulted
 
 
 def test_contact_bound_round_trip_and_validation(tmp_path):
@@ -175,7 +184,7 @@ def test_contact_gap_of_a_fingertip_on_and_off_the_pencil():
     from scipy.spatial import cKDTree
 
     from kinefuse.objects import get_tool
-    from kinefuse.track.register import contact_gap_cm
+    from kinefuse.track.handcheck import contact_gap_cm
 
     tool = get_tool("pencil")
     surface = cKDTree(tool.model_points)
@@ -192,7 +201,7 @@ def test_contact_gap_of_a_fingertip_on_and_off_the_pencil():
 def test_an_estimate_off_the_touching_fingertips_is_lost_and_recovered(sim):
     """The pose 8 cm off along the palm normal with the centroid rule off: the touching fingertips flag it
     (the note names them), and recovery brings it back."""
-    from kinefuse.track.register import contact_gap_cm, contact_tips
+    from kinefuse.track.handcheck import contact_gap_cm, contact_tips
 
     frames, T_cam_palm, run, cal = sim
     fr = frames[1]
@@ -224,7 +233,7 @@ def test_calibration_turns_the_contact_rule_on_only_where_true_poses_pass_it(tin
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.hand import load_hand
     from kinefuse.objects import get_tool
-    from kinefuse.track.calibrate import contact_bound
+    from kinefuse.tracktools.calibrate import contact_bound
 
     eps = FrameDataset(tiny_data, split="val").episodes
     tool = get_tool("pencil")
@@ -253,13 +262,14 @@ def test_status_with_the_divergence_model():
     """With P(diverged) (the hand known): "ok" by the score, "lost" only for a likely divergence (a low
     score alone is "uncertain", still re-registered); the hand rules and the no-evidence rule as before."""
     cal = dataclasses.replace(DEFAULT_CALIBRATION, diverged=_diverged(), hand_max_cm=5.7)
-    assert cal.status(0.9, 2.0, None, 0.9) == "ok"
-    assert cal.status(0.2, 2.0, None, 0.3) == "uncertain" and cal.suspect(0.2, 2.0)
-    assert cal.status(0.45, 2.0, None, 0.6) == "lost" and not cal.suspect(0.45, 2.0)
-    assert cal.suspect(0.45, 2.0, None, 0.6) and not cal.suspect(0.45, 2.0, None, 0.3)  # recovery on "lost"
-    assert cal.status(0.2, 2.0) == "lost"  # no P(diverged): the score's thresholds
-    assert cal.status(0.0, 2.0, None, 0.9) == "uncertain"  # no visual evidence: the hand holds it there
-    assert cal.status(0.9, 7.0, None, 0.1) == "lost"  # left the hand: lost whatever the score
+    j = StatusJudge(cal)
+    assert j.status(0.9, 2.0, None, 0.9) == "ok"
+    assert j.status(0.2, 2.0, None, 0.3) == "uncertain" and j.suspect(0.2, 2.0)
+    assert j.status(0.45, 2.0, None, 0.6) == "lost" and not j.suspect(0.45, 2.0)
+    assert j.suspect(0.45, 2.0, None, 0.6) and not j.suspect(0.45, 2.0, None, 0.3)  # recovery on "lost"
+    assert j.status(0.2, 2.0) == "lost"  # no P(diverged): the score's thresholds
+    assert j.status(0.0, 2.0, None, 0.9) == "uncertain"  # no visual evidence: the hand holds it there
+    assert j.status(0.9, 7.0, None, 0.1) == "lost"  # left the hand: lost whatever the score
 
 
 def test_divergence_model_round_trip_and_validation(tmp_path):
@@ -287,7 +297,7 @@ def _tracking_like_samples(n=600, seed=0):
 
 
 def test_fitted_divergence_model_separates_diverged_updates():
-    from kinefuse.track.calibrate import fit_diverged
+    from kinefuse.tracktools.calibrate import fit_diverged
 
     err, S = _tracking_like_samples()
     model, info = fit_diverged(S, ok=0.9)
@@ -297,7 +307,7 @@ def test_fitted_divergence_model_separates_diverged_updates():
 
 
 def test_no_divergence_model_without_diverged_updates():
-    from kinefuse.track.calibrate import MIN_DIVERGED, fit_diverged
+    from kinefuse.tracktools.calibrate import MIN_DIVERGED, fit_diverged
 
     err, S = _tracking_like_samples()
     S["diverged"] = err > 9.99  # (almost) never
@@ -342,7 +352,7 @@ def test_each_update_starts_where_the_hand_carried_the_estimate(sim, monkeypatch
     """With hand_motion (the default) an update refines from the last estimate moved by the fingertips'
     rigid motion since the last update; without it, or without a haptic record, from the last estimate."""
     import kinefuse.track.tracker as tracker_module
-    from kinefuse.track.register import fingertips_cam
+    from kinefuse.track.handcheck import fingertips_cam
     from kinefuse.track.tracker import hand_motion
 
     frames, T_cam_palm, run, cal = sim
@@ -356,7 +366,11 @@ def test_each_update_starts_where_the_hand_carried_the_estimate(sim, monkeypatch
     r1 = dataclasses.replace(r1, joint_pos=r1.joint_pos + 0.05)  # the fingers moved
     for motion, second in ((True, r1), (False, r1), (True, None)):
         trk = Tracker.from_run(
-            run, K=frames[0]["K"], T_cam_palm=T_cam_palm, calibration=cal, hand_motion=motion
+            run,
+            K=frames[0]["K"],
+            T_cam_palm=T_cam_palm,
+            calibration=cal,
+            config=TrackerConfig(hand_motion=motion),
         )
         assert trk.hand_motion is motion
         trk.reset(frames[0]["T_cam_obj"])
@@ -370,12 +384,12 @@ def test_each_update_starts_where_the_hand_carried_the_estimate(sim, monkeypatch
 
 
 def test_carry_measures_the_true_pose_carried_by_the_fingertips_and_held(tiny_data, monkeypatch):
-    """`python -m kinefuse.track.measure --carry`: per horizon, the held pose's errors are the tool's true
+    """`kinefuse measure --carry`: per horizon, the held pose's errors are the tool's true
     motion over the horizon; horizons longer than the episodes are left out."""
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.data.io import EpisodeReader
     from kinefuse.geometry.metrics import position_error_cm
-    from kinefuse.track import measure
+    from kinefuse.tracktools import measure
 
     monkeypatch.setattr(measure, "CARRY_HORIZONS", (3, 50))
     out = measure.carry("kinefuse-cpu", tiny_data, "val", log=lambda *a: None)
@@ -396,14 +410,13 @@ def test_status_with_the_flip_bound():
     grasp prior) is "lost" whatever its score and worth re-registering; within the bound, or without one, the
     other rules decide."""
     cal = dataclasses.replace(DEFAULT_CALIBRATION, palm_axis=[0.0, 1.0, 0.0], flip_min_deg=135.0)
-    assert cal.flipped(150.0) and not cal.flipped(120.0) and not cal.flipped(None)
-    assert cal.status(0.95, None, None, None, 150.0) == "lost" and cal.suspect(0.95, None, None, None, 150.0)
-    assert cal.status(0.0, 2.0, None, None, 150.0) == "lost"  # no visual evidence, but the grasp says so
-    assert cal.status(0.95, None, None, None, 120.0) == "ok" and not cal.suspect(
-        0.95, None, None, None, 120.0
-    )
-    assert cal.contradicted(None, None, 150.0) and cal.hand_lost(None, None, 150.0)
-    assert DEFAULT_CALIBRATION.status(0.95, None, None, None, 179.0) == "ok"  # no bound: not consulted
+    j = StatusJudge(cal)
+    assert j.flipped(150.0) and not j.flipped(120.0) and not j.flipped(None)
+    assert j.status(0.95, None, None, None, 150.0) == "lost" and j.suspect(0.95, None, None, None, 150.0)
+    assert j.status(0.0, 2.0, None, None, 150.0) == "lost"  # no visual evidence, but the grasp says so
+    assert j.status(0.95, None, None, None, 120.0) == "ok" and not j.suspect(0.95, None, None, None, 120.0)
+    assert j.contradicted(None, None, 150.0) and j.hand_lost(None, None, 150.0)
+    assert StatusJudge(DEFAULT).status(0.95, None, None, None, 179.0) == "ok"  # no bound: not consulted
 
 
 def test_flip_bound_round_trip_and_validation(tmp_path):
@@ -419,7 +432,7 @@ def test_flip_bound_round_trip_and_validation(tmp_path):
 
 def test_calibration_turns_the_flip_rule_on_only_where_true_poses_pass_it(tiny_data):
     from kinefuse.data.dataset import FrameDataset
-    from kinefuse.track.calibrate import FLIP_MIN_DEG, flip_bound, palm_axis_prior
+    from kinefuse.tracktools.calibrate import FLIP_MIN_DEG, flip_bound, palm_axis_prior
 
     eps = FrameDataset(tiny_data, split="val").episodes
     prior, _ = palm_axis_prior(eps)
@@ -440,7 +453,9 @@ def test_an_estimate_turned_end_for_end_is_lost_and_recovered(sim):
     assert cal.palm_axis is not None
     out = {}
     for recovery in (False, True):
-        trk = Tracker.from_run(run, K=fr["K"], T_cam_palm=T_cam_palm, recovery=recovery, calibration=cal)
+        trk = Tracker.from_run(
+            run, K=fr["K"], T_cam_palm=T_cam_palm, calibration=cal, config=TrackerConfig(recovery=recovery)
+        )
         trk.reset(frames[0]["T_cam_obj"])
         trk.update(frames[0]["rgb"], frames[0]["depth"], record_of(frames[0]), 0.0)
         axis = fr["T_cam_obj"][:3, :3] @ np.asarray(trk.tool.axis)

@@ -17,10 +17,10 @@ from kinefuse.data.io import episode_hand, episodes_hand
 from kinefuse.errors import InputError
 from kinefuse.hand import load_hand
 from kinefuse.hand.constants import TRI_HAND_URDF
-from kinefuse.track import demo
-from kinefuse.track.calibrate import hand_bound
 from kinefuse.track.confidence import load_calibration
 from kinefuse.track.pretrained import pretrained
+from kinefuse.tracktools import demo
+from kinefuse.tracktools.calibrate import hand_bound
 
 
 def _test_episode(data) -> str:
@@ -104,7 +104,7 @@ def test_export_writes_the_episodes_joints(tri_data, tmp_path):
 
 @pytest.mark.slow
 def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
-    from kinefuse.track.calibrate import calibrate
+    from kinefuse.tracktools.calibrate import calibrate
 
     vonly = tmp_path / "vonly"
     shutil.copytree(pretrained("vonly-cpu"), vonly)  # calibrate writes tracking.json into the run
@@ -122,6 +122,9 @@ def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
     )
     eps = FrameDataset(tri_data, split="val").episodes
     assert cal.iterations == 1 and load_calibration(vonly).iterations == 1  # the tracker's default now
+    from kinefuse.track.config import TrackerConfig
+
+    assert load_calibration(vonly).tracker == TrackerConfig(iterations=1)  # the options it was fitted for
     assert cal.hand_max_cm == pytest.approx(hand_bound(eps, load_hand(TRI_HAND_URDF))[0])
     # the tracker's own updates on the three-finger hand: 3 frames at each occlusion, none diverged here
     d = cal.info["diverged_model"]
@@ -136,7 +139,7 @@ def test_calibration_takes_the_validation_episodes_hand(tri_data, tmp_path):
 def test_calibration_refuses_data_of_another_tool(tmp_path):
     """Thresholds fitted on a tool the model was not trained on would be wrong for its own: refused."""
     from kinefuse.data.generate import generate
-    from kinefuse.track.calibrate import calibrate
+    from kinefuse.tracktools.calibrate import calibrate
 
     data = tmp_path / "marker"
     generate(
@@ -160,24 +163,24 @@ def test_calibration_refuses_data_of_another_tool(tmp_path):
 
 def test_calibrate_command_names_a_bad_dataset_in_one_line(capsys, tmp_path, tiny_data):
     """Either dataset missing: one line naming it, exit code 2, before any work; tracking.json untouched."""
-    from kinefuse.track.calibrate import main
+    from kinefuse.cli.main import main
 
     run = tmp_path / "vonly"
     shutil.copytree(pretrained("vonly-cpu"), run)
     none = str(tmp_path / "none")
     for argv in (["--data", none], ["--data", str(tiny_data), "--diverged-data", none]):
-        with pytest.raises(SystemExit) as e:
-            main([str(run), *argv])
+        rc = main(["calibrate", str(run), *argv])
         err = capsys.readouterr().err.strip()
-        assert e.value.code == 2 and len(err.splitlines()) == 1 and "none" in err, err
+        assert rc == 2 and len(err.splitlines()) == 1 and "none" in err, err
+        assert err.startswith("kinefuse calibrate: error: "), err
     assert (run / "tracking.json").read_bytes() == (pretrained("vonly-cpu") / "tracking.json").read_bytes()
 
 
 def test_measure_command_names_a_bad_dataset_in_one_line(capsys, tmp_path):
-    from kinefuse.track.measure import main
+    from kinefuse.cli.main import main
 
-    with pytest.raises(SystemExit) as e:
-        main(["vonly-cpu", "--data", str(tmp_path / "none"), "--json", str(tmp_path / "m.json")])
+    rc = main(["measure", "vonly-cpu", "--data", str(tmp_path / "none"), "--json", str(tmp_path / "m.json")])
     err = capsys.readouterr().err.strip()
-    assert e.value.code == 2 and len(err.splitlines()) == 1 and "none" in err, err
+    assert rc == 2 and len(err.splitlines()) == 1 and "none" in err, err
+    assert err.startswith("kinefuse measure: error: "), err
     assert not (tmp_path / "m.json").exists()

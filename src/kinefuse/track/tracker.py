@@ -5,18 +5,22 @@
     out = tracker.update(rgb, depth_m, HapticRecord(...), timestamp_s)
     out.T_cam_obj, out.score, out.status, out.iterations, out.timings_ms
 
+    # the options in one value (`kinefuse.track.config.TrackerConfig`), e.g. the paper's open-loop protocol
+    paper = Tracker.from_run("runs/kinefuse", K=K, config=TrackerConfig(recovery=False, hand_motion=False))
+
 Every update is scored (`kinefuse.track.confidence`): `score` in [0, 1] estimates the probability that the
 estimate is within 2 cm and 20 deg (long axis) of the truth, and `status` is "ok", "uncertain" or "lost" by
 the thresholds calibrated for the checkpoint (its tracking.json). `reset(None)` registers the first pose from
 the next frame (`kinefuse.track.register`: hypotheses around the fingertips, refined and scored); with
-`recovery=True` (the default) a suspect update (score below the "lost" threshold, off the hand, or reported
-"lost": `Calibration.suspect`) re-registers from the same frame, seeded with the last "ok" pose. With
-`hand_motion=True` (the default) each update starts from the estimate carried by the fingertips' rigid motion
-since the last one (the grasp holds the tool), which keeps a hidden tool closer than the last estimate
-does. Where the
-tracker knows the hand (T_cam_palm and a haptic record) and the calibration has a divergence model, the
-status reads the estimate against the fingertips too: "lost" is then a likely divergence
-(`kinefuse.track.confidence.DivergedModel`) or the hand's contradiction.
+`TrackerConfig.recovery` (the default) a suspect update (score below the "lost" threshold, off the hand, or
+reported "lost") re-registers from the same frame, seeded with the last "ok" pose. With
+`TrackerConfig.hand_motion` (the default) each update starts from the estimate carried by the fingertips'
+rigid motion since the last one (the grasp holds the tool), which keeps a hidden tool closer than the last
+estimate does. Where the tracker knows
+the hand (T_cam_palm and a haptic record) and the calibration has a divergence model, the status reads the
+estimate against the fingertips too (`kinefuse.track.handcheck`): "lost" is then a likely divergence
+(`kinefuse.track.confidence.DivergedModel`) or the hand's contradiction. One object decides the status and
+whether an update is suspect: `kinefuse.track.status.StatusJudge` (`Tracker.judge`).
 Every step goes through `kinefuse.track.step.refine_step`, as the evaluation's (`kinefuse evaluate --mode
 sequential` tracks with this class, open loop by default: the paper's protocol).
 
@@ -88,7 +92,7 @@ def _check_palm(T_cam_palm) -> np.ndarray:
 
 def hand_motion(tips_before: np.ndarray, tips_now: np.ndarray) -> np.ndarray:
     """The rigid motion (4x4, camera frame) that best takes the fingertips `tips_before` (K,3) to `tips_now`:
-    where a tool the grasp holds has moved meanwhile (`Tracker(hand_motion=True)`). On the validation
+    where a tool the grasp holds has moved meanwhile (`TrackerConfig(hand_motion=True)`). On the validation
     episodes it carries the long axis 40 frames with half the error of holding the estimate still
     (docs/tracking.md, "Carried by the hand")."""
     from kinefuse.geometry.rot3 import rigid_fit
@@ -134,36 +138,16 @@ class Tracker:
         K: 3x3 camera intrinsics (px) of the colour image (depth aligned to it); the principal point must lie
             inside the image.
         image_hw: (H, W) of the images; None = taken from the first frame (every later frame must match).
-        iterations: refinement passes per frame, an integer >= 1; None = the calibration's (the passes its
-            thresholds were fitted for: 1 for the shipped checkpoints, camera rate on a laptop CPU), or the
-            paper's 2 for an uncalibrated checkpoint. Another count than the calibration's gets a
-            CalibrationWarning: its score and status then use thresholds fitted for other features.
-        bf16: bfloat16 autocast of the network; None = where it measurably helps: on CUDA, and on CPUs with
-            AMX/AVX512-BF16 for models of width >= 256 (paper preset: 2.2x; cpu preset: no gain, see
-            docs/benchmarks.md).
         T_cam_palm: the palm in the camera frame (4x4, m; a wrist camera's hand-eye calibration); needed by
-            `reset(None)` (the fingertip prior of the registration), used by recovery where given.
-        recovery: re-register a suspect update (`Calibration.suspect`, which includes one reported "lost";
-            default); False = open loop, as the paper's protocol.
-        hand_motion: start each update's refinement from the estimate carried by the fingertips' rigid
-            motion since the last update (`hand_motion`: the grasp holds the tool; needs T_cam_palm and
-            haptic records; default); False = from the last estimate, as the paper's protocol.
-        contact_step: where the update's crop sees little of the tool, hold the hand-carried estimate
-            against the refinement and put the touching fingertips on the tool's surface
-            (`kinefuse.track.contact`), both by `blind_weight` (1 when vision sees none of the tool, 0 from
-            half of it on); needs T_cam_palm and haptic records; False = the refinement alone.
+            `reset(None)` (the fingertip prior of the registration), used by recovery and the status's hand
+            checks where given.
         calibration: a `kinefuse.track.confidence.Calibration`, or a run folder to read its tracking.json
             from; None = the documented default (with a CalibrationWarning). `from_run` reads the run's.
-        zero_modalities: haptic modalities zeroed at inference (the ablations of `kinefuse evaluate
-            --zero-haptics`); default none.
-        fold_batchnorm: run a copy with the CNN's BatchNorms folded into its convolutions (default: the same
-            refinement with fewer operations; the floats differ in the last bits, which open-loop tracking
-            can amplify); False runs an exact copy, as `kinefuse evaluate` does so that its numbers stay
-            those of the unfolded network.
-        runtime: what runs the network's encoders and heads: "onnx" (ONNX Runtime,
-            `kinefuse.models.runtime`: the same function to float32 rounding; an update ~1.35x faster on a
-            2-core AVX2 CPU), "torch", or None = "onnx" where it applies (the folded copy in float32 on the
-            CPU, onnxruntime installed), else "torch". The choice is `Tracker.runtime`.
+        config: the `kinefuse.track.config.TrackerConfig` (iterations, recovery, hand motion, contact step,
+            bf16, runtime, ...); None = the calibration's (the options it was fitted for, tracking.json's
+            "tracker"), else the defaults. `Tracker.config` is the one in use.
+        **options: TrackerConfig fields as keywords (`Tracker(..., recovery=False)`), put over `config`:
+            the former signature, accepted for one release with a DeprecationWarning.
     """
 
     def __init__(
@@ -173,33 +157,50 @@ class Tracker:
         hand=None,
         K=None,
         image_hw=None,
-        iterations: int | None = None,
-        bf16: bool = False,
+        *,
         T_cam_palm: np.ndarray | None = None,
-        recovery: bool = True,
-        hand_motion: bool = True,
-        contact_step: bool = False,
         calibration=None,
-        zero_modalities=(),
-        fold_batchnorm: bool = True,
-        runtime: str | None = None,
+        config=None,
+        **options,
     ):
         from kinefuse.hand import load_hand
         from kinefuse.objects import resolve_tool
+        from kinefuse.track.config import TrackerConfig, config_of
 
+        if options:
+            known = {f for f in TrackerConfig.__dataclass_fields__}
+            unknown = sorted(set(options) - known)
+            if unknown:
+                raise TypeError(f"Tracker() got unexpected keyword argument(s) {', '.join(unknown)}")
+            warnings.warn(
+                f"Tracker({', '.join(f'{k}=...' for k in options)}): pass config=TrackerConfig(...) instead "
+                "(the option keywords go in the next release)",
+                DeprecationWarning,
+                stacklevel=2,
+            )
         if K is None:
             raise TrackerInputError("K: camera intrinsics are required")
-        if fold_batchnorm:
+        if config is not None or options:
+            config = config_of(config, options)  # checked before the work below (a model copy, an export)
+        from kinefuse.track.confidence import Calibration, SignalTap, load_calibration
+
+        if not isinstance(calibration, Calibration):
+            calibration = load_calibration(calibration)
+        if config is None:
+            config = calibration.tracker if calibration.tracker is not None else TrackerConfig()
+        self.config = config
+        if config.fold_batchnorm:
             self.model = model.inference_copy()  # the caller's model is left as it is
         else:
             import copy
 
             self.model = copy.deepcopy(model).eval()
-        self.zero_modalities = tuple(zero_modalities)
+        self.zero_modalities = config.zero_modalities
         self.tool = resolve_tool(tool) if isinstance(tool, str) else tool  # a built-in name or a mesh file
         self.hand = hand if hand is not None else load_hand()
         self.image_hw = None if image_hw is None else check_image_hw(image_hw)
         self.K = check_K(K, self.image_hw)
+        bf16 = config.bf16
         if bf16 is None:
             from kinefuse.models.precision import cpu_has_bf16
 
@@ -210,7 +211,7 @@ class Tracker:
             raise TrackerInputError(
                 f"hand: {self.hand.n_joints} joints, the model was trained for {model.cfg.n_joints}"
             )
-        self.runtime = self._runtime(runtime, fold_batchnorm)  # after the checks: exporting takes ~2 s
+        self.runtime = self._runtime(config.runtime, config.fold_batchnorm)  # after the checks: ~2 s export
         if self.runtime == "onnx":
             from kinefuse.models.runtime import onnx_copy
 
@@ -223,17 +224,13 @@ class Tracker:
         self.clock = TimestampCheck()
         self.T: np.ndarray | None = None
         self._last_haptic_t: float | None = None
-        from kinefuse.track.confidence import Calibration, SignalTap, load_calibration
-
-        if not isinstance(calibration, Calibration):
-            calibration = load_calibration(calibration)
-        self.calibration = calibration
-        self.iterations = self._iterations(iterations)
+        self.calibration = calibration  # and the status's judge and hand checks with it (the setter)
+        self.iterations = self._iterations(config.iterations)
         self.tap = SignalTap(self.model)
         self.T_cam_palm = None if T_cam_palm is None else _check_palm(T_cam_palm)
-        self.recovery = bool(recovery)
-        self.hand_motion = bool(hand_motion)
-        self.contact_step = bool(contact_step)
+        self.recovery = config.recovery
+        self.hand_motion = config.hand_motion
+        self.contact_step = config.contact_step
         self._tips = None  # the last update's fingertips in the camera frame (K,3); None: not known
         self._register_next = False
         self._last_ok: np.ndarray | None = None
@@ -242,7 +239,21 @@ class Tracker:
         self._unconfirmed = False  # a recovery without the hand that has not yet seen the tool (`_seen`)
         self._features = None  # the crop features of the last update's pose (1,F), None: none
         self._frame = None  # this update's HandFrame (None: the hand is not known)
-        self._surface = None  # KD-tree of the tool's model points, built at the first contact check
+
+    @property
+    def calibration(self):
+        """The `kinefuse.track.confidence.Calibration` of the score and the status (setting it sets the
+        status's `judge` and the `handcheck` that read it)."""
+        return self._calibration
+
+    @calibration.setter
+    def calibration(self, calibration) -> None:
+        from kinefuse.track.handcheck import HandCheck
+        from kinefuse.track.status import StatusJudge
+
+        self._calibration = calibration
+        self.judge = StatusJudge(calibration)  # the one owner of the status (kinefuse.track.status)
+        self.handcheck = HandCheck(self.hand, self.tool, calibration)  # the estimate against the hand
 
     def _runtime(self, runtime: str | None, fold_batchnorm: bool) -> str:
         """The network's runtime: `runtime` checked, or the default (see the class docstring)."""
@@ -273,15 +284,19 @@ class Tracker:
             warnings.warn(
                 f"iterations {iterations}: the tracking confidence ({self.calibration.source}) was "
                 f"calibrated for {fitted} refinement passes per update; its score and status may be off "
-                f"(calibrate with python -m kinefuse.track.calibrate --iterations {iterations})",
+                f"(calibrate with kinefuse calibrate --iterations {iterations})",
                 CalibrationWarning,
                 stacklevel=3,
             )
         return iterations
 
     @classmethod
-    def from_run(cls, run: str | Path, K, tool=None, hand=None, **kw) -> Tracker:
+    def from_run(cls, run: str | Path, K, tool=None, hand=None, config=None, **kw) -> Tracker:
         """Build from a run folder of `kinefuse train` or a shipped checkpoint's name ("kinefuse-cpu").
+
+        `config`: the `TrackerConfig`; None = the one stored with the run's calibration (its tracking.json's
+        "tracker"), else the defaults. `kw`: the other arguments of `Tracker` (T_cam_palm, image_hw,
+        calibration: default the run's tracking.json).
 
         The tool defaults to the one the model was trained on (config.json's "tool_record": a mesh file is
         loaded from its recorded path and refused if its sha256 changed; a `tool` given here is used as it
@@ -296,9 +311,9 @@ class Tracker:
         from kinefuse.track.pretrained import pretrained
 
         run_dir = pretrained(str(run))
-        model, config = load_run(run_dir)
+        model, run_config = load_run(run_dir)
         kw.setdefault("calibration", run_dir)
-        record = config.get("hand")
+        record = run_config.get("hand")
         if hand is None:
             hand = hand_from_record(record, f"{run_dir}/config.json")
         elif model.uses_haptics:
@@ -306,8 +321,8 @@ class Tracker:
             if diff is not None:
                 raise TrackerInputError(f"hand: {diff}")
         if tool is None:  # the run's tool: its record (a mesh file, checked against its digest) or a built-in
-            tool = config_tool(config, f"{run_dir}/config.json")
-        return cls(model, tool, hand, K, **kw)
+            tool = config_tool(run_config, f"{run_dir}/config.json")
+        return cls(model, tool, hand, K, config=config, **kw)
 
     def reset(self, T_cam_obj: np.ndarray | None, T_cam_palm: np.ndarray | None = None) -> None:
         """Start a new track at a known pose (4x4, the tool in the camera frame, m; in front of it), or with
@@ -399,7 +414,7 @@ class Tracker:
     def _check_prior(self, haptics: HapticRecord) -> None:
         """reset(None)'s registration prior, the fingertips' centroid through T_cam_palm, must lie in the
         tracker's working range (TrackerInputError naming T_cam_palm otherwise)."""
-        from kinefuse.track.register import fingertip_prior
+        from kinefuse.track.handcheck import fingertip_prior
 
         centre, _ = fingertip_prior(self.hand, haptics.joint_pos, self.T_cam_palm)
         if not (np.all(np.isfinite(centre)) and MIN_TRACK_DEPTH_M <= centre[2]):
@@ -470,48 +485,38 @@ class Tracker:
             feats = None if note else self.tap.features()
             self.T = step.T if note else self._lean_on_touch(T_start, step.T, feats, haptics, tips)
         t_h = time.perf_counter()
-        if feats is None:  # a diverged refinement: the previous pose, score 0
-            score, diverged, hand = 0.0, None, self._hand_checks(self.T[None])
-        else:
-            score, diverged, hand = self._assess(self.T[None], feats)
+        score, diverged, hand = self._assess(self.T[None], feats)  # feats None: score 0
         t_score += time.perf_counter() - t_h
         t2 = time.perf_counter()
-        cal = self.calibration
-        status = self._status(score, hand, diverged)
-        if self._suspect(score, hand, diverged) and self.recovery and note != "registered":
+        judge = self.judge
+        status, suspect = judge.verdict(score, hand, diverged)
+        if suspect and self.recovery and note != "registered":
             if self._lost_since_try % RECOVERY_EVERY == 0:
                 t_r = time.perf_counter()
                 T_r, s_r, f_r, _ = self._register(rgb, depth_m, window, haptics, seeded=True)
                 t_register += time.perf_counter() - t_r
                 _, div_r, hand_r = self._assess(T_r[None], f_r[None])
                 # better: a higher score, or one the hand accepts where it contradicted the estimate
-                better = s_r > score or cal.contradicted(*hand)
-                if not cal.contradicted(*hand_r) and better and self._near_last_ok(T_r, t):
+                better = s_r > score or judge.contradicted(*hand)
+                if not judge.contradicted(*hand_r) and better and self._near_last_ok(T_r, t):
                     self.T, score, note, hand, diverged = T_r, s_r, "recovered", hand_r, div_r
                     feats = f_r[None]
-                    status = self._status(score, hand, diverged)
+                    status, suspect = judge.verdict(score, hand, diverged)
                     self._unconfirmed = not self._seen(f_r)
                 else:
                     note = (note + "; " if note else "") + "recovery failed"
-            self._lost_since_try = self._lost_since_try + 1 if self._suspect(score, hand, diverged) else 0
+            self._lost_since_try = self._lost_since_try + 1 if suspect else 0
         else:
             self._lost_since_try = 0
         if status == "ok":
             self._last_ok, self._last_ok_t = self.T.copy(), t
         if self._unconfirmed and feats is not None and self._seen(feats):
             self._unconfirmed = False  # the recovered track now sees the tool
-        if self._unconfirmed and status == "ok":  # reported only: the track goes on as scored
-            status = "uncertain"
-            note = (note + "; " if note else "") + "recovered on little of the tool: unconfirmed"
+        status, unconfirmed = judge.reported(status, self._unconfirmed)  # the track goes on as scored
+        for why in ([unconfirmed] if unconfirmed else []) + judge.notes(hand):
+            note = (note + "; " if note else "") + why
         self._tips = tips
         self._features = feats  # of the reported pose (None: a diverged refinement): calibrate's samples
-        hand_cm, contact_cm, flip_deg = hand
-        if cal.flipped(flip_deg):
-            note = (note + "; " if note else "") + f"turned {flip_deg:.0f} deg from the grasp"
-        if cal.off_hand(hand_cm):
-            note = (note + "; " if note else "") + f"{hand_cm:.1f} cm from the fingertips"
-        if cal.contact_off(contact_cm):
-            note = (note + "; " if note else "") + f"a touching fingertip {contact_cm:.1f} cm off the surface"
         attention = None
         if return_attention:
             attention = self._attention(rgb, depth_m, window)
@@ -536,79 +541,25 @@ class Tracker:
 
     def _fingertips(self, haptics: HapticRecord | None) -> np.ndarray | None:
         """This frame's fingertips in the camera frame (K,3) where the tracker knows T_cam_palm and the haptic
-        record and uses them (the hand motion, the calibration's hand rules); else None."""
-        uses = self.calibration.uses_hand or self.hand_motion or self.contact_step
+        record and uses them (the hand motion, the status's hand rules); else None."""
+        uses = self.judge.uses_hand or self.hand_motion or self.contact_step
         if not uses or self.T_cam_palm is None or haptics is None:
             return None
-        from kinefuse.track.register import fingertips_cam
-
-        return fingertips_cam(self.hand, haptics.joint_pos, self.T_cam_palm)
+        return self.handcheck.fingertips(haptics.joint_pos, self.T_cam_palm)
 
     def _hand_frame(self, haptics: HapticRecord | None, tips: np.ndarray | None):
-        """This frame's `HandFrame` where the calibration uses the hand (a hand or contact bound, or a
-        divergence model) and the fingertips `tips` are known; else None."""
-        if not self.calibration.uses_hand or tips is None:
+        """This frame's `HandFrame` where the status uses the hand (a hand or contact bound, or a divergence
+        model) and the fingertips `tips` are known; else None."""
+        if not self.judge.uses_hand or tips is None:
             return None
-        from kinefuse.track.register import hand_frame
+        return self.handcheck.frame(haptics, self.T_cam_palm, tips)
 
-        return hand_frame(self.hand, haptics.joint_pos, haptics.contact, self.T_cam_palm, tips)
-
-    def _geometry(self, P: np.ndarray):
-        """`kinefuse.track.register.hand_geometry` of the poses P (N,4,4) in this frame's hand (None: no
-        hand)."""
-        if self._frame is None:
-            return None
-        from kinefuse.track.register import hand_geometry
-
-        if self._surface is None:
-            from scipy.spatial import cKDTree
-
-            self._surface = cKDTree(np.asarray(self.tool.model_points, np.float64))
-        return hand_geometry(self._frame, self._surface, self.tool.axis, P)
-
-    def _hand_checks(self, P: np.ndarray, g=None) -> tuple[float | None, float | None, float | None]:
-        """(hand_cm, contact_cm, flip_deg) of one pose P (1,4,4) for the status's hand rules (None: not
-        known); `g`: its `_geometry`, where already computed. flip_deg, the long axis's angle from the grasp
-        prior, needs only T_cam_palm (the grasp prior is in the palm frame), not the frame's haptics."""
-        flip, prior = None, self._grasp_axis()
-        if self.calibration.flip_min_deg is not None and prior is not None:
-            from kinefuse.geometry.rot3 import angle_between_deg
-
-            flip = angle_between_deg(np.asarray(P, np.float64)[0, :3, :3] @ np.asarray(self.tool.axis), prior)
-        g = self._geometry(P) if g is None else g
-        if g is None:
-            return None, None, flip
-        return float(g[0][0]), None if g[1] is None else float(g[1][0]), flip
-
-    def _grasp_axis(self) -> np.ndarray | None:
-        """The grasp prior (the calibration's `palm_axis`) in the camera frame; None without it or
-        T_cam_palm."""
-        if self.calibration.palm_axis is None or self.T_cam_palm is None:
-            return None
-        return self.T_cam_palm[:3, :3] @ np.asarray(self.calibration.palm_axis, np.float64)
-
-    def _status(self, score: float, hand: tuple, diverged: float | None) -> str:
-        """`Calibration.status` of an update with the score, `_hand_checks` and P(diverged) of its pose."""
-        hand_cm, contact_cm, flip_deg = hand
-        return self.calibration.status(score, hand_cm, contact_cm, diverged, flip_deg)
-
-    def _suspect(self, score: float, hand: tuple, diverged: float | None) -> bool:
-        """`Calibration.suspect` of an update, as `_status`."""
-        hand_cm, contact_cm, flip_deg = hand
-        return self.calibration.suspect(score, hand_cm, contact_cm, diverged, flip_deg)
-
-    def _assess(self, P: np.ndarray, feats: np.ndarray):
-        """(score, P(diverged) or None, (hand_cm, contact_cm, flip_deg)) of one pose P (1,4,4) whose last
-        pass had the crop features `feats` (1,F); P(diverged) where the calibration has a divergence model
-        and the hand is known (`kinefuse.track.confidence`)."""
-        g = self._geometry(P)
-        checks = self._hand_checks(P, g)
-        score = float(self.calibration.score(feats)[0])
-        if g is None or self.calibration.diverged is None:
-            return score, None, checks
-        from kinefuse.track.confidence import hand_features
-
-        return score, float(self.calibration.diverged.p(feats, hand_features(*g))[0]), checks
+    def _assess(self, P: np.ndarray, feats: np.ndarray | None):
+        """The `kinefuse.track.status.Assessment` (score, P(diverged) or None, hand checks) of one pose P
+        (1,4,4) whose last pass had the crop features `feats` (1,F; None: a diverged refinement, score 0),
+        against this frame's hand (`HandCheck.check`)."""
+        hand, g = self.handcheck.check(self._frame, P, self.T_cam_palm)
+        return self.judge.assess(feats, hand, g)
 
     def _lean_on_touch(self, T_start: np.ndarray, T_refined: np.ndarray, feats, haptics, tips) -> np.ndarray:
         """With `contact_step`: the refinement's pose held back towards the update's start (the carried
@@ -618,10 +569,9 @@ class Tracker:
         if not self.contact_step or tips is None:
             return T_refined
         from kinefuse.track.contact import blind_weight, contact_step, interpolate
-        from kinefuse.track.register import contact_tips
 
         w = blind_weight(float(np.asarray(feats).reshape(-1)[FEATURES.index("vis")]))
-        touching = contact_tips(self.hand, haptics.joint_pos, haptics.contact, self.T_cam_palm, tips)
+        touching = self.handcheck.contact_tips(haptics, self.T_cam_palm, tips)
         if w <= 0 or touching is None:
             return T_refined
         T = interpolate(T_refined, T_start, w)
@@ -656,7 +606,7 @@ class Tracker:
     def _priors(self, haptics: HapticRecord | None, seeded: bool) -> list:
         """Registration priors [(centre, axis)]: the fingertips (with T_cam_palm and a haptic record), and
         when `seeded` the last "ok" pose."""
-        from kinefuse.track.register import fingertip_prior
+        from kinefuse.track.handcheck import fingertip_prior
 
         priors = []
         if self.T_cam_palm is not None and haptics is not None:
@@ -683,7 +633,7 @@ class Tracker:
         if seeded and self._last_ok is not None:
             hint = self._last_ok[:3, :3] @ np.asarray(self.tool.axis, np.float64)
         else:
-            hint = self._grasp_axis()
+            hint = self.handcheck.grasp_axis(self.T_cam_palm)
         window = window if self.model.uses_haptics else None
         T, score, f, _ = register(self, rgb, depth_m, window, priors, axis_hint=hint)
         return T, score, f, "registered"

@@ -1,6 +1,6 @@
 """Measure the tracker's confidence, registration and recovery on held-out episodes (docs/tracking.md).
 
-    python -m kinefuse.track.measure RUN --data DATASET [--split test] [--episodes 4] [--frames 60]
+    kinefuse measure RUN --data DATASET [--split test] [--episodes 4] [--frames 60]
         [--occlusion 0 0.5] [--json OUT.json]
 
 - score: each episode tracked open loop (recovery off) from the truth, a seeded perturbation injected every
@@ -14,7 +14,7 @@
   deg) off; with and without recovery: share of episodes whose loss was flagged ("lost", or "recovered") on
   that frame, share back within 2 cm / 20 deg within 5 frames, mean errors afterwards.
 
-    python -m kinefuse.track.measure RUN --data DATASET --split val --carry [--episodes 40]
+    kinefuse measure RUN --data DATASET --split val --carry [--episodes 40]
 
 - carry (alone): what the Tracker's `hand_motion` assumes, on the true poses. From every 5th frame's true
   pose, the tool carried H frames on (H in `CARRY_HORIZONS`) by the fingertips' rigid motion between
@@ -25,7 +25,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 import warnings
@@ -84,9 +83,10 @@ def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5)
     from kinefuse.models.checkpoint import load_run
     from kinefuse.objects import config_tool
     from kinefuse.track.confidence import LOST_AXIS_DEG, LOST_POS_CM, auroc, load_calibration
-    from kinefuse.track.offline import record_of
+    from kinefuse.track.config import TrackerConfig
     from kinefuse.track.pretrained import pretrained
     from kinefuse.track.tracker import Tracker
+    from kinefuse.tracktools.offline import record_of
 
     run = pretrained(str(run))
     model, config = load_run(run)
@@ -100,7 +100,9 @@ def measure(run, data, split="test", episodes=4, frames=60, occlusion=(0.0, 0.5)
             K, Tcp = r.K, r.T_cam_palm
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return Tracker(model, tool, K=K, T_cam_palm=Tcp, recovery=recovery, calibration=cal)
+            return Tracker(
+                model, tool, K=K, T_cam_palm=Tcp, calibration=cal, config=TrackerConfig(recovery=recovery)
+            )
 
     for ratio in occlusion:
         res: dict = {}
@@ -200,8 +202,8 @@ def carry(run, data, split="val", episodes=40, log=print) -> dict:
     from kinefuse.geometry.metrics import axis_error_deg, position_error_cm
     from kinefuse.models.checkpoint import load_run
     from kinefuse.objects import config_tool
+    from kinefuse.track.handcheck import fingertips_cam
     from kinefuse.track.pretrained import pretrained
-    from kinefuse.track.register import fingertips_cam
     from kinefuse.track.tracker import hand_motion
 
     run_dir = pretrained(str(run))
@@ -250,33 +252,3 @@ def carry(run, data, split="val", episodes=40, log=print) -> dict:
             )
         out["horizons"][str(h)] = row
     return out
-
-
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m kinefuse.track.measure", description=__doc__.split("\n")[0])
-    ap.add_argument("run")
-    ap.add_argument("--data", required=True)
-    ap.add_argument("--split", default="test")
-    ap.add_argument("--episodes", type=int, default=4)
-    ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--occlusion", type=float, nargs="+", default=[0.0, 0.5])
-    ap.add_argument("--json", type=Path, default=None)
-    ap.add_argument(
-        "--carry", action="store_true", help="only the hand-motion check on the true poses (no network)"
-    )
-    a = ap.parse_args(argv)
-    from kinefuse.errors import exit_on_input_error
-    from kinefuse.fileio import atomic_write_json
-
-    torch.set_num_threads(1)
-    with exit_on_input_error(ap.prog):
-        if a.carry:
-            out = carry(a.run, a.data, a.split, a.episodes)
-        else:
-            out = measure(a.run, a.data, a.split, a.episodes, a.frames, a.occlusion)
-    if a.json:
-        atomic_write_json(a.json, out)
-
-
-if __name__ == "__main__":
-    main()

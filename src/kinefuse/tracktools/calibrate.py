@@ -1,6 +1,6 @@
 """Calibrate a checkpoint's tracking confidence on validation episodes and store it as RUN/tracking.json.
 
-    python -m kinefuse.track.calibrate RUN --data DATASET [--episodes 3] [--every 3] [--iterations 1]
+    kinefuse calibrate RUN --data DATASET [--episodes 3] [--every 3] [--iterations 1]
         [--diverged-data DATASET2 [--diverged-episodes 40]]
 
 For every `--every`-th frame of the first `--episodes` validation episodes, at a seeded synthetic occlusion of
@@ -36,7 +36,6 @@ resolves it by comparing the pose with its flip (`kinefuse.track.register`).
 
 from __future__ import annotations
 
-import argparse
 import time
 from itertools import islice
 from pathlib import Path
@@ -105,7 +104,7 @@ def tracking_samples(
     """Every update of the tracker on the episodes at each occlusion (`kinefuse evaluate`'s masks), tracked
     as shipped: `reset(None)`, recovery on. `make_tracker(K, T_cam_palm)`: a fresh Tracker. Returns {"X": the
     reported poses' crop features N,F, "hand": their hand features N,4, "score": N, "hand_lost": N bool
-    (the hand alone makes it "lost": `Calibration.hand_lost`), "diverged": N bool}. `progress`: a progress
+    (the hand alone makes it "lost": `StatusJudge.hand_lost`), "diverged": N bool}. `progress`: a progress
     bar over the episodes."""
     from tqdm import tqdm
 
@@ -127,11 +126,11 @@ def tracking_samples(
                 res = trk.update(fr["rgb"], fr["depth"], haptic_record(fr["haptics"]), t / 30.0)
                 T = res.T_cam_obj[None]
                 f = trk._features if trk._features is not None else np.zeros((1, len(FEATURES)))
-                g = trk._geometry(T)
+                checks, g = trk.handcheck.check(trk._frame, T, trk.T_cam_palm)
                 out["X"].append(f[0])
                 out["hand"].append(hand_features(*g)[0])
                 out["score"].append(res.score)
-                out["hand_lost"].append(trk.calibration.hand_lost(*trk._hand_checks(T, g)))
+                out["hand_lost"].append(trk.judge.hand_lost(*checks))
                 out["diverged"].append(is_diverged(T, fr["T_cam_obj"][None], trk.tool)[0])
     return {k: np.asarray(v) for k, v in out.items()}
 
@@ -236,7 +235,7 @@ def hand_bound(episodes: list[dict], hand=None) -> tuple[float, float]:
     from kinefuse import schema as S
     from kinefuse.data.haptics import haptic_tensors
     from kinefuse.data.io import EpisodeReader, episodes_hand
-    from kinefuse.track.register import hand_distance_cm
+    from kinefuse.track.handcheck import hand_distance_cm
 
     hand = hand if hand is not None else episodes_hand(episodes)
     worst = 0.0
@@ -258,7 +257,7 @@ def contact_bound(episodes: list[dict], hand, tool, agree=CONTACT_AGREE) -> tupl
     from kinefuse import schema as S
     from kinefuse.data.haptics import haptic_tensors
     from kinefuse.data.io import EpisodeReader
-    from kinefuse.track.register import contact_gap_cm, contact_tips
+    from kinefuse.track.handcheck import contact_gap_cm, contact_tips
 
     surface = cKDTree(np.asarray(tool.model_points, np.float64))
     gaps = []
@@ -360,6 +359,7 @@ def calibrate(
     None = all)."""
     from kinefuse.data.dataset import FrameDataset
     from kinefuse.track.confidence import DEFAULT_CALIBRATION
+    from kinefuse.track.config import TrackerConfig
     from kinefuse.track.pretrained import pretrained
     from kinefuse.track.tracker import Tracker
 
@@ -382,12 +382,24 @@ def calibrate(
     hand = episodes_hand(eps)
     tool = _data_tool(run, data)
     trk = Tracker.from_run(
-        run, K=K, tool=tool, hand=hand, calibration=DEFAULT_CALIBRATION, iterations=iterations
+        run,
+        K=K,
+        tool=tool,
+        hand=hand,
+        calibration=DEFAULT_CALIBRATION,
+        config=TrackerConfig(iterations=iterations),
     )
     t0 = time.perf_counter()
     X, good, kind = collect(trk, eps, every, max_frames)
     w, b = fit_logistic(X, good)
-    cal = Calibration(weights=w.tolist(), bias=b, iterations=trk.iterations)
+    # the options it is fitted for, the checkpoint's tracker's after: the passes of the score's samples, and
+    # the shipped defaults (recovery and hand motion on) of the divergence model's tracks
+    cal = Calibration(
+        weights=w.tolist(),
+        bias=b,
+        iterations=trk.iterations,
+        tracker=TrackerConfig(iterations=trk.iterations),
+    )
     s = cal.score(X)
     t_ok, t_lost, info = thresholds(s, good)
     cal.ok, cal.lost = t_ok, t_lost
@@ -411,8 +423,9 @@ def calibrate(
         t1 = time.perf_counter()
 
         def make_tracker(K_, T_cam_palm):
+            exact = cal.tracker.replace(fold_batchnorm=False)  # the unfolded network, as kinefuse evaluate
             return Tracker.from_run(
-                run, K=K_, tool=tool, hand=hand, calibration=cal, T_cam_palm=T_cam_palm, fold_batchnorm=False
+                run, K=K_, tool=tool, hand=hand, calibration=cal, T_cam_palm=T_cam_palm, config=exact
             )
 
         S = tracking_samples(make_tracker, d_eps, max_frames=diverged_frames, progress=progress)
@@ -423,46 +436,3 @@ def calibrate(
     path = save_calibration(run, cal)
     log(f"{path}: ok >= {t_ok:.3f}, lost < {t_lost:.3f}; " + ", ".join(f"{k} {v}" for k, v in info.items()))
     return cal
-
-
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(
-        prog="python -m kinefuse.track.calibrate", description=__doc__.split("\n")[0]
-    )
-    ap.add_argument("run", help="run folder or shipped checkpoint name")
-    ap.add_argument("--data", required=True, help="dataset folder (its val split is used)")
-    ap.add_argument("--episodes", type=int, default=3)
-    ap.add_argument("--every", type=int, default=3, help="use every N-th frame")
-    ap.add_argument("--max-frames", type=int, default=None)
-    ap.add_argument(
-        "--iterations",
-        type=int,
-        default=1,
-        help="refinement passes per update the thresholds are fitted for, the tracker's default after (1)",
-    )
-    ap.add_argument(
-        "--diverged-data",
-        default=None,
-        help="dataset whose val episodes the tracker runs on to fit the status's divergence model "
-        "(other episodes than --data's; ~12 min for 40 episodes on a 2-core CPU); default: none",
-    )
-    ap.add_argument("--diverged-episodes", type=int, default=40)
-    a = ap.parse_args(argv)
-    from kinefuse.errors import exit_on_input_error
-
-    with exit_on_input_error(ap.prog):
-        calibrate(
-            a.run,
-            a.data,
-            a.episodes,
-            a.every,
-            a.max_frames,
-            iterations=a.iterations,
-            diverged_data=a.diverged_data,
-            diverged_episodes=a.diverged_episodes,
-            progress=True,
-        )
-
-
-if __name__ == "__main__":
-    main()
