@@ -222,14 +222,10 @@ def data_tool(run_config: dict, data, split: str, new_tool: bool, flag: str = "-
     return tool_from_record(record, f"{data}/manifest.json"), diff
 
 
-def run(args: argparse.Namespace) -> int:
-    from kinefuse.data.dataset import FrameDataset
+def _check_flags(args: argparse.Namespace) -> None:
+    """Refuse the options that do not go with --mode, and bad numbers, before anything is loaded."""
     from kinefuse.errors import InputError
-    from kinefuse.eval.evaluate import perframe, perframe_components, run_hand, sequential
-    from kinefuse.models.checkpoint import load_run
-    from kinefuse.objects import config_tool_names, is_tool_family
 
-    ratios = _ratios(args.occlusion)
     seq_flags = {
         "--recovery": args.recovery,
         "--hand-motion": args.hand_motion,
@@ -247,35 +243,102 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--runtime: only with --mode sequential (the per-frame modes run PyTorch)")
     if args.mode != "sequential" and args.iterations is not None:
         raise InputError("--iterations: only with --mode sequential (the per-frame modes use the paper's 2)")
-    zero = tuple(m for m in args.zero_haptics.split(",") if m)
+
+
+def _evaluate(args, model, run_dir, frames, tool, hand, ratios, zero) -> dict:
+    from kinefuse.eval.evaluate import perframe, perframe_components, sequential
+
+    if args.mode == "perframe":
+        return perframe(model, frames, tool, ratios, args.frames, zero, progress=True, hand=hand)
+    if args.mode == "components":
+        return perframe_components(model, frames, tool, args.frames, zero, progress=True, hand=hand)
+    return sequential(
+        model,
+        frames.episodes,
+        tool,
+        ratios,
+        zero,
+        progress=True,
+        init=args.init,
+        recovery=args.recovery,
+        hand_motion=args.hand_motion,
+        contact_step=args.contact_step,
+        calibration=run_dir,
+        hand=hand,
+        iterations=args.iterations,
+        runtime=args.runtime,
+    )
+
+
+def _print_header(args, out: dict, config: dict, tool, new_tool, res: dict) -> None:
+    from kinefuse.objects import config_tool_names, is_tool_family
+
+    how = ""
+    if args.mode == "sequential":
+        how = f", init {args.init}, recovery {'on' if args.recovery else 'off'}"
+        how += f", hand motion {'on' if args.hand_motion else 'off'}"
+        how += f", contact step {'on' if args.contact_step else 'off'}"
+        how += f", {next(iter(res.values()))['iterations']} iteration(s) per update, {args.runtime} runtime"
+        how += f", calibration {next(iter(res.values()))['calibration']}"
+    print(
+        f"{args.mode} evaluation of {args.run} ({out['encoder']}) on {args.data} [{args.split}]{how}",
+        file=sys.stderr,
+    )
+    trained = ", ".join(config_tool_names(config))
+    seen = "seen in training" if new_tool is None else "unseen: not among the training tools"
+    print(f"tool evaluated: {tool.name} ({seen}; trained on {trained})", file=sys.stderr)
+    if new_tool and not is_tool_family(config):
+        print(f"new tool (--new-tool): {new_tool}", file=sys.stderr)
+
+
+def _print_errors(args, res: dict) -> None:
+    from kinefuse.tracktools.offline import ERROR_COLUMNS, ERROR_LEGEND
+
+    seq = args.mode == "sequential"
+    reg = seq and args.init == "register"
+    pos_h, axis_h, roll_h, ang_h = ERROR_COLUMNS  # the words of `kinefuse demo`'s table
+    print(ERROR_LEGEND, file=sys.stderr)
+    print(
+        f"{'occl.':>6} {pos_h:>12} {axis_h:>15} {roll_h:>10} {ang_h:>14} {'ADD cm':>8} "
+        f"{'ADD-S cm':>9} {'AUC %':>6}"
+        + (f" {'diverged':>8} {'div fr.':>7} {'lost P':>6} {'lost R':>6} {'caught':>7}" if seq else "")
+        + (f" {'reg ok':>6} {'reg s':>6}" if reg else ""),
+        file=sys.stderr,
+    )
+    for r, m in res.items():
+        cells = (
+            f"{m['pos_cm']:>12.3f} {m['axis_deg']:>15.2f} {m['roll_deg']:>10.2f} {m['ang_deg']:>14.2f} "
+            f"{m['add_cm']:>8.3f} {m['adds_cm']:>9.3f} {m['adds_auc']:>6.1f}"
+        )
+        if seq:
+            cells += f" {m['diverged_share']:>8.0%} {m['diverged_frames_share']:>7.0%}"
+            cells += f" {_pct(m['lost_precision']):>6} {_pct(m['lost_recall']):>6}"
+            cells += f" {m['diverged_events_flagged']:>3}/{m['diverged_events']:<3}"  # losses with a "lost"
+        if reg:
+            cells += f" {_pct(m['register_success']):>6} {m['register_ms'] / 1e3:>6.2f}"
+        label = "unref." if r == "hypothesis" else r if args.mode == "components" else f"{float(r):.0%}"
+        print(f"{label:>6} {cells}", file=sys.stderr)
+    if seq:
+        for line in status_table(res) + window_table(res):
+            print(line, file=sys.stderr)
+
+
+def run(args: argparse.Namespace) -> int:
+    from kinefuse.data.dataset import FrameDataset
+    from kinefuse.eval.evaluate import run_hand
+    from kinefuse.models.checkpoint import load_run
+    from kinefuse.objects import config_tool_names
     from kinefuse.track.pretrained import pretrained
 
+    ratios = _ratios(args.occlusion)
+    _check_flags(args)
+    zero = tuple(m for m in args.zero_haptics.split(",") if m)
     run_dir = pretrained(args.run)
     model, config = load_run(run_dir)
     tool, new_tool = data_tool(config, args.data, args.split, args.new_tool)
     hand = run_hand(model, config, args.data, args.run)
     frames = FrameDataset(args.data, split=args.split)
-    if args.mode == "perframe":
-        res = perframe(model, frames, tool, ratios, args.frames, zero, progress=True, hand=hand)
-    elif args.mode == "components":
-        res = perframe_components(model, frames, tool, args.frames, zero, progress=True, hand=hand)
-    else:
-        res = sequential(
-            model,
-            frames.episodes,
-            tool,
-            ratios,
-            zero,
-            progress=True,
-            init=args.init,
-            recovery=args.recovery,
-            hand_motion=args.hand_motion,
-            contact_step=args.contact_step,
-            calibration=run_dir,
-            hand=hand,
-            iterations=args.iterations,
-            runtime=args.runtime,
-        )
+    res = _evaluate(args, model, run_dir, frames, tool, hand, ratios, zero)
     out = {
         "run": args.run,
         "encoder": config["model"]["encoder"],
@@ -303,49 +366,6 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         json.dump(out, sys.stdout, indent=2)
         sys.stdout.write("\n")
-    seq = args.mode == "sequential"
-    how = ""
-    if seq:
-        how = f", init {args.init}, recovery {'on' if args.recovery else 'off'}"
-        how += f", hand motion {'on' if args.hand_motion else 'off'}"
-        how += f", contact step {'on' if args.contact_step else 'off'}"
-        how += f", {next(iter(res.values()))['iterations']} iteration(s) per update, {args.runtime} runtime"
-        how += f", calibration {next(iter(res.values()))['calibration']}"
-    print(
-        f"{args.mode} evaluation of {args.run} ({out['encoder']}) on {args.data} [{args.split}]{how}",
-        file=sys.stderr,
-    )
-    trained = ", ".join(config_tool_names(config))
-    seen = "seen in training" if new_tool is None else "unseen: not among the training tools"
-    print(f"tool evaluated: {tool.name} ({seen}; trained on {trained})", file=sys.stderr)
-    if new_tool and not is_tool_family(config):
-        print(f"new tool (--new-tool): {new_tool}", file=sys.stderr)
-    reg = seq and args.init == "register"
-    from kinefuse.tracktools.offline import ERROR_COLUMNS, ERROR_LEGEND
-
-    pos_h, axis_h, roll_h, ang_h = ERROR_COLUMNS  # the words of `kinefuse demo`'s table
-    print(ERROR_LEGEND, file=sys.stderr)
-    print(
-        f"{'occl.':>6} {pos_h:>12} {axis_h:>15} {roll_h:>10} {ang_h:>14} {'ADD cm':>8} "
-        f"{'ADD-S cm':>9} {'AUC %':>6}"
-        + (f" {'diverged':>8} {'div fr.':>7} {'lost P':>6} {'lost R':>6} {'caught':>7}" if seq else "")
-        + (f" {'reg ok':>6} {'reg s':>6}" if reg else ""),
-        file=sys.stderr,
-    )
-    for r, m in res.items():
-        cells = (
-            f"{m['pos_cm']:>12.3f} {m['axis_deg']:>15.2f} {m['roll_deg']:>10.2f} {m['ang_deg']:>14.2f} "
-            f"{m['add_cm']:>8.3f} {m['adds_cm']:>9.3f} {m['adds_auc']:>6.1f}"
-        )
-        if seq:
-            cells += f" {m['diverged_share']:>8.0%} {m['diverged_frames_share']:>7.0%}"
-            cells += f" {_pct(m['lost_precision']):>6} {_pct(m['lost_recall']):>6}"
-            cells += f" {m['diverged_events_flagged']:>3}/{m['diverged_events']:<3}"  # losses with a "lost"
-        if reg:
-            cells += f" {_pct(m['register_success']):>6} {m['register_ms'] / 1e3:>6.2f}"
-        label = "unref." if r == "hypothesis" else r if args.mode == "components" else f"{float(r):.0%}"
-        print(f"{label:>6} {cells}", file=sys.stderr)
-    if seq:
-        for line in status_table(res) + window_table(res):
-            print(line, file=sys.stderr)
+    _print_header(args, out, config, tool, new_tool, res)
+    _print_errors(args, res)
     return 0
