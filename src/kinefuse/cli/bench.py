@@ -34,6 +34,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="track: refinement passes per update (default: the shipped checkpoints' calibration's, 1; the "
         "paper's is 2)",
     )
+    p.add_argument(
+        "--interleaved",
+        action="store_true",
+        help="track: time every configuration in this one process, updated in turn (default: one process "
+        "per configuration, one after the other, as a robot runs one tracker)",
+    )
+    p.add_argument(
+        "--only", metavar="NAME/TAG", help="track: time this one configuration (e.g. kinefuse/fp32)"
+    )
     return p
 
 

@@ -1,20 +1,28 @@
-"""`kinefuse bench track [--preset cpu|paper] [--iterations N] [--json]`: Tracker.update() latency at 640x480.
+"""`kinefuse bench track [--preset cpu|paper] [--iterations N] [--interleaved] [--json]`: Tracker.update()
+latency at 640x480.
 
-A short episode is simulated once; V-only and KineFuse trackers of the preset (fresh weights: the cost does
-not depend on them) are updated frame after frame, each from the true pose so that every update renders a
-real view of the tool. They use the shipped kinefuse-cpu calibration and the episode's T_cam_palm, so every
-update is scored and checked against the hand (centroid and contact rules) as the shipped tracker's is.
-Reports the median and 95th percentile latency, Hz, the per-iteration breakdown (render, warp and XYZ maps,
-network), in fp32 (the default runtime: ONNX Runtime on the CPU, `kinefuse.models.runtime`), fp32 in PyTorch
-("fp32-torch") and bf16 autocast (PyTorch), and the peak memory. The configurations are updated in turn,
-frame after frame, so that a machine whose speed drifts slows them alike. CUDA is used when present. The
-refinement passes per update default to the shipped checkpoints' (their calibration's, what
-`Tracker.from_run` uses: 1).
+A short episode is simulated; V-only and KineFuse trackers of the preset (fresh weights: the cost does not
+depend on them) are updated frame after frame, each from the true pose so that every update renders a real
+view of the tool. They use the shipped kinefuse-cpu calibration and the episode's T_cam_palm, so every update
+is scored and checked against the hand (centroid and contact rules) as the shipped tracker's is. Reports the
+median and 95th percentile latency, Hz, the per-iteration breakdown (render, warp and XYZ maps, network), in
+fp32 (the default runtime: ONNX Runtime on the CPU, `kinefuse.models.runtime`), fp32 in PyTorch
+("fp32-torch") and bf16 autocast (PyTorch), and the peak memory. CUDA is used when present. The refinement
+passes per update default to the shipped checkpoints' (their calibration's, what `Tracker.from_run` uses: 1).
+
+By default each configuration runs in a process of its own, one after the other, the way a robot runs one
+tracker (`processes` in the output; each child is `kinefuse bench track --only NAME/TAG --json`), and
+`peak_rss_MB` is the largest child's. `--interleaved` runs them all in this process, updated in turn frame
+after frame: a machine whose speed drifts slows them alike, so their ratios hold even where the absolute
+rates move, but each then shares the caches and the allocator with the others.
 """
 
 from __future__ import annotations
 
+import json
 import resource
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -50,11 +58,66 @@ def shipped_iterations() -> int:
     return shipped_calibration().iterations or PAPER_ITERATIONS
 
 
-def bench_track(preset: str, args) -> dict:
-    import torch
+def configurations() -> list[tuple[str, str, str, dict, bool, str | None]]:
+    """Every configuration timed: (name/tag, encoder, tag, RefinerConfig overrides, bf16, runtime)."""
+    return [
+        (f"{name}/{tag}", encoder, tag, overrides, bf16, runtime)
+        for name, encoder, overrides, tags in MODELS
+        for tag, bf16, runtime in CONFIGURATIONS
+        if tag in tags
+    ]
 
+
+def bench_track(preset: str, args) -> dict:
     from kinefuse.config import get_preset
     from kinefuse.errors import InputError
+
+    get_preset(preset)
+    iterations = getattr(args, "iterations", None)
+    if iterations is None:
+        iterations = shipped_iterations()
+    if iterations < 1:
+        raise InputError(f"--iterations {iterations}: expected an integer >= 1")
+    quick = bool(getattr(args, "quick", False))
+    only = getattr(args, "only", None)
+    names = [c[0] for c in configurations()]
+    if only is not None:
+        if only not in names:
+            raise InputError(f"--only {only!r}: not a configuration (choose from {', '.join(names)})")
+        return _time_in_turn(preset, [c for c in configurations() if c[0] == only], iterations, quick)
+    if getattr(args, "interleaved", False):
+        out = _time_in_turn(preset, configurations(), iterations, quick)
+        return {"processes": "one, configurations updated in turn", **out}
+    return _time_one_per_process(preset, iterations, quick)
+
+
+def _time_one_per_process(preset: str, iterations: int, quick: bool) -> dict:
+    """Each configuration in a child process of its own, one after the other."""
+    out: dict = {"processes": "one per configuration"}
+    rss = []
+    for name, *_ in configurations():
+        if (
+            name.endswith("/fp32-torch")
+            and out.get(name.replace("fp32-torch", "fp32") + "/runtime") == "torch"
+        ):
+            continue  # the default is PyTorch here already (no onnxruntime, or CUDA)
+        cmd = [sys.executable, "-m", "kinefuse.cli.main", "bench", "track", "--preset", preset, "--json"]
+        cmd += ["--only", name, "--iterations", str(iterations)] + (["--quick"] if quick else [])
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+            raise RuntimeError(f"bench track --only {name}: exit code {proc.returncode}: {tail}")
+        child = json.loads(proc.stdout)
+        rss.append(child.pop("peak_rss_MB"))
+        out.update(child)
+    out["peak_rss_MB"] = max(rss)
+    return out
+
+
+def _time_in_turn(preset: str, configs: list, iterations: int, quick: bool) -> dict:
+    """Build a tracker per configuration and update them in turn, frame after frame, in this process."""
+    import torch
+
     from kinefuse.hand import load_hand
     from kinefuse.models import make_model
     from kinefuse.objects import get_tool
@@ -65,13 +128,6 @@ def bench_track(preset: str, args) -> dict:
     from kinefuse.tracktools.demo import frames_of
     from kinefuse.tracktools.offline import record_of
 
-    get_preset(preset)
-    iterations = getattr(args, "iterations", None)
-    if iterations is None:
-        iterations = shipped_iterations()
-    if iterations < 1:
-        raise InputError(f"--iterations {iterations}: expected an integer >= 1")
-    quick = bool(getattr(args, "quick", False))
     n = 10 if quick else 60
     w, h = (160, 120) if quick else (640, 480)
     arrays, _ = simulate_episode(EpisodeConfig(frames=20, occluders="none", width=w, height=h), 1)
@@ -87,32 +143,32 @@ def bench_track(preset: str, args) -> dict:
         "iterations": iterations,
     }
     calibration = shipped_calibration()
-    trackers = {}
-    for enc, encoder, overrides, tags in MODELS:
-        model = make_model(encoder, preset, hand, **overrides).to(device)
-        for tag, bf16, runtime in CONFIGURATIONS:
-            if tag not in tags:
-                continue
-            if tag == "fp32-torch" and trackers[f"{enc}/fp32"].runtime == "torch":
+    trackers, models = {}, {}
+    for name, encoder, tag, overrides, bf16, runtime in configs:
+        enc = name.split("/")[0]
+        if enc not in models:
+            models[enc] = make_model(encoder, preset, hand, **overrides).to(device)
+        if tag == "fp32-torch" and trackers.get(f"{enc}/fp32") is not None:
+            if trackers[f"{enc}/fp32"].runtime == "torch":
                 continue  # the default is PyTorch here already (no onnxruntime, or CUDA)
-            # recovery off: this times the update itself (fresh weights score "lost", and a registration
-            # is timed on its own in docs/tracking.md)
-            with warnings.catch_warnings():  # --iterations other than the calibration's: timed all the same
-                warnings.simplefilter("ignore", CalibrationWarning)
-                trk = Tracker(
-                    model,
-                    tool,
-                    hand,
-                    frames[0]["K"],
-                    image_hw=(h, w),
-                    T_cam_palm=arrays["T_cam_palm"],
-                    calibration=calibration,
-                    # runtime None: the default, which is PyTorch on CUDA
-                    config=TrackerConfig(iterations=iterations, bf16=bf16, recovery=False, runtime=runtime),
-                )
-            trk.reset(frames[0]["T_cam_obj"])
-            trackers[f"{enc}/{tag}"] = trk
-            out[f"{enc}/{tag}/runtime"] = trk.runtime
+        # recovery off: this times the update itself (fresh weights score "lost", and a registration
+        # is timed on its own in docs/tracking.md)
+        with warnings.catch_warnings():  # --iterations other than the calibration's: timed all the same
+            warnings.simplefilter("ignore", CalibrationWarning)
+            trk = Tracker(
+                models[enc],
+                tool,
+                hand,
+                frames[0]["K"],
+                image_hw=(h, w),
+                T_cam_palm=arrays["T_cam_palm"],
+                calibration=calibration,
+                # runtime None: the default, which is PyTorch on CUDA
+                config=TrackerConfig(iterations=iterations, bf16=bf16, recovery=False, runtime=runtime),
+            )
+        trk.reset(frames[0]["T_cam_obj"])
+        trackers[name] = trk
+        out[f"{name}/runtime"] = trk.runtime
     # every configuration updated in turn, frame after frame: a machine whose speed drifts (a shared or
     # throttled CPU) slows them alike, so their ratios hold even where the absolute rates move between runs
     lat: dict[str, list[float]] = {name: [] for name in trackers}
