@@ -75,6 +75,18 @@ def tiny_data(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def episode(tiny_data):
+    """The tiny test episode's frames and its T_cam_palm (the tracker and tracker-tooling tests)."""
+    from kinefuse.data.dataset import FrameDataset, episode_frames
+    from kinefuse.data.io import EpisodeReader
+
+    path = FrameDataset(tiny_data, split="test").episodes[0]["path"]
+    with EpisodeReader(path) as r:
+        palm = r.T_cam_palm
+    return list(episode_frames(path)), palm
+
+
 @pytest.fixture(scope="session")
 def tiny_run(tiny_data, tmp_path_factory):
     """A KineFuse smoke-preset run trained for 2 steps on `tiny_data` (enough to exercise loading and use)."""
