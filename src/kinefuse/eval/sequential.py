@@ -33,7 +33,13 @@ from kinefuse.geometry.metrics import (
     position_error_cm,
     roll_error_deg,
 )
-from kinefuse.track.confidence import DIVERGED_AXIS_DEG, DIVERGED_POS_CM, LOST_AXIS_DEG, LOST_POS_CM
+from kinefuse.track.confidence import (
+    DIVERGED_AXIS_DEG,
+    DIVERGED_POS_CM,
+    LOST_AXIS_DEG,
+    LOST_POS_CM,
+    within_tolerance,  # re-exported: the tolerance the status figures count
+)
 
 # Divergence thresholds of the report: an episode diverges once either error passes its limit; the same
 # 5 cm / 45 deg as the tracker's status "lost" reports (kinefuse.track.confidence).
@@ -232,12 +238,6 @@ def window_summary(per_episode: list[list[dict]]) -> dict:
 def diverged_updates(pos_cm: np.ndarray, axis_deg: np.ndarray) -> np.ndarray:
     """(T,) bool: the updates whose position error passes DIVERGE_POS_CM or long axis DIVERGE_ANG_DEG."""
     return (np.asarray(pos_cm) > DIVERGE_POS_CM) | (np.asarray(axis_deg) > DIVERGE_ANG_DEG)
-
-
-def within_tolerance(pos_cm: np.ndarray, axis_deg: np.ndarray) -> np.ndarray:
-    """(T,) bool: the updates within the task tolerance, position <= TOLERANCE_POS_CM and long-axis angle <=
-    TOLERANCE_AXIS_DEG (NaN errors, no ground truth: never)."""
-    return (np.asarray(pos_cm) <= TOLERANCE_POS_CM) & (np.asarray(axis_deg) <= TOLERANCE_AXIS_DEG)
 
 
 def loss_events(diverged: np.ndarray, min_updates: int = LOSS_EVENT_MIN_UPDATES) -> list[tuple[int, int]]:

@@ -85,6 +85,12 @@ DIVERGED_AXIS_DEG = 45.0
 HAND_FEATURES = ("hand_dist", "contact_gap", "touching", "tip_axis")
 
 
+def within_tolerance(pos_cm, axis_deg) -> np.ndarray:
+    """Bool array: the estimates within the task tolerance, position <= LOST_POS_CM and long-axis angle <=
+    LOST_AXIS_DEG (what "ok" promises; NaN errors, no ground truth: never)."""
+    return (np.asarray(pos_cm) <= LOST_POS_CM) & (np.asarray(axis_deg) <= LOST_AXIS_DEG)
+
+
 def hand_features(hand_cm, contact_cm, tip_axis_deg) -> np.ndarray:
     """The hand features (N, len(HAND_FEATURES)) of N estimates, scaled to about 0..1: the centre's distance
     from the fingertips' centroid (/ 5 cm), the surface's gap to the contacting fingertips (clipped to

@@ -59,13 +59,13 @@ def ok_figures(r: dict) -> dict:
     "ok", and ok_precision, the share of those within the task tolerance (position <= LOST_POS_CM and
     long-axis angle <= LOST_AXIS_DEG: `kinefuse.eval.sequential.status_figures`' definition); None without
     an "ok" update or without ground truth."""
-    from kinefuse.track.confidence import LOST_AXIS_DEG, LOST_POS_CM
+    from kinefuse.track.confidence import within_tolerance
 
     status = np.asarray(r["status"], dtype=object)
     ok = status == "ok"
     pos, axis = np.asarray(r["pos_cm"], dtype=np.float64), np.asarray(r["axis_deg"], dtype=np.float64)
     truth = bool(len(pos)) and bool(np.all(np.isfinite(pos)) and np.all(np.isfinite(axis)))
-    within = (pos <= LOST_POS_CM) & (axis <= LOST_AXIS_DEG)
+    within = within_tolerance(pos, axis)
     return {
         "ok_share": float(ok.mean()) if ok.size else None,
         "ok_precision": float(np.mean(within[ok])) if truth and ok.any() else None,
