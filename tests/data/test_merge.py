@@ -95,3 +95,38 @@ def test_a_run_trains_on_a_merged_folder(tiny_data, other_data, tiny_trainer, tm
     merge_datasets([tiny_data, other_data], tmp_path / "m", prefixes=["tiny", "other"])
     summary = tiny_trainer(tmp_path / "m", tmp_path / "run")
     assert summary["steps"] == 2
+
+
+def test_a_merge_that_fails_while_placing_leaves_no_folder(tiny_data, other_data, tmp_path, monkeypatch):
+    import errno
+
+    import kinefuse.data.merge as merge
+
+    real, calls = merge._place, []
+
+    def flaky(src, dst):
+        calls.append(dst)
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(src, dst)
+
+    monkeypatch.setattr(merge, "_place", flaky)
+    with pytest.raises(InputError, match="cannot place .*No space left"):
+        merge_datasets([tiny_data, other_data], tmp_path / "m", prefixes=["a", "b"])
+    assert not (tmp_path / "m").exists()
+    calls.clear()
+    (tmp_path / "kept").mkdir()  # an empty folder given as --out stays, emptied
+    with pytest.raises(InputError):
+        merge_datasets([tiny_data, other_data], tmp_path / "kept", prefixes=["a", "b"])
+    assert (tmp_path / "kept").is_dir() and not any((tmp_path / "kept").iterdir())
+
+
+def test_a_source_without_episodes_is_refused(tiny_data, tmp_path):
+    import json
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    m = io.read_manifest(tiny_data)
+    (empty / "manifest.json").write_text(json.dumps({**m, "episodes": []}))
+    with pytest.raises(InputError, match="lists no episodes"):
+        merge_datasets([tiny_data, empty], tmp_path / "m", prefixes=["a", "b"])

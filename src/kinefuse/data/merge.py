@@ -56,6 +56,8 @@ def _image_size(sources: list[tuple[Path, dict]]) -> None:
 
     sizes = []
     for root, m in sources:
+        if not m["episodes"]:
+            raise InputError(f"{root}: its manifest lists no episodes")
         with io.EpisodeReader(root / m["episodes"][0]["file"]) as r:
             sizes.append(tuple(r.image(S.RGB, 0).shape[:2]))
     for (root, _), size in zip(sources[1:], sizes[1:], strict=True):
@@ -115,17 +117,29 @@ def merge_datasets(
     loaded = [(r, _source(r)) for r in roots]
     hand, tools = _hand(loaded), _tools(loaded)
     _image_size(loaded)
-    records, parts = [], []
+    places, parts = [], []  # (source file, merged record)
     for (root, m), prefix in zip(loaded, prefixes, strict=True):
         for e in m["episodes"]:
-            records.append(
-                {**e, "file": f"{prefix}-{e['file']}", "episode_id": f"{prefix}-{e['episode_id']}"}
+            eid = e.get("episode_id", Path(e["file"]).stem)
+            places.append(
+                (root / e["file"], {**e, "file": f"{prefix}-{e['file']}", "episode_id": f"{prefix}-{eid}"})
             )
         parts.append({"source": str(root), "prefix": prefix, "generate_args": m.get("generate_args")})
-    args = {"merged": parts}
+    records, args = [r for _, r in places], {"merged": parts}
     io.build_manifest(records, args, True, hand, tools)  # refuses shared seeds before any file is placed
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    for (root, m), prefix in zip(loaded, prefixes, strict=True):
-        for e in m["episodes"]:
-            _place(root / e["file"], out / f"{prefix}-{e['file']}")
-    return io.write_manifest(out, args, records, complete=True, hand=hand, tools=tools)
+    placed: list[Path] = []
+    try:
+        for src, rec in places:
+            placed.append(out / rec["file"])
+            _place(src, placed[-1])
+        return io.write_manifest(out, args, records, complete=True, hand=hand, tools=tools)
+    except BaseException as exc:  # leave no half-merged folder behind
+        for path in placed:
+            path.unlink(missing_ok=True)
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        if isinstance(exc, OSError):
+            raise InputError(f"--out {out}: cannot place {placed[-1].name} ({exc.strerror or exc})") from None
+        raise
