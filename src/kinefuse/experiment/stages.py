@@ -139,6 +139,7 @@ class _CallClock:
         self.path, self.key = path, key
         self.earlier = self._earlier()
         self.t0 = time.monotonic()
+        self._end: float | None = None  # set when the call ends: its time no longer grows
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._beat, daemon=True)
 
@@ -154,7 +155,8 @@ class _CallClock:
         return [float(c) for c in calls] if ok else []
 
     def calls(self) -> list[float]:
-        return [*self.earlier, time.monotonic() - self.t0]
+        end = time.monotonic() if self._end is None else self._end
+        return [*self.earlier, end - self.t0]
 
     def _write(self) -> None:
         try:
@@ -172,6 +174,7 @@ class _CallClock:
         return self
 
     def __exit__(self, *exc) -> None:
+        self._end = time.monotonic()
         self._stop.set()
         self._thread.join()
         self._write()
